@@ -1,0 +1,52 @@
+"""Entry point of the ``ranger-est`` command.
+
+Every module in this package other than ``main`` and ``common`` is a subcommand: it defines
+``register(subparsers)``, which adds its parser and sets ``handler`` (a function taking the
+parsed arguments and returning the exit code). Errors in the user's input (``ValueError``,
+``OSError``) are reported as one line on stderr with exit code 2, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from .. import __version__
+
+_NOT_COMMANDS = {"main", "common"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser, with every subcommand module registered."""
+    parser = argparse.ArgumentParser(
+        prog="ranger-est",
+        description="State estimation, sensor fusion and balance simulation for the Cornell Ranger.",
+    )
+    parser.add_argument("--version", action="version", version=f"ranger-est {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    package = importlib.import_module(__package__)
+    for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
+        if info.name in _NOT_COMMANDS:
+            continue
+        importlib.import_module(f"{__package__}.{info.name}").register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except (ValueError, OSError) as exc:
+        print(f"ranger-est {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"ranger-est {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

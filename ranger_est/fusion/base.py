@@ -1,0 +1,150 @@
+"""One interface for every estimator: streaming ``step(frame)`` and batch ``run(frames)``.
+
+An estimate is in the model convention (paper, Section 2): theta is the outer (stance, in balance)
+leg angle from vertical, CCW positive; phi is the inner leg relative to the outer, CCW positive;
+rates in rad/s. During walking the absolute stance and swing leg angles are reported as well, in
+the same CCW-from-vertical convention. ``step`` and ``run`` must give identical numbers: ``run``
+may be a vectorized or compiled fast path, and the tests hold it to the plain ``step`` loop.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Names of the four model-convention state components, in state order.
+STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot")
+
+#: Per-tick estimate fields stored in :class:`Estimates`, with their units.
+ESTIMATE_FIELDS: tuple[tuple[str, str, str], ...] = (
+    ("t_ms", "i8", "ms"),
+    ("theta", "f8", "rad"),
+    ("theta_dot", "f8", "rad/s"),
+    ("phi", "f8", "rad"),
+    ("phi_dot", "f8", "rad/s"),
+    ("stance_leg_angle", "f8", "rad"),
+    ("swing_leg_angle", "f8", "rad"),
+    ("stance", "u1", "0 outer, 1 inner"),
+    ("gyro_bias_outer_rad_s", "f8", "rad/s"),
+    ("gyro_bias_inner_rad_s", "f8", "rad/s"),
+    ("gated", "u1", "measurements rejected by gating this tick"),
+    ("input_missing", "u1", "bool: a reading was NaN or absent this tick"),
+    ("reset_applied", "u1", "bool: an absolute-angle reset happened this tick"),
+)
+ESTIMATE_DTYPE = np.dtype([(name, dt) for name, dt, _ in ESTIMATE_FIELDS])
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The estimate after one tick.
+
+    Attributes
+    ----------
+    record : numpy.void
+        One record of :data:`ESTIMATE_DTYPE` (angles rad, rates rad/s, model convention).
+    covariance : ndarray, shape (4, 4), or None
+        Covariance of [theta, theta_dot, phi, phi_dot] where the estimator has one.
+    """
+
+    record: np.void
+    covariance: np.ndarray | None = None
+
+    def __getitem__(self, name: str):
+        return self.record[name]
+
+    @property
+    def state(self) -> np.ndarray:
+        """[theta, theta_dot, phi, phi_dot], shape (4,)."""
+        return np.array([self.record[n] for n in STATE_NAMES])
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """Estimates over a run, time-major.
+
+    Attributes
+    ----------
+    records : ndarray of :data:`ESTIMATE_DTYPE`, shape (n_ticks,)
+    covariance : ndarray, shape (n_ticks, 4, 4), or None
+    """
+
+    records: np.ndarray
+    covariance: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.records[name]
+
+    @property
+    def states(self) -> np.ndarray:
+        """[theta, theta_dot, phi, phi_dot] per tick, shape (n_ticks, 4)."""
+        return np.stack([self.records[n] for n in STATE_NAMES], axis=-1)
+
+    @classmethod
+    def from_steps(cls, steps: list[Estimate]) -> Estimates:
+        """Stack a list of per-tick estimates (the plain path that ``run`` must equal)."""
+        records = np.array([s.record for s in steps], dtype=ESTIMATE_DTYPE)
+        covs = [s.covariance for s in steps]
+        if steps and all(c is not None for c in covs):
+            return cls(records, np.stack(covs))
+        return cls(records, None)
+
+
+def empty_estimates(n_ticks: int) -> np.ndarray:
+    """Estimate records with every float NaN and every flag zero."""
+    out = np.zeros(n_ticks, dtype=ESTIMATE_DTYPE)
+    for name, dt, _ in ESTIMATE_FIELDS:
+        if dt == "f8":
+            out[name] = np.nan
+    return out
+
+
+class Estimator(ABC):
+    """Base class of every estimator.
+
+    Subclasses set :attr:`name`, implement :meth:`reset` and :meth:`step`, and may override
+    :meth:`run` with a fast path that equals the ``step`` loop.
+    """
+
+    #: Registry name, e.g. ``"legacy"``.
+    name: str = ""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget all state; the next ``step`` starts a new run."""
+
+    @abstractmethod
+    def step(self, frame: np.void) -> Estimate:
+        """Consume one raw frame (a record of :data:`ranger_est.records.FRAME_DTYPE`)."""
+
+    def run(self, frames: np.ndarray) -> Estimates:
+        """Reset, then consume a whole frame array; equals calling :meth:`step` on each frame."""
+        self.reset()
+        return Estimates.from_steps([self.step(f) for f in frames])
+
+
+@dataclass(frozen=True)
+class EstimatorContext:
+    """What an estimator factory may know about the robot it runs on.
+
+    Attributes
+    ----------
+    robot : RobotParameters
+        Nominal model parameters (the estimator's, which may differ from the plant's).
+    sensors : object
+        Nominal sensor-suite parameters (``ranger_est.sensors.SensorSuiteParameters``): the
+        conversion constants an estimator believes, not necessarily the true ones.
+    mode : str
+        ``"balance"`` (outer legs on the ground, Table 2 mapping) or ``"walking"``.
+    options : dict
+        Estimator-specific keyword options (validated by the estimator's parameter record).
+    """
+
+    robot: object
+    sensors: object
+    mode: str = "balance"
+    options: dict = field(default_factory=dict)

@@ -1,0 +1,171 @@
+"""The two record types that cross package boundaries: truth and raw frames.
+
+* **Truth** (:data:`TRUTH_FIELDS`) is the physical state of the robot at each tick, SI units, model
+  convention (angles counterclockwise positive from vertical, world frame with x in the walking
+  direction and y up). Only ``sim`` writes it; only metrics, tests and the sensor models read it.
+* **Raw frames** (:data:`FRAME_FIELDS`) are what the robot's computer reads each tick, in the
+  robot's own units (ADC codes, 16-bit counter values, contact bits, milliseconds). ``sensors``
+  writes them, ``fusion`` reads them, ``datasets`` stores them.
+
+Both are numpy structured arrays, time-major ``(n_ticks,)``; one tick is a ``numpy.void`` record
+(``frames[i]``), accessed by field name. The field tables below are the single source of the dtypes
+and of the JSON Schemas in ``ranger_est/datasets/schemas`` (a test keeps the two in sync).
+Readings that are absent (a channel the hardware lacks, a dropped sample) are NaN.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .model.parameters import RobotParameters
+
+
+class Field(NamedTuple):
+    """One field of a record: name, numpy dtype, unit and meaning."""
+
+    name: str
+    dtype: str
+    unit: str
+    description: str
+
+
+TRUTH_FIELDS: tuple[Field, ...] = (
+    Field("t_s", "f8", "s", "time since the start of the trajectory"),
+    Field("theta_outer", "f8", "rad", "outer leg-pair axis (foot to hip) from vertical, CCW +"),
+    Field("theta_inner", "f8", "rad", "inner leg-pair axis (foot to hip) from vertical, CCW +"),
+    Field("theta_outer_dot", "f8", "rad/s", "rate of theta_outer"),
+    Field("theta_inner_dot", "f8", "rad/s", "rate of theta_inner"),
+    Field("theta_outer_ddot", "f8", "rad/s^2", "acceleration of theta_outer"),
+    Field("theta_inner_ddot", "f8", "rad/s^2", "acceleration of theta_inner"),
+    Field("psi_outer", "f8", "rad", "outer ankle: foot relative to leg, 0 at the retracted stop"),
+    Field("psi_inner", "f8", "rad", "inner ankle: foot relative to leg, 0 at the retracted stop"),
+    Field("psi_outer_dot", "f8", "rad/s", "rate of psi_outer"),
+    Field("psi_inner_dot", "f8", "rad/s", "rate of psi_inner"),
+    Field("hip_x", "f8", "m", "hip position, world x (walking direction)"),
+    Field("hip_y", "f8", "m", "hip position, world y (up)"),
+    Field("hip_x_dot", "f8", "m/s", "hip velocity, world x"),
+    Field("hip_y_dot", "f8", "m/s", "hip velocity, world y"),
+    Field("hip_x_ddot", "f8", "m/s^2", "hip acceleration, world x"),
+    Field("hip_y_ddot", "f8", "m/s^2", "hip acceleration, world y"),
+    Field("load_outer_n", "f8", "N", "normal ground force on the outer foot pair"),
+    Field("load_inner_n", "f8", "N", "normal ground force on the inner foot pair"),
+    Field("contact_outer", "u1", "bool", "outer foot pair touches the ground"),
+    Field("contact_inner", "u1", "bool", "inner foot pair touches the ground"),
+    Field("heel_contact_outer", "u1", "bool", "outer foot touches on its heel corner, not its arc"),
+    Field("heel_contact_inner", "u1", "bool", "inner foot touches on its heel corner, not its arc"),
+    Field("stance", "u1", "enum", "stance leg (C-2.1): 0 outer, 1 inner"),
+    Field("hip_torque_nm", "f8", "N m", "hip torque applied to the inner legs, CCW +"),
+    Field("ankle_outer_torque_nm", "f8", "N m", "outer ankle motor torque at the foot"),
+    Field("ankle_inner_torque_nm", "f8", "N m", "inner ankle motor torque at the foot"),
+)
+
+FRAME_FIELDS: tuple[Field, ...] = (
+    Field("t_ms", "i8", "ms", "robot clock GBL_Elapsed_mS"),
+    Field("gyro_outer_adc", "f8", "ADC code", "outer rate gyro, raw ADC code"),
+    Field("gyro_inner_adc", "f8", "ADC code", "inner rate gyro, raw ADC code"),
+    Field("gyro_outer_filtered", "f8", "ADC code", "outer gyro after the firmware low-pass"),
+    Field("gyro_inner_filtered", "f8", "ADC code", "inner gyro after the firmware low-pass"),
+    Field("accel_z_adc", "f8", "ADC code", "Z accelerometer (along the outer legs), raw"),
+    Field("accel_z_filtered", "f8", "ADC code", "Z accelerometer after the firmware low-pass"),
+    Field("accel_x_adc", "f8", "ADC code", "optional X axis (across the outer legs), raw"),
+    Field("accel_x_filtered", "f8", "ADC code", "optional X axis after the firmware low-pass"),
+    Field("hip_counts", "f8", "counts", "hip encoder counter TMRA0_CNTR, signed 16 bit"),
+    Field("ankle_outer_counts", "f8", "counts", "outer ankle encoder counter TMRB0_CNTR"),
+    Field("ankle_inner_counts", "f8", "counts", "inner ankle encoder counter TMRA2_CNTR"),
+    Field("hip_rate_counts_s", "f8", "counts/s", "hip encoder rate from the time between ticks"),
+    Field("ankle_outer_rate_counts_s", "f8", "counts/s", "outer ankle encoder rate"),
+    Field("ankle_inner_rate_counts_s", "f8", "counts/s", "inner ankle encoder rate"),
+    Field("contact_outer_raw", "f8", "sensor units", "outer feet optical deflection, pair sum"),
+    Field("contact_inner_raw", "f8", "sensor units", "inner feet optical deflection, pair sum"),
+    Field("contact_outer", "f8", "bool", "FootContactOuter after filter and threshold"),
+    Field("contact_inner", "f8", "bool", "FootContactInner after filter and threshold"),
+    Field("hip_pwm", "f8", "PWM counts", "commanded hip PWM (PWMDesiredHip), signed"),
+    Field("hip_torque_cmd_nm", "f8", "N m", "commanded hip torque"),
+    Field("ankle_outer_torque_cmd_nm", "f8", "N m", "commanded outer ankle torque (TorqueOuter)"),
+    Field("ankle_inner_torque_cmd_nm", "f8", "N m", "commanded inner ankle torque (TorqueInner)"),
+)
+
+TRUTH_DTYPE = np.dtype([(f.name, f.dtype) for f in TRUTH_FIELDS])
+FRAME_DTYPE = np.dtype([(f.name, f.dtype) for f in FRAME_FIELDS])
+
+
+def empty_truth(n_ticks: int) -> np.ndarray:
+    """A zero-filled truth array of ``n_ticks`` records."""
+    return np.zeros(n_ticks, dtype=TRUTH_DTYPE)
+
+
+def empty_frames(n_ticks: int) -> np.ndarray:
+    """A frame array of ``n_ticks`` records: readings NaN (absent), ``t_ms`` zero."""
+    frames = np.zeros(n_ticks, dtype=FRAME_DTYPE)
+    for f in FRAME_FIELDS[1:]:
+        frames[f.name] = np.nan
+    return frames
+
+
+def balance_truth(
+    params: RobotParameters,
+    t_s: np.ndarray,
+    x: np.ndarray,
+    x_dot: np.ndarray,
+    hip_torque_nm: np.ndarray,
+) -> np.ndarray:
+    """Truth records for balance on the outer legs (outer foot pinned at the world origin).
+
+    Parameters
+    ----------
+    params : RobotParameters
+        Model parameters (leg length, masses and centre-of-mass distances for the foot load).
+    t_s : (n,) array, s
+    x : (n, 4) array
+        Model state [theta, theta_dot, phi, phi_dot]; theta_outer = theta and
+        theta_inner = theta + phi.
+    x_dot : (n, 4) array
+        Its time derivative (gives the angular accelerations).
+    hip_torque_nm : (n,) array
+        Applied hip torque, N m.
+    """
+    n = len(t_s)
+    truth = empty_truth(n)
+    th, thd, thdd = x[:, 0], x[:, 1], x_dot[:, 1]
+    ps, psd, psdd = th + x[:, 2], thd + x[:, 3], thdd + x_dot[:, 3]
+    truth["t_s"] = t_s
+    truth["theta_outer"] = th
+    truth["theta_inner"] = ps
+    truth["theta_outer_dot"] = thd
+    truth["theta_inner_dot"] = psd
+    truth["theta_outer_ddot"] = thdd
+    truth["theta_inner_ddot"] = psdd
+    l = params.l
+    s, c = np.sin(th), np.cos(th)
+    truth["hip_x"] = -l * s
+    truth["hip_y"] = l * c
+    truth["hip_x_dot"] = -l * c * thd
+    truth["hip_y_dot"] = -l * s * thd
+    truth["hip_x_ddot"] = -l * (c * thdd - s * thd**2)
+    truth["hip_y_ddot"] = -l * (s * thdd + c * thd**2)
+    # Normal force on the outer foot: total weight plus total mass times the vertical
+    # acceleration of the centre of mass, y_com = [m_a a cos th + m_b (l cos th - b cos ps)] / M.
+    p = params
+    y_acc_outer = -(s * thdd + c * thd**2)
+    y_acc_inner_rel = np.sin(ps) * psdd + np.cos(ps) * psd**2
+    m_y_com_ddot = p.m_a * p.a * y_acc_outer + p.m_b * (l * y_acc_outer + p.b * y_acc_inner_rel)
+    truth["load_outer_n"] = p.total_mass * p.g + m_y_com_ddot
+    truth["contact_outer"] = 1
+    truth["stance"] = 0
+    truth["hip_torque_nm"] = hip_torque_nm
+    return truth
+
+
+def model_state(truth: np.ndarray) -> np.ndarray:
+    """Model state [theta, theta_dot, phi, phi_dot] of the outer legs as stance, shape (n, 4)."""
+    return np.stack(
+        [
+            truth["theta_outer"],
+            truth["theta_outer_dot"],
+            truth["theta_inner"] - truth["theta_outer"],
+            truth["theta_inner_dot"] - truth["theta_outer_dot"],
+        ],
+        axis=-1,
+    )
