@@ -52,12 +52,12 @@ def test_energy_is_conserved_without_torque():
 def test_equations_match_lagrangian_by_finite_differences():
     """The accelerations satisfy d/dt dL/dq_dot - dL/dq = [0, T], checked numerically."""
     rng = np.random.default_rng(1)
+    h = 1e-6
     for _ in range(5):
         x = rng.uniform(-1, 1, 4)
         torque = rng.uniform(-3, 3)
         thdd, phdd = accelerations(P, x, torque)
         qdd = np.array([thdd, phdd])
-        h = 1e-6
 
         def lagrangian(q, qd):
             from ranger_est.model import kinetic_energy, potential_energy
