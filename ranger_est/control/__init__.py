@@ -1,0 +1,16 @@
+"""Balance control: outputs (Eq. 6, A-8), LQR design (Eq. 8) and the paper's tuning analyses.
+Knows nothing about sensors."""
+
+from .lqr import DEFAULT_DESIGN, PAPER_FINAL_DESIGN, BalanceDesign, lqr_gain, riccati_residual
+from .outputs import OUTPUTS, output_row, state_weight
+
+__all__ = [
+    "DEFAULT_DESIGN",
+    "OUTPUTS",
+    "PAPER_FINAL_DESIGN",
+    "BalanceDesign",
+    "lqr_gain",
+    "output_row",
+    "riccati_residual",
+    "state_weight",
+]
