@@ -85,7 +85,17 @@ FRAME_FIELDS: tuple[Field, ...] = (
     Field("hip_torque_cmd_nm", "f8", "N m", "commanded hip torque"),
     Field("ankle_outer_torque_cmd_nm", "f8", "N m", "commanded outer ankle torque (TorqueOuter)"),
     Field("ankle_inner_torque_cmd_nm", "f8", "N m", "commanded inner ankle torque (TorqueInner)"),
+    Field("robot_mode", "f8", "enum", "GBL_Data[RobotMode]: see ROBOT_MODES"),
 )
+
+#: Values of the ``robot_mode`` frame field (the firmware's RobotMode, paper Section 5, C-3).
+ROBOT_MODES = {
+    "standby": 0,  # MODESTANDBY / "balance standby": estimator integrates, no control
+    "cal_gyros": 1,  # MODECALGYROS: robot held still in the calibration pose, gyro zeroing
+    "cal_encoders": 2,  # MODECALENCODERS: the four-phase routine of C-3.1
+    "walk": 3,  # walking: heel-strike resets
+    "balance": 4,  # balance mode: Table 2 mapping, LQR enabled
+}
 
 TRUTH_DTYPE = np.dtype([(f.name, f.dtype) for f in TRUTH_FIELDS])
 FRAME_DTYPE = np.dtype([(f.name, f.dtype) for f in FRAME_FIELDS])
