@@ -1,0 +1,146 @@
+"""Flat JSON encoding of record arrays, one message per record (rules in :mod:`.schema`).
+
+NaN floats are omitted, infinite floats are omitted and named in the ``nonfinite`` string, and
+every other value is written with Python's shortest round-trip ``repr``, so decoding gives back
+the same bits. Decoding works on a block of messages at once (one ``json.loads`` per block) and
+fills the columns of a structured array.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from ..errors import LogError
+from .schema import FIELD_TABLES, NONFINITE_KEY
+
+_dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=True, check_circular=False).encode
+
+
+class RecordCodec:
+    """Encoder/decoder of one message kind (``frame``, ``truth``, ``estimate``, ``error``, ``extra``).
+
+    Parameters
+    ----------
+    kind : str
+        A key of :data:`ranger_est.datasets.schema.FIELD_TABLES`.
+    """
+
+    def __init__(self, kind: str) -> None:
+        fields, time_field = FIELD_TABLES[kind]
+        self.kind = kind
+        self.time_field = time_field
+        self.names = tuple(f.name for f in fields)
+        self.dtype = np.dtype([(f.name, f.dtype) for f in fields])
+        self.float_names = tuple(f.name for f in fields if f.dtype.startswith("f"))
+        self.required = tuple(
+            f.name for f in fields if f.name == time_field or not f.dtype.startswith("f")
+        )
+
+    # ----------------------------------------------------------------------------- encoding
+    def encode_values(self, values: tuple) -> bytes:
+        """One message from the values of one record, in field order (``record.item()``)."""
+        doc = {n: v for n, v in zip(self.names, values, strict=True) if v == v}
+        text = _dumps(doc)
+        if "Infinity" in text:
+            text = self._encode_with_infinities(doc)
+        return text.encode()
+
+    def _encode_with_infinities(self, doc: dict) -> str:
+        bad = [(n, v) for n, v in doc.items() if isinstance(v, float) and math.isinf(v)]
+        for name, _ in bad:
+            if name in self.required:
+                raise ValueError(f"{self.kind} field {name} is infinite; it must be finite")
+            del doc[name]
+        doc[NONFINITE_KEY] = ";".join(f"{n}={'+' if v > 0 else '-'}inf" for n, v in bad)
+        return _dumps(doc)
+
+    def encode(self, records: np.ndarray) -> list[bytes]:
+        """One message per record of a structured array with (at least) this kind's fields."""
+        if self.time_field in self.float_names:
+            t = records[self.time_field]
+            if not np.all(np.isfinite(t)):
+                bad = int(np.flatnonzero(~np.isfinite(t))[0])
+                raise ValueError(f"{self.kind} record {bad}: {self.time_field} is not finite")
+        if records.dtype.names != self.names:
+            records = records[list(self.names)]
+        return [self.encode_values(v) for v in records.tolist()]
+
+    # ----------------------------------------------------------------------------- decoding
+    def decode(self, payloads: list[bytes], where: str) -> np.ndarray:
+        """Decode a block of messages into a structured array of :attr:`dtype`.
+
+        Parameters
+        ----------
+        payloads : list of bytes
+            The messages' JSON texts.
+        where : str
+            Where the block comes from (topic and byte offset), used in error messages.
+
+        Raises
+        ------
+        LogError
+            A message is not JSON, lacks a required field or holds a non-number.
+        """
+        try:
+            docs = json.loads(b"[" + b",".join(payloads) + b"]")
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            docs = [self._loads_one(p, i, where) for i, p in enumerate(payloads)]
+        return self.from_docs(docs, where)
+
+    def _loads_one(self, payload: bytes, index: int, where: str) -> dict:
+        try:
+            return json.loads(payload)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise LogError(f"{where}: message {index} of the block is not valid JSON ({exc})") from None
+
+    def from_docs(self, docs: list, where: str) -> np.ndarray:
+        """Fill a structured array from decoded JSON objects (absent float fields become NaN)."""
+        out = np.empty(len(docs), dtype=self.dtype)
+        if not all(isinstance(d, dict) for d in docs):
+            raise LogError(f"{where}: a {self.kind} message is not a JSON object")
+        for name in self.names:
+            if name in self.required:
+                try:
+                    column = [d[name] for d in docs]
+                except KeyError:
+                    raise LogError(self._missing(docs, where)) from None
+            else:
+                column = [d.get(name) for d in docs]
+            try:
+                out[name] = np.array(column, dtype=float if name in self.float_names else None)
+            except (TypeError, ValueError, OverflowError):
+                optional = name not in self.required
+                bad = next(
+                    (v for v in column if not (isinstance(v, int | float) or (optional and v is None))),
+                    column[0],
+                )
+                raise LogError(f"{where}: {self.kind} field {name} holds {bad!r}, not a number") from None
+        for i, d in enumerate(docs):
+            marks = d.get(NONFINITE_KEY)
+            if marks:
+                self._apply_nonfinite(out, i, marks, where)
+        return out
+
+    def _missing(self, docs: list, where: str) -> str:
+        missing = sorted({n for d in docs for n in self.required if n not in d})
+        return f"{where}: {self.kind} message(s) lack the required field(s) {', '.join(missing)}"
+
+    def _apply_nonfinite(self, out: np.ndarray, i: int, marks: str, where: str) -> None:
+        for mark in marks.split(";"):
+            name, _, value = mark.partition("=")
+            if name not in self.float_names or value not in ("+inf", "-inf"):
+                raise LogError(f"{where}: bad {NONFINITE_KEY} entry {mark!r} in a {self.kind} message")
+            out[name][i] = np.inf if value == "+inf" else -np.inf
+
+
+_CODECS: dict[str, RecordCodec] = {}
+
+
+def codec(kind: str) -> RecordCodec:
+    """The shared codec of ``kind``."""
+    if kind not in _CODECS:
+        _CODECS[kind] = RecordCodec(kind)
+    return _CODECS[kind]

@@ -1,0 +1,139 @@
+"""Log schema: committed JSON Schema files, validation of real messages, codec round trips."""
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+
+from ranger_est.datasets import schema as S
+from ranger_est.datasets.codec import codec
+from ranger_est.datasets.metadata import LogMetadata, from_jsonable, to_jsonable
+from ranger_est.errors import LogError
+from ranger_est.fusion.base import ESTIMATE_FIELDS
+from ranger_est.model import RobotParameters
+from ranger_est.records import FRAME_FIELDS, TRUTH_FIELDS, empty_frames, empty_truth
+
+
+def _validator(kind):
+    schema = S.load_schema(kind)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return jsonschema.Draft202012Validator(schema)
+
+
+def test_committed_schema_files_equal_the_generated_ones():
+    generated = S.build_schemas()
+    assert set(generated) == set(S.KINDS)
+    for kind, schema in generated.items():
+        path = S.schema_file(kind)
+        assert path.read_text() == S.schema_text(schema), f"{path} is stale: run python -m ranger_est.datasets.schema"
+
+
+@pytest.mark.parametrize("kind", S.KINDS)
+def test_schemas_are_valid_draft_2020_12(kind):
+    _validator(kind)
+
+
+def test_field_tables_are_the_source_of_the_schemas():
+    assert list(S.load_schema("frame")["properties"])[:-1] == [f.name for f in FRAME_FIELDS]
+    assert list(S.load_schema("truth")["properties"])[:-1] == [f.name for f in TRUTH_FIELDS]
+    names = [n for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
+    assert list(S.load_schema("estimate")["properties"])[:-1] == names
+    assert S.load_schema("frame")["required"] == ["t_ms"]
+
+
+@pytest.mark.parametrize("kind", ["frame", "truth", "estimate", "error", "extra"])
+def test_every_field_has_one_plain_type_for_foxglove(kind):
+    # Foxglove's JSON Schema parser accepts a single string "type" per field (no unions).
+    for name, prop in S.load_schema(kind)["properties"].items():
+        assert prop["type"] in ("number", "integer", "string"), name
+
+
+def _frames(n, rng):
+    frames = empty_frames(n)
+    frames["t_ms"] = np.arange(n) * 2
+    for f in FRAME_FIELDS[1:]:
+        frames[f.name] = rng.normal(size=n) * 1e3
+    frames["accel_x_adc"] = np.nan
+    frames["gyro_inner_adc"][3] = np.inf
+    frames["hip_counts"][3] = -np.inf
+    return frames
+
+
+def test_frame_messages_validate_and_round_trip_bit_for_bit():
+    rng = np.random.default_rng(1)
+    frames = _frames(50, rng)
+    payloads = codec("frame").encode(frames)
+    validator = _validator("frame")
+    for p in payloads:
+        validator.validate(json.loads(p))
+    doc = json.loads(payloads[3])
+    assert "accel_x_adc" not in doc and "gyro_inner_adc" not in doc
+    assert doc["nonfinite"] == "gyro_inner_adc=+inf;hip_counts=-inf"
+    back = codec("frame").decode(payloads, "test")
+    assert back.tobytes() == frames.tobytes()
+
+
+def test_truth_and_estimate_messages_validate():
+    rng = np.random.default_rng(2)
+    truth = empty_truth(10)
+    for f in TRUTH_FIELDS:
+        if f.dtype == "f8":
+            truth[f.name] = rng.normal(size=10)
+    truth["contact_outer"] = 1
+    validator = _validator("truth")
+    for p in codec("truth").encode(truth):
+        validator.validate(json.loads(p))
+    assert codec("truth").decode(codec("truth").encode(truth), "t").tobytes() == truth.tobytes()
+    est = np.zeros(3, dtype=codec("estimate").dtype)
+    est["theta"] = [0.1, np.nan, 0.3]
+    validator = _validator("estimate")
+    for p in codec("estimate").encode(est):
+        validator.validate(json.loads(p))
+
+
+def test_truth_time_must_be_finite():
+    truth = empty_truth(2)
+    truth["t_s"][1] = np.nan
+    with pytest.raises(ValueError, match="record 1: t_s is not finite"):
+        codec("truth").encode(truth)
+
+
+def test_decode_names_missing_required_fields_and_non_numbers():
+    with pytest.raises(LogError, match="lack the required field.*t_ms"):
+        codec("frame").decode([b'{"gyro_outer_adc": 1.0}'], "LOG /ranger/frames")
+    with pytest.raises(LogError, match="gyro_outer_adc holds 'abc', not a number"):
+        codec("frame").decode([b'{"t_ms": 1, "gyro_outer_adc": "abc"}'], "LOG")
+    with pytest.raises(LogError, match="message 1 of the block is not valid JSON"):
+        codec("frame").decode([b'{"t_ms": 1}', b'{"t_ms": '], "LOG")
+
+
+def test_metadata_document_validates_and_round_trips_parameters():
+    robot = RobotParameters().with_foot_mass(0.2)
+    meta = LogMetadata(
+        source="scenario",
+        scenario="balance",
+        seed=7,
+        seconds=10.0,
+        tick_period_ms=2.0,
+        robot=robot,
+        nominal_robot=RobotParameters(),
+        notes={"shape": (1, 2), "bad": float("inf"), "arr": np.arange(3.0)},
+    )
+    doc = meta.to_document({1: "/ranger/frames"})
+    _validator("metadata").validate(doc)
+    back, topics = LogMetadata.from_record(meta.to_record({1: "/ranger/frames"}))
+    assert topics == {1: "/ranger/frames"}
+    assert back.robot == robot and back.seed == 7 and back.notes["shape"] == (1, 2)
+    assert back.notes["bad"] == float("inf")
+    np.testing.assert_array_equal(back.notes["arr"], np.arange(3.0))
+
+
+def test_metadata_rejects_foreign_classes_and_unknown_versions():
+    with pytest.raises(LogError, match="not part of ranger_est"):
+        from_jsonable({"__dataclass__": "os.path.Thing", "fields": {}})
+    record = LogMetadata(source="csv").to_record({})
+    record["schema_version"] = "2"
+    with pytest.raises(LogError, match="version 2 is not readable"):
+        LogMetadata.from_record(record)
+    assert from_jsonable(to_jsonable((1.5, [2, None]))) == (1.5, [2, None])
