@@ -1,0 +1,29 @@
+"""Simulation: linear (Section 4.1) and nonlinear (Section 4.2) closed-loop responses, the batch
+engine every sweep runs on, and the balance truth generator. Owns no estimator."""
+
+from .batch import (
+    DEFAULT_CRITERION,
+    ENGINES,
+    TABLE1_ROBOT,
+    BalanceCriterion,
+    BatchResult,
+    plant_coefficients,
+    simulate_batch,
+)
+from .linear import closed_loop_matrix, simulate_linear
+from .nonlinear import Response, closed_loop_rhs, simulate_nonlinear
+
+__all__ = [
+    "DEFAULT_CRITERION",
+    "TABLE1_ROBOT",
+    "ENGINES",
+    "BalanceCriterion",
+    "BatchResult",
+    "Response",
+    "closed_loop_matrix",
+    "closed_loop_rhs",
+    "plant_coefficients",
+    "simulate_batch",
+    "simulate_linear",
+    "simulate_nonlinear",
+]
