@@ -113,6 +113,10 @@ class Estimator(ABC):
     #: Registry name, e.g. ``"legacy"``.
     name: str = ""
 
+    #: True when a tick's estimate depends on that tick's input only, so ``run`` over
+    #: consecutive blocks equals the ``step`` loop; ``replay`` then calls ``run`` per block.
+    stateless: bool = False
+
     @abstractmethod
     def reset(self) -> None:
         """Forget all state; the next ``step`` starts a new run."""

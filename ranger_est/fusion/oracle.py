@@ -22,6 +22,7 @@ class TruthPassthrough(Estimator):
 
     name = "truth"
     needs_truth = True
+    stateless = True
 
     def reset(self) -> None:
         """Nothing to forget."""
