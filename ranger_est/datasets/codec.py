@@ -1,22 +1,24 @@
 """Flat JSON encoding of record arrays, one message per record (rules in :mod:`.schema`).
 
 NaN floats are omitted, infinite floats are omitted and named in the ``nonfinite`` string, and
-every other value is written with Python's shortest round-trip ``repr``, so decoding gives back
-the same bits. Decoding works on a block of messages at once (one ``json.loads`` per block) and
-fills the columns of a structured array.
+every other value is written in its shortest round-trip decimal form (``orjson``, whose float
+printing and parsing are several times faster than the standard library's, which matters at
+tens of thousands of messages per second), so decoding gives back the same bits. Decoding works
+on a block of messages at once (one parse per block) and fills the columns of a structured
+array.
 """
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
+import orjson
 
 from ..errors import LogError
 from .schema import FIELD_TABLES, NONFINITE_KEY
 
-_dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=True, check_circular=False).encode
+_dumps = orjson.dumps
 
 
 class RecordCodec:
@@ -42,13 +44,18 @@ class RecordCodec:
     # ----------------------------------------------------------------------------- encoding
     def encode_values(self, values: tuple) -> bytes:
         """One message from the values of one record, in field order (``record.item()``)."""
-        doc = {n: v for n, v in zip(self.names, values, strict=True) if v == v}
-        text = _dumps(doc)
-        if "Infinity" in text:
-            text = self._encode_with_infinities(doc)
-        return text.encode()
+        text = _dumps({n: v for n, v in zip(self.names, values, strict=True) if v == v})
+        if b":null" in text:  # orjson writes infinities as null; NaN was already left out
+            text = self._encode_with_infinities(values)
+        return text
 
-    def _encode_with_infinities(self, doc: dict) -> str:
+    def encode_rows(self, rows: list[tuple]) -> list[bytes]:
+        """Messages of many records given as value tuples in field order."""
+        encode = self.encode_values
+        return [encode(r) for r in rows]
+
+    def _encode_with_infinities(self, values: tuple) -> bytes:
+        doc = {n: v for n, v in zip(self.names, values, strict=True) if v == v}
         bad = [(n, v) for n, v in doc.items() if isinstance(v, float) and math.isinf(v)]
         for name, _ in bad:
             if name in self.required:
@@ -66,7 +73,7 @@ class RecordCodec:
                 raise ValueError(f"{self.kind} record {bad}: {self.time_field} is not finite")
         if records.dtype.names != self.names:
             records = records[list(self.names)]
-        return [self.encode_values(v) for v in records.tolist()]
+        return self.encode_rows(records.tolist())
 
     # ----------------------------------------------------------------------------- decoding
     def decode(self, payloads: list[bytes], where: str) -> np.ndarray:
@@ -85,15 +92,15 @@ class RecordCodec:
             A message is not JSON, lacks a required field or holds a non-number.
         """
         try:
-            docs = json.loads(b"[" + b",".join(payloads) + b"]")
-        except (json.JSONDecodeError, UnicodeDecodeError):
+            docs = orjson.loads(b"[" + b",".join(payloads) + b"]")
+        except orjson.JSONDecodeError:
             docs = [self._loads_one(p, i, where) for i, p in enumerate(payloads)]
         return self.from_docs(docs, where)
 
     def _loads_one(self, payload: bytes, index: int, where: str) -> dict:
         try:
-            return json.loads(payload)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            return orjson.loads(payload)
+        except orjson.JSONDecodeError as exc:
             raise LogError(f"{where}: message {index} of the block is not valid JSON ({exc})") from None
 
     def from_docs(self, docs: list, where: str) -> np.ndarray:

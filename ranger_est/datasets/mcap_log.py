@@ -23,6 +23,7 @@ read and :attr:`LogReader.salvage_report` counts the messages lost.
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import struct
@@ -31,13 +32,14 @@ import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import CRCValidationError, breakup_chunk
+from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 from mcap.writer import CompressionType, Writer
 
 from .. import __version__
@@ -45,7 +47,7 @@ from ..errors import LogError
 from ..fusion.base import Estimate
 from .atomic import atomic_output
 from .codec import codec
-from .metadata import METADATA_NAME, LogMetadata
+from .metadata import METADATA_NAME, LogMetadata, from_jsonable, to_jsonable
 from .schema import READABLE_VERSIONS, parse_schema_name, schema_file, schema_name
 
 FRAMES_TOPIC = "/ranger/frames"
@@ -217,6 +219,10 @@ class LogWriter:
         """Append one reading of a telemetry channel."""
         self.add(self.channel(extra_topic(channel)), t_ms, codec("extra").encode_values((t_ms, value)))
 
+    def add_record(self, name: str, document: dict) -> None:
+        """Add a metadata record whose values are the JSON texts of ``document``'s entries."""
+        self._mcap.add_metadata(name, {k: json.dumps(to_jsonable(v), sort_keys=True) for k, v in document.items()})
+
     def close(self) -> None:
         """Finish the file (summary, indexes) and move it into place."""
         if self._closed:
@@ -373,6 +379,9 @@ class LogReader:
     ----------
     metadata : LogMetadata or None
         The ``ranger_est`` metadata record, if the log has one.
+    records : dict
+        Every metadata record met while reading messages, by name, values JSON-decoded
+        (complete after a full pass, e.g. ``ranger_est.replay`` of a replay output).
     channels : dict[int, ChannelInfo]
         Channels known before reading the messages (from the metadata record's channel map, the
         summary, or the first chunk).
@@ -390,6 +399,7 @@ class LogReader:
         self._schemas: dict[int, str] = {}
         self.channels: dict[int, ChannelInfo] = {}
         self.metadata: LogMetadata | None = None
+        self.records: dict[str, dict] = {}
         self._metadata_topics: dict[int, str] = {}
         with open(self.path, "rb") as f:
             head = f.read(len(MAGIC))
@@ -646,7 +656,13 @@ class LogReader:
         return True
 
     def _chunk_records(self, pos: int, body: bytes) -> list:
-        """Decompress and CRC-check a chunk; its schema, channel and message records."""
+        """Decompress and CRC-check a chunk; its schema, channel and message records.
+
+        The chunk header and its decompression go through the ``mcap`` library
+        (``get_chunk_data_stream``); the records inside are split here with
+        ``struct.unpack_from`` rather than ``mcap``'s per-field stream reads, which dominate
+        the cost of reading small JSON messages.
+        """
         try:
             chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
         except Exception as exc:  # EndOfFile, struct.error, bad UTF-8 in the compression name
@@ -654,15 +670,21 @@ class LogReader:
         if chunk.uncompressed_crc == 0:
             raise _Corrupt(pos, f"chunk at byte {pos} has no CRC, so its integrity is unknown")
         try:
-            return breakup_chunk(chunk, validate_crc=True)
+            stream, _ = get_chunk_data_stream(chunk, validate_crc=True)
         except CRCValidationError as exc:
-            reason = (
+            raise _Corrupt(
+                pos,
                 f"chunk at byte {pos} fails its CRC check (stored 0x{exc.expected:08x}, "
-                f"computed 0x{exc.actual:08x})"
-            )
-        except Exception as exc:  # zstd/lz4 errors, truncated inner records, ...
-            reason = f"chunk at byte {pos} cannot be decompressed or parsed ({type(exc).__name__}: {exc})"
-        raise _Corrupt(pos, reason)
+                f"computed 0x{exc.actual:08x})",
+            ) from None
+        except Exception as exc:  # zstd/lz4 errors, unsupported compression
+            raise _Corrupt(
+                pos, f"chunk at byte {pos} cannot be decompressed ({type(exc).__name__}: {exc})"
+            ) from None
+        try:
+            return _split_records(stream.read(chunk.uncompressed_size) if chunk.uncompressed_size else b"")
+        except (ValueError, struct.error, McapError, UnicodeDecodeError) as exc:
+            raise _Corrupt(pos, f"chunk at byte {pos} holds malformed records ({exc})") from None
 
     # ------------------------------------------------------------------ messages
     def _iter_messages(self, stop_after_first_chunk: bool = False) -> Iterator[tuple[ChannelInfo, Message, int]]:
@@ -674,7 +696,7 @@ class LogReader:
                     inner, uncompressed, compressed = payload
                     n_messages = 0
                     for rec in inner:
-                        if isinstance(rec, Message):
+                        if isinstance(rec, _Message):
                             n_messages += 1
                             channel = self._channel_of(rec, pos)
                             tally.add(rec)
@@ -702,6 +724,9 @@ class LogReader:
                         self._add_channel(Channel.read(stream))
                     elif opcode == Opcode.STATISTICS and self._statistics is None:
                         self._statistics = Statistics.read(stream)
+                    elif opcode == Opcode.METADATA:
+                        record = Metadata.read(stream)
+                        self.records[record.name] = _decode_record(record.metadata)
                 except (McapError, struct.error, UnicodeDecodeError) as exc:
                     if not self.salvage:
                         raise LogError(
@@ -854,6 +879,49 @@ class _Tally:
                 else:
                     per_byte = self.intact_messages / max(self.intact_compressed, 1)
                     report.messages_lost += round(d.length * per_byte)
+
+
+class _Message(NamedTuple):
+    """A message record split out of a chunk (the fields ``replay`` and ``info`` use)."""
+
+    channel_id: int
+    sequence: int
+    log_time: int
+    data: bytes
+
+
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+
+
+def _split_records(data: bytes) -> list:
+    """Schema, channel and message records of a decompressed chunk, in order."""
+    out = []
+    pos, end = 0, len(data)
+    unpack_header, unpack_message = _HEADER.unpack_from, _MESSAGE_HEAD.unpack_from
+    while pos < end:
+        opcode, length = unpack_header(data, pos)
+        start, stop = pos + 9, pos + 9 + length
+        if stop > end:
+            raise ValueError(f"a record at offset {pos} of the chunk runs past its end")
+        if opcode == Opcode.MESSAGE:
+            channel_id, sequence, log_time, _ = unpack_message(data, start)
+            out.append(_Message(channel_id, sequence, log_time, data[start + 22 : stop]))
+        elif opcode == Opcode.SCHEMA:
+            out.append(Schema.read(ReadDataStream(io.BytesIO(data[start:stop]))))
+        elif opcode == Opcode.CHANNEL:
+            out.append(Channel.read(ReadDataStream(io.BytesIO(data[start:stop]))))
+        pos = stop
+    return out
+
+
+def _decode_record(values: dict[str, str]) -> dict:
+    out = {}
+    for key, text in values.items():
+        try:
+            out[key] = from_jsonable(json.loads(text))
+        except (json.JSONDecodeError, LogError):
+            out[key] = text
+    return out
 
 
 def _opcode_name(opcode: int) -> str:

@@ -1,0 +1,354 @@
+"""Offline replay: run registered estimators over a log, streaming, and score them against truth.
+
+Frames are read block by block (:meth:`LogReader.ticks`), checked by the bad-input policy of
+:mod:`.quality`, and fed to each estimator one ``step`` at a time, exactly as in the closed
+loop. Estimates go to ``/ranger/estimate/NAME`` of the output log and, when the input has truth,
+estimate minus truth to ``/ranger/error/NAME``. Memory is constant in the log length.
+
+Scores per estimator (null where the log is too short or has no truth):
+
+* ``rmse_*``: root mean square of the error over the ticks with finite truth and estimate;
+* ``max_abs_theta_rad``: largest |theta error|;
+* ``abs_theta_at_10s_rad`` / ``_60s``: |theta error| at the first accepted tick whose time
+  since the first frame is at least 10 s / 60 s;
+* ``abs_theta_at_end_rad``: |theta error| at the last tick with truth.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .. import __version__
+from ..errors import LogError
+from ..fusion import registry
+from ..fusion.base import ESTIMATE_FIELDS, EstimatorContext
+from ..model.parameters import RobotParameters
+from ..records import model_state
+from .codec import codec
+from .mcap_log import (
+    FRAMES_TOPIC,
+    LogReader,
+    LogWriter,
+    error_topic,
+    estimate_topic,
+    estimate_values,
+)
+from .metadata import LogMetadata
+from .quality import InputMonitor, InputPolicy
+
+#: Names of the per-estimator scores, in the order of the ``--json`` document.
+SCORE_NAMES = (
+    "rmse_theta_rad",
+    "rmse_phi_rad",
+    "rmse_theta_dot_rad_s",
+    "rmse_phi_dot_rad_s",
+    "max_abs_theta_rad",
+    "abs_theta_at_10s_rad",
+    "abs_theta_at_60s_rad",
+    "abs_theta_at_end_rad",
+)
+
+_FIELD_INDEX = {name: i for i, (name, _, _) in enumerate(ESTIMATE_FIELDS)}
+_STATE_INDEX = [_FIELD_INDEX[n] for n in ("theta", "theta_dot", "phi", "phi_dot")]
+_ANGLE_INDEX = [_FIELD_INDEX["stance_leg_angle"], _FIELD_INDEX["swing_leg_angle"]]
+_MISSING_INDEX = _FIELD_INDEX["input_missing"]
+
+#: Name of the metadata record holding the replay's counts and scores in the output log.
+REPLAY_RECORD = "ranger_est.replay"
+
+
+class ErrorScore:
+    """Running error statistics of one estimator (constant memory)."""
+
+    def __init__(self) -> None:
+        self.sum_sq = [0.0, 0.0, 0.0, 0.0]  # theta, theta_dot, phi, phi_dot
+        self.count = [0, 0, 0, 0]
+        self.max_abs_theta: float | None = None
+        self.at: dict[float, float | None] = {}
+        self.end: float | None = None
+        self.nonfinite_estimates = 0
+
+    def add_block(self, error: np.ndarray, elapsed_s: np.ndarray) -> None:
+        """Add ticks' state errors, shape (n, 4) as [theta, theta_dot, phi, phi_dot].
+
+        Parameters
+        ----------
+        error : ndarray, shape (n, 4)
+            Estimate minus truth per tick (rad, rad/s).
+        elapsed_s : ndarray, shape (n,)
+            Time of each tick since the log's first frame, s (non-decreasing).
+        """
+        finite = np.isfinite(error)
+        self.nonfinite_estimates += int(np.count_nonzero(~finite.all(axis=1)))
+        squared = np.where(finite, error, 0.0) ** 2
+        self.sum_sq = [a + float(b) for a, b in zip(self.sum_sq, squared.sum(axis=0), strict=True)]
+        self.count = [a + int(b) for a, b in zip(self.count, finite.sum(axis=0), strict=True)]
+        abs_theta = np.abs(error[:, 0])
+        if finite[:, 0].any():
+            block_max = float(abs_theta[finite[:, 0]].max())
+            if self.max_abs_theta is None or block_max > self.max_abs_theta:
+                self.max_abs_theta = block_max
+        for mark in (10.0, 60.0):
+            if mark not in self.at and len(elapsed_s) and elapsed_s[-1] >= mark:
+                k = int(np.argmax(elapsed_s >= mark))
+                self.at[mark] = float(abs_theta[k]) if finite[k, 0] else None
+        if len(error):
+            self.end = float(abs_theta[-1]) if finite[-1, 0] else None
+
+    def scores(self) -> dict[str, float | None]:
+        """The eight scores of :data:`SCORE_NAMES`."""
+
+        def rms(k: int) -> float | None:
+            return math.sqrt(self.sum_sq[k] / self.count[k]) if self.count[k] else None
+
+        return {
+            "rmse_theta_rad": rms(0),
+            "rmse_phi_rad": rms(2),
+            "rmse_theta_dot_rad_s": rms(1),
+            "rmse_phi_dot_rad_s": rms(3),
+            "max_abs_theta_rad": self.max_abs_theta,
+            "abs_theta_at_10s_rad": self.at.get(10.0),
+            "abs_theta_at_60s_rad": self.at.get(60.0),
+            "abs_theta_at_end_rad": self.end,
+        }
+
+
+@dataclass
+class ReplayResult:
+    """Outcome of :func:`replay`.
+
+    Attributes
+    ----------
+    ticks : int
+        Frames passed to the estimators (after the bad-input policy dropped any).
+    scores : dict
+        Per estimator, the scores of :data:`SCORE_NAMES` (None where not measurable).
+    input : dict
+        The bad-input counts (:meth:`InputMonitor.summary`).
+    estimates : dict
+        Per estimator: estimates written, ticks without an estimate (oracle without truth),
+        ticks with a non-finite state estimate.
+    salvage : dict or None
+        The salvage report, when the log was read with ``salvage``.
+    """
+
+    ticks: int
+    scores: dict[str, dict[str, float | None]]
+    input: dict
+    estimates: dict[str, dict[str, int]] = field(default_factory=dict)
+    salvage: dict | None = None
+
+    def as_json(self) -> dict:
+        """The ``--json`` document: ``{"ticks": N, "estimators": {NAME: {scores}}}``."""
+        return {"ticks": self.ticks, "estimators": {n: dict(s) for n, s in self.scores.items()}}
+
+    def as_record(self) -> dict:
+        """Everything, for the ``ranger_est.replay`` metadata record of the output log."""
+        return {
+            "ticks": self.ticks,
+            "scores": self.scores,
+            "input": self.input,
+            "estimates": self.estimates,
+            "salvage": self.salvage,
+        }
+
+
+def estimator_context(metadata: LogMetadata | None, options: dict | None = None) -> EstimatorContext:
+    """The context an estimator gets for a log: the nominal parameters the log recorded.
+
+    Nominal robot/sensor parameters are used when recorded, else the true ones the log was made
+    with, else the defaults (paper Table 1; the sensor suite's defaults).
+    """
+    meta = metadata or LogMetadata(source="unknown")
+    robot = meta.nominal_robot or meta.robot or RobotParameters()
+    sensors = meta.nominal_sensors or meta.sensors
+    return EstimatorContext(robot=robot, sensors=sensors, mode=meta.mode, options=dict(options or {}))
+
+
+def replay(
+    log: str | os.PathLike,
+    estimators: list[str],
+    out: str | os.PathLike,
+    *,
+    force: bool = False,
+    salvage: bool = False,
+    policy: InputPolicy | None = None,
+    options: dict | None = None,
+    progress: Callable[[Iterable, int, str], Iterator] | None = None,
+    block_size: int = 256,
+) -> ReplayResult:
+    """Replay a log through registered estimators and write their estimates and errors to ``out``.
+
+    Parameters
+    ----------
+    log : path-like
+        Input MCAP log with ``/ranger/frames`` (and optionally ``/ranger/truth``).
+    estimators : list of str
+        Registered estimator names (:func:`ranger_est.fusion.available`).
+    out : path-like
+        Output MCAP path; written atomically, never replacing a file unless ``force``.
+    force : bool
+        Replace an existing ``out``.
+    salvage : bool
+        Read a damaged log by skipping its damaged chunks.
+    policy : InputPolicy
+        Bad-input thresholds (default :class:`InputPolicy`).
+    options : dict
+        Passed to every estimator factory in ``EstimatorContext.options``.
+    progress : callable
+        ``progress(blocks, total, label)`` wrapper for a progress bar (``cli.common.progress``).
+    block_size : int
+        Frames decoded at a time.
+
+    Returns
+    -------
+    ReplayResult
+    """
+    if not estimators:
+        raise ValueError("no estimator named")
+    reader = LogReader(log, salvage=salvage)
+    reader.require(FRAMES_TOPIC)
+    context = estimator_context(reader.metadata, options)
+    models = {name: registry.create(name, context) for name in estimators}
+    has_truth = reader.has_truth
+    for name, model in models.items():
+        if getattr(model, "needs_truth", False) and not has_truth:
+            raise LogError(f"the {name!r} estimator needs truth records; {reader.path} has none")
+        model.reset()
+    in_meta = reader.metadata or LogMetadata(source="unknown")
+    out_meta = replace(
+        in_meta,
+        source="replay",
+        library_version=__version__,
+        notes={"input_log": os.fspath(log), "estimators": list(estimators), "gap_ms": (policy or InputPolicy()).gap_ms},
+    )
+    monitor = InputMonitor(policy)
+    scores = {name: ErrorScore() for name in estimators}
+    counts = {name: {"written": 0, "skipped_no_truth": 0} for name in estimators}
+    total_blocks = _expected_blocks(reader, block_size)
+    with LogWriter(
+        out,
+        out_meta,
+        frames=False,
+        estimators=list(estimators),
+        errors=list(estimators) if has_truth else [],
+        force=force,
+    ) as writer:
+        channels = {
+            name: (writer.channel(estimate_topic(name)), writer.channel(error_topic(name)) if has_truth else None)
+            for name in estimators
+        }
+        blocks = reader.ticks(block_size)
+        if progress is not None:
+            blocks = progress(blocks, total_blocks, "replay")
+        t0_ms = None
+        for block in blocks:
+            verdict = monitor.check(block.frames)
+            if t0_ms is None and len(block.frames):
+                t0_ms = int(block.frames["t_ms"][0])
+            _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts)
+        for name in estimators:
+            counts[name]["nonfinite_state"] = scores[name].nonfinite_estimates
+        result = ReplayResult(
+            ticks=monitor.accepted,
+            scores={
+                name: scores[name].scores() if has_truth else dict.fromkeys(SCORE_NAMES)
+                for name in estimators
+            },
+            input=monitor.summary(),
+            estimates=counts,
+            salvage=reader.salvage_report.as_dict() if salvage else None,
+        )
+        writer.add_record(REPLAY_RECORD, result.as_record())
+    return result
+
+
+def _expected_blocks(reader: LogReader, block_size: int) -> int:
+    stats = reader._statistics
+    if stats is None:
+        return 0
+    frame_ids = [cid for cid, c in reader.channels.items() if c.topic == FRAMES_TOPIC]
+    n = sum(stats.channel_message_counts.get(cid, 0) for cid in frame_ids)
+    return -(-n // block_size)
+
+
+def _estimate_rows(model, frames, truth, ticks: np.ndarray) -> list[tuple]:
+    """Logged field values of the estimates for the given ticks of a block.
+
+    A ``stateless`` estimator is run on the block at once (equal to the step loop by its
+    declaration); any other is stepped tick by tick.
+    """
+    needs_truth = getattr(model, "needs_truth", False)
+    if getattr(model, "stateless", False):
+        estimates = model.run(frames[ticks], truth[ticks]) if needs_truth else model.run(frames[ticks])
+        rows = estimates.records.tolist()
+        if estimates.covariance is None:
+            return [row + _NO_COVARIANCE for row in rows]
+        upper = estimates.covariance[:, _UPPER[0], _UPPER[1]].tolist()
+        return [row + tuple(c) for row, c in zip(rows, upper, strict=True)]
+    step = model.step
+    if needs_truth:
+        return [estimate_values(step(frames[i], truth[i])) for i in ticks.tolist()]
+    return [estimate_values(step(frames[i])) for i in ticks.tolist()]
+
+
+_NO_COVARIANCE = (math.nan,) * 10
+_UPPER = np.triu_indices(4)
+
+
+def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts) -> None:
+    frames = verdict.frames
+    accepted = np.flatnonzero(verdict.accept)
+    if len(accepted) == 0:
+        return
+    t_ms = frames["t_ms"]
+    truth = block.truth
+    if truth is not None:
+        x_true = model_state(truth)
+        inner = truth["stance"] == 1
+        angles_true = np.stack(
+            [
+                np.where(inner, truth["theta_inner"], truth["theta_outer"]),
+                np.where(inner, truth["theta_outer"], truth["theta_inner"]),
+            ],
+            axis=-1,
+        )
+    estimate_codec, error_codec = codec("estimate"), codec("error")
+    add = writer.add
+    for name, model in models.items():
+        est_ch, err_ch = channels[name]
+        ticks = accepted
+        if getattr(model, "needs_truth", False):
+            ticks = accepted[block.truth_ok[accepted]]
+            counts[name]["skipped_no_truth"] += len(accepted) - len(ticks)
+        if len(ticks) == 0:
+            continue
+        rows = _estimate_rows(model, frames, truth, ticks)
+        flag = verdict.input_missing[ticks].tolist()
+        rows = [
+            r[:_MISSING_INDEX] + (1,) + r[_MISSING_INDEX + 1 :] if f and not r[_MISSING_INDEX] else r
+            for r, f in zip(rows, flag, strict=True)
+        ]
+        tick_ms = t_ms[ticks].tolist()
+        for t, payload in zip(tick_ms, estimate_codec.encode_rows(rows), strict=True):
+            add(est_ch, t, payload)
+        counts[name]["written"] += len(rows)
+        if truth is None:
+            continue
+        with_truth = block.truth_ok[ticks]
+        values = np.array(rows, dtype=float)[with_truth]
+        scored = ticks[with_truth]
+        err = values[:, _STATE_INDEX] - x_true[scored]
+        angle_err = values[:, _ANGLE_INDEX] - angles_true[scored]
+        err_rows = [
+            (t,) + tuple(e)
+            for t, e in zip(t_ms[scored].tolist(), np.hstack([err, angle_err]).tolist(), strict=True)
+        ]
+        for row, payload in zip(err_rows, error_codec.encode_rows(err_rows), strict=True):
+            add(err_ch, row[0], payload)
+        scores[name].add_block(err, (t_ms[scored] - t0_ms) / 1000.0)
