@@ -187,10 +187,13 @@ class LogWriter:
             raise ValueError(f"topic {topic} was not declared when the writer was made") from None
 
     def add(self, channel_id: int, t_ms: int, payload: bytes) -> None:
-        """Append one message (already encoded) to a channel."""
+        """Append one message (already encoded) to a channel, logged at ``t_ms``."""
+        self.add_at(channel_id, _log_time_ns(t_ms), payload)
+
+    def add_at(self, channel_id: int, log_time_ns: int, payload: bytes) -> None:
+        """Append one message (already encoded) with an explicit MCAP log time, ns."""
         seq = self._sequence[channel_id]
-        ns = _log_time_ns(t_ms)
-        self._mcap.add_message(channel_id, ns, payload, ns, seq)
+        self._mcap.add_message(channel_id, log_time_ns, payload, log_time_ns, seq)
         self._sequence[channel_id] = seq + 1
 
     def write_ticks(self, frames: np.ndarray, truth: np.ndarray | None = None) -> None:

@@ -1,0 +1,180 @@
+"""``ranger-est dataset list|generate|info|import|export``: scenario datasets and log files."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..datasets import csv_log, scenarios
+from ..datasets.dataset import write_dataset
+from ..datasets.info import log_info
+from ..datasets.quality import InputPolicy
+from ..datasets.salvage import salvage_log
+from .common import print_json
+
+
+def register(subparsers) -> None:
+    """Add the ``dataset`` command and its subcommands."""
+    parser = subparsers.add_parser(
+        "dataset", help="generate scenario datasets; inspect, import and export logs"
+    )
+    sub = parser.add_subparsers(dest="dataset_command", metavar="SUBCOMMAND", required=True)
+
+    p = sub.add_parser("list", help="the registered scenarios")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_list)
+
+    p = sub.add_parser("generate", help="generate a scenario into an MCAP log")
+    p.add_argument("name", help="scenario name (see: ranger-est dataset list)")
+    p.add_argument("--seed", type=int, required=True, help="generator seed")
+    p.add_argument("--seconds", type=float, required=True, help="duration, s")
+    p.add_argument("--out", required=True, help="output .mcap")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_generate)
+
+    p = sub.add_parser("info", help="channels, counts, time range, truth, bad input of a log")
+    p.add_argument("file", help="an .mcap log")
+    p.add_argument("--salvage", action="store_true", help="read past damaged chunks, count losses")
+    p.add_argument("--gap-ms", type=float, default=None, help="gap threshold, ms (default 20)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_info)
+
+    p = sub.add_parser("import", help="convert CSV / lab telemetry text (or salvage an MCAP)")
+    p.add_argument("file", help="input file")
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=("csv", "ranger-daq", "mcap"),
+        help="csv, ranger-daq (lab telemetry text), or mcap (with --salvage: a clean copy)",
+    )
+    p.add_argument("--channel-table", help="channel table CSV (ranger-daq only)")
+    p.add_argument("--out", required=True, help="output .mcap")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--salvage", action="store_true", help="mcap: recover every intact chunk")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_import)
+
+    p = sub.add_parser("export", help="write a log's frames and truth as CSV")
+    p.add_argument("file", help="an .mcap log")
+    p.add_argument("--format", required=True, choices=("csv",), help="output format")
+    p.add_argument("--out", help="output path (default: FILE with the .csv suffix)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--salvage", action="store_true", help="read past damaged chunks")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_export)
+
+
+def _list(args: argparse.Namespace) -> int:
+    table = scenarios.available()
+    if args.json:
+        print_json({"scenarios": [{"name": n, "summary": s} for n, s in table.items()]})
+    else:
+        for name, summary in table.items():
+            print(f"{name:<22} {summary}")
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    dataset = scenarios.generate(args.name, seed=args.seed, seconds=args.seconds)
+    write_dataset(args.out, dataset, force=args.force)
+    t = dataset.frames["t_ms"]
+    doc = {
+        "scenario": args.name,
+        "seed": args.seed,
+        "seconds": args.seconds,
+        "ticks": len(dataset),
+        "time_range_ms": [int(t[0]), int(t[-1])] if len(t) else None,
+        "out": args.out,
+    }
+    if args.json:
+        print_json(doc)
+    else:
+        print(f"wrote {args.out}: scenario {args.name}, seed {args.seed}, {len(dataset)} ticks")
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    policy = InputPolicy() if args.gap_ms is None else InputPolicy(gap_ms=args.gap_ms)
+    doc = log_info(args.file, salvage=args.salvage, policy=policy)
+    if args.json:
+        print_json(doc)
+        return 0
+    print(f"{doc['path']}: schema v{doc['schema_version']}, written by ranger_est {doc['library_version']}")
+    meta = doc["metadata"]
+    if meta:
+        made = f"{meta['source']}" + (f" {meta['scenario']} seed {meta['seed']}" if meta["scenario"] else "")
+        print(f"made by: {made}")
+    print(f"truth: {'yes' if doc['truth'] else 'no'}")
+    print("channels:")
+    for c in doc["channels"]:
+        print(f"  {c['topic']:<34} {c['messages']:>9} messages  {c['schema']}")
+    frames = doc["frames"]
+    if frames:
+        span = frames["time_range_ms"]
+        print(f"frames: {frames['count']}, t = {span[0] if span else '-'} .. {span[1] if span else '-'} ms, "
+              f"tick {frames['tick_period_ms']} ms")
+        print(f"  duplicate timestamps {frames['duplicate_timestamps']}, out of order "
+              f"{frames['out_of_order_timestamps']}, gaps > {frames['gap_threshold_ms']:g} ms "
+              f"{frames['gaps']} (longest {frames['max_gap_ms']} ms)")
+        print(f"  NaN readings {sum(frames['nan_readings'].values())}, infinite readings "
+              f"{sum(frames['inf_readings'].values())}; never present: "
+              f"{', '.join(frames['empty_fields']) or 'none'}")
+    if doc["salvage"]:
+        _print_salvage(doc["salvage"])
+    return 0
+
+
+def _print_salvage(report: dict) -> None:
+    lost = report["messages_lost"]
+    lost_text = "unknown" if lost is None else (str(lost) if report["lost_exact"] else f"about {lost}")
+    print(f"salvage: {report['messages_recovered']} messages recovered, {lost_text} lost, "
+          f"{len(report['damaged'])} damaged region(s)" + (", file truncated" if report["truncated"] else ""))
+    for d in report["damaged"]:
+        print(f"  byte {d['offset']}: {d['length']} bytes skipped ({d['reason']})")
+
+
+def _import(args: argparse.Namespace) -> int:
+    if args.format != "ranger-daq" and args.channel_table:
+        raise ValueError("--channel-table applies to --format ranger-daq only")
+    if args.format == "csv":
+        doc = csv_log.import_csv(args.file, args.out, force=args.force)
+        text = f"wrote {args.out}: {doc['ticks']} ticks" + (" with truth" if doc["truth"] else "")
+    elif args.format == "ranger-daq":
+        if not args.channel_table:
+            raise ValueError("--format ranger-daq needs --channel-table PATH (the lab's channel table CSV)")
+        from ..datasets import ranger_daq  # imports the sensor models for the unit conversions
+
+        doc = ranger_daq.import_daq(args.file, args.channel_table, args.out, force=args.force)
+        text = (
+            f"wrote {args.out}: {doc['ticks']} frames from {doc['readings']} readings; "
+            f"{len(doc['extra_channels'])} extra channel(s); frame fields left empty: "
+            f"{', '.join(doc['empty_frame_fields']) or 'none'}"
+        )
+    else:
+        if not args.salvage:
+            raise ValueError("--format mcap rewrites a damaged log and needs --salvage")
+        doc = salvage_log(args.file, args.out, force=args.force)
+        text = None
+    if args.json:
+        print_json(doc)
+    elif text is None:
+        _print_salvage(doc)
+        print(f"wrote {args.out}: {doc['ticks_written']} ticks")
+    else:
+        print(text)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    out = args.out
+    if out is None:
+        out = args.file[:-5] + ".csv" if args.file.endswith(".mcap") else args.file + ".csv"
+    doc = csv_log.export_csv(args.file, out, force=args.force, salvage=args.salvage)
+    doc["out"] = out
+    if args.json:
+        print_json(doc)
+    else:
+        extra = doc["extra_channels_not_exported"]
+        print(f"wrote {out}: {doc['ticks']} ticks" + (" with truth" if doc["truth"] else "")
+              + (f" ({extra} extra channel(s) are not part of the CSV)" if extra else ""))
+    return 0

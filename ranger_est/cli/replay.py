@@ -1,0 +1,62 @@
+"""``ranger-est replay LOG --estimators NAME,... --out OUT.mcap``: run estimators over a log."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..datasets.quality import InputPolicy
+from ..datasets.replay import SCORE_NAMES, replay
+from ..fusion.registry import available, parse_names
+from .common import print_json, progress
+
+
+def register(subparsers) -> None:
+    """Add the ``replay`` command."""
+    p = subparsers.add_parser(
+        "replay",
+        help="run registered estimators over a log, write estimates and errors, score them",
+        description=(
+            "Stream LOG through each estimator, write /ranger/estimate/NAME (and, when LOG has "
+            "truth, /ranger/error/NAME) to OUT, and print RMS and max errors. Registered: "
+            + ", ".join(available())
+        ),
+    )
+    p.add_argument("log", help="input .mcap log")
+    p.add_argument("--estimators", required=True, help="comma-separated estimator names")
+    p.add_argument("--out", required=True, help="output .mcap")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--salvage", action="store_true", help="read past damaged chunks of LOG")
+    p.add_argument("--gap-ms", type=float, default=None, help="gap threshold, ms (default 20)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_replay)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    names = parse_names(args.estimators)
+    policy = InputPolicy() if args.gap_ms is None else InputPolicy(gap_ms=args.gap_ms)
+    result = replay(
+        args.log,
+        names,
+        args.out,
+        force=args.force,
+        salvage=args.salvage,
+        policy=policy,
+        progress=progress,
+    )
+    if args.json:
+        print_json(result.as_json())
+        return 0
+    bad = result.input
+    print(f"replayed {result.ticks} ticks of {args.log} into {args.out}")
+    print(
+        f"input: {bad['duplicate_timestamps']} duplicate and {bad['out_of_order_timestamps']} "
+        f"out-of-order timestamps dropped, {bad['gaps']} gaps, "
+        f"{bad['ticks_flagged_input_missing']} ticks flagged input_missing"
+    )
+    header = f"{'estimator':<16}" + "".join(f"{n.replace('_rad', '').replace('_s', ''):>16}" for n in SCORE_NAMES)
+    print(header)
+    for name, scores in result.scores.items():
+        cells = "".join(f"{'-' if v is None else f'{v:.3g}':>16}" for v in scores.values())
+        print(f"{name:<16}{cells}")
+    print("(errors in rad and rad/s; '-' where the log is too short or has no truth)")
+    return 0

@@ -1,0 +1,198 @@
+"""CSV import and export of frames and truth, lossless for every frame and truth field.
+
+Layout of the file:
+
+* comment lines starting with ``#``: ``# ranger_est log, schema v1`` and
+  ``# metadata: {...}`` (the metadata document as JSON, so an import keeps the parameters);
+* a header row: the frame fields by name, then — when the log has truth — the truth fields
+  prefixed ``truth.`` (``truth.t_s``, ``truth.theta_outer``, ...);
+* one row per tick. Integers are written as integers; floats in their shortest round-trip
+  form (``repr``); NaN as an empty cell; infinities as ``inf`` / ``-inf``.
+
+Telemetry channels without a frame field (``/ranger/extra/...``) are not part of the CSV.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterator
+from dataclasses import replace
+
+import numpy as np
+
+from .. import __version__
+from ..errors import LogError
+from ..records import FRAME_DTYPE, FRAME_FIELDS, TRUTH_DTYPE, TRUTH_FIELDS
+from .atomic import atomic_output
+from .mcap_log import EXTRA_PREFIX, LogReader, LogWriter
+from .metadata import LogMetadata
+from .schema import SCHEMA_VERSION
+
+TRUTH_PREFIX = "truth."
+_METADATA_PREFIX = "# metadata: "
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        if value != value:
+            return ""
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    return str(value)
+
+
+def export_csv(
+    log: str | os.PathLike, out: str | os.PathLike, *, force: bool = False, salvage: bool = False
+) -> dict:
+    """Write a log's frames (and truth) as CSV; returns counts (ticks, truth, extra messages skipped).
+
+    Streaming: one block of ticks in memory at a time. Ticks whose truth message was lost
+    (salvaged logs) get empty truth cells.
+    """
+    reader = LogReader(log, salvage=salvage)
+    with_truth = reader.has_truth
+    frame_names = [f.name for f in FRAME_FIELDS]
+    truth_names = [f.name for f in TRUTH_FIELDS] if with_truth else []
+    ticks = 0
+    with atomic_output(out, force=force, text=True) as f:
+        f.write(f"# ranger_est log, schema v{SCHEMA_VERSION}\n")
+        if reader.metadata is not None:
+            doc = reader.metadata.to_document({})
+            doc.pop("topics")
+            f.write(_METADATA_PREFIX + json.dumps(doc, sort_keys=True) + "\n")
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(frame_names + [TRUTH_PREFIX + n for n in truth_names])
+        for block in reader.ticks(block_size=1024):
+            frames = block.frames.tolist()
+            if with_truth:
+                truth = block.truth.tolist()
+                ok = block.truth_ok.tolist()
+                empty = [""] * len(truth_names)
+                for fr, tr, good in zip(frames, truth, ok, strict=True):
+                    writer.writerow([_cell(v) for v in fr] + ([_cell(v) for v in tr] if good else empty))
+            else:
+                for fr in frames:
+                    writer.writerow([_cell(v) for v in fr])
+            ticks += len(frames)
+    extra = sum(1 for t in reader.topics if t.startswith(EXTRA_PREFIX))
+    return {"ticks": ticks, "truth": with_truth, "extra_channels_not_exported": extra}
+
+
+def _parse(value: str, dtype: str, where: str):
+    if dtype.startswith("f"):
+        if value == "":
+            return math.nan
+        try:
+            return float(value)
+        except ValueError:
+            raise LogError(f"{where}: {value!r} is not a number") from None
+    try:
+        return int(value)
+    except ValueError:
+        raise LogError(f"{where}: {value!r} is not an integer") from None
+
+
+def _read_rows(path: str | os.PathLike) -> tuple[dict | None, list[str], Iterator[tuple[int, list[str]]]]:
+    """Metadata document, header and (line number, cells) of the rows."""
+    f = open(path, newline="", encoding="utf-8")  # closed by the rows generator
+    metadata = None
+    line_no = 0
+    header = None
+    for line in f:
+        line_no += 1
+        if line.startswith(_METADATA_PREFIX):
+            try:
+                metadata = json.loads(line[len(_METADATA_PREFIX) :])
+            except json.JSONDecodeError as exc:
+                f.close()
+                raise LogError(f"{path}:{line_no}: the metadata comment is not valid JSON ({exc})") from None
+        elif line.startswith("#") or not line.strip():
+            continue
+        else:
+            header = next(csv.reader([line]))
+            break
+    if header is None:
+        f.close()
+        raise LogError(f"{path}: no header row (expected the frame field names, e.g. t_ms)")
+
+    def rows():
+        with f:
+            n = line_no
+            for cells in csv.reader(f):
+                n += 1
+                if cells:
+                    yield n, cells
+
+    return metadata, header, rows()
+
+
+def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> dict:
+    """Convert a CSV of frames (and optional ``truth.*`` columns) to an MCAP log.
+
+    Every frame field must have a column (empty cells are NaN); truth columns are all present
+    or all absent; unknown columns are an error, so a misspelt name is never ignored.
+    Returns counts: ticks, truth.
+    """
+    metadata_doc, header, rows = _read_rows(csv_path)
+    frame_names = [f.name for f in FRAME_FIELDS]
+    truth_names = [f.name for f in TRUTH_FIELDS]
+    known = set(frame_names) | {TRUTH_PREFIX + n for n in truth_names}
+    unknown = [h for h in header if h not in known]
+    if unknown:
+        raise LogError(f"{csv_path}: unknown column(s) {', '.join(unknown)}")
+    if len(set(header)) != len(header):
+        raise LogError(f"{csv_path}: a column is named twice")
+    missing = [n for n in frame_names if n not in header]
+    if missing:
+        raise LogError(f"{csv_path}: missing frame column(s) {', '.join(missing)}")
+    truth_present = [n for n in truth_names if TRUTH_PREFIX + n in header]
+    if truth_present and len(truth_present) != len(truth_names):
+        absent = [TRUTH_PREFIX + n for n in truth_names if n not in truth_present]
+        raise LogError(f"{csv_path}: truth columns are partial; missing {', '.join(absent)}")
+    with_truth = bool(truth_present)
+    frame_cols = [(header.index(f.name), f.name, f.dtype) for f in FRAME_FIELDS]
+    truth_cols = [(header.index(TRUTH_PREFIX + f.name), f.name, f.dtype) for f in TRUTH_FIELDS] if with_truth else []
+    metadata = _metadata_from(metadata_doc, csv_path)
+    ticks = 0
+    with LogWriter(out, metadata, truth=with_truth, force=force) as log:
+        block_frames, block_truth = [], []
+        for line_no, cells in rows:
+            if len(cells) != len(header):
+                raise LogError(f"{csv_path}:{line_no}: {len(cells)} cells, the header has {len(header)}")
+            where = f"{csv_path}:{line_no}"
+            block_frames.append(tuple(_parse(cells[i], dt, f"{where} {n}") for i, n, dt in frame_cols))
+            if with_truth:
+                if not any(cells[i] for i, _, _ in truth_cols):
+                    raise LogError(f"{where}: the truth cells are empty (a tick whose truth was lost)")
+                block_truth.append(tuple(_parse(cells[i], dt, f"{where} truth.{n}") for i, n, dt in truth_cols))
+            if len(block_frames) == 4096:
+                _flush(log, block_frames, block_truth, with_truth)
+                ticks += 4096
+        ticks += len(block_frames)
+        _flush(log, block_frames, block_truth, with_truth)
+    return {"ticks": ticks, "truth": with_truth}
+
+
+def _flush(log: LogWriter, frames: list, truth: list, with_truth: bool) -> None:
+    if not frames:
+        return
+    log.write_ticks(
+        np.array(frames, dtype=FRAME_DTYPE), np.array(truth, dtype=TRUTH_DTYPE) if with_truth else None
+    )
+    frames.clear()
+    truth.clear()
+
+
+def _metadata_from(doc: dict | None, csv_path) -> LogMetadata:
+    notes = {"imported_from": os.fspath(csv_path)}
+    if doc is None:
+        return LogMetadata(source="csv", notes=notes)
+    record = {k: json.dumps(v) for k, v in doc.items()}
+    record["topics"] = "{}"
+    original, _ = LogMetadata.from_record(record)
+    merged = {**original.notes, **notes, "original_source": original.source}
+    return replace(original, source="csv", notes=merged, library_version=__version__)

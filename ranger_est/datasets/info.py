@@ -1,0 +1,107 @@
+"""What a log holds: channels, counts, time range, schema version, truth, and bad input found."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import fields
+
+from .codec import codec
+from .mcap_log import FRAMES_TOPIC, TRUTH_TOPIC, LogReader
+from .metadata import to_jsonable
+from .quality import InputMonitor, InputPolicy
+
+
+def log_info(
+    path: str | os.PathLike, *, salvage: bool = False, policy: InputPolicy | None = None
+) -> dict:
+    """Summarize a log in one streaming pass (JSON-ready).
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.mcap`` log.
+    salvage : bool
+        Read past damaged chunks and report what was lost (``"salvage"`` entry).
+    policy : InputPolicy
+        Gap threshold used to count gaps (default :class:`InputPolicy`).
+
+    Returns
+    -------
+    dict
+        ``schema_version``, ``library_version``, ``truth`` (bool), ``channels`` (topic, schema,
+        messages, first/last log time in ms), ``frames`` (count, time range, median tick
+        period, and the bad-input counts of :meth:`InputMonitor.summary`: duplicate and
+        out-of-order timestamps, gaps, NaN/inf readings per field, empty fields), the
+        generator's ``metadata``, other metadata ``records`` (e.g. a replay's scores) and,
+        with ``salvage``, the salvage report.
+    """
+    reader = LogReader(path, salvage=salvage)
+    monitor = InputMonitor(policy)
+    counts: dict[str, int] = {}
+    first_ms: dict[str, float] = {}
+    last_ms: dict[str, float] = {}
+    pending: list[bytes] = []
+    where = f"{reader.path}: {FRAMES_TOPIC}"
+    frame_codec = codec("frame")
+    for channel, message, _ in reader.messages():
+        topic = channel.topic
+        counts[topic] = counts.get(topic, 0) + 1
+        ms = message.log_time / 1e6
+        first_ms.setdefault(topic, ms)
+        last_ms[topic] = ms
+        if topic == FRAMES_TOPIC:
+            pending.append(message.data)
+            if len(pending) >= 1024:
+                monitor.check(frame_codec.decode(pending, where))
+                pending.clear()
+    if pending:
+        monitor.check(frame_codec.decode(pending, where))
+    versions = sorted({c.version for c in reader.channels.values() if c.version is not None})
+    meta = reader.metadata
+    channels = [
+        {
+            "topic": c.topic,
+            "schema": c.schema,
+            "messages": counts.get(c.topic, 0),
+            "first_log_time_ms": first_ms.get(c.topic),
+            "last_log_time_ms": last_ms.get(c.topic),
+        }
+        for c in sorted(reader.channels.values(), key=lambda c: c.topic)
+    ]
+    frames = None
+    if FRAMES_TOPIC in reader.topics:
+        span = None if monitor.min_ms is None else [monitor.min_ms, monitor.max_ms]
+        frames = {
+            "count": monitor.frames,
+            "time_range_ms": span,
+            "first_ms": monitor.first_ms,
+            "last_ms": monitor.last_ms,
+            "duration_s": None if span is None else (span[1] - span[0]) / 1000.0,
+            "tick_period_ms": monitor.tick_period_ms(),
+            **monitor.summary(),
+        }
+    return {
+        "path": os.fspath(path),
+        "schema_version": versions[0] if len(versions) == 1 else versions,
+        "library_version": meta.library_version if meta else None,
+        "truth": TRUTH_TOPIC in reader.topics,
+        "truth_messages": counts.get(TRUTH_TOPIC, 0),
+        "channels": channels,
+        "frames": frames,
+        "metadata": _metadata_summary(meta),
+        "records": {k: to_jsonable(v) for k, v in reader.records.items() if k != "ranger_est"},
+        "salvage": reader.salvage_report.as_dict() if salvage else None,
+    }
+
+
+def _metadata_summary(meta) -> dict | None:
+    if meta is None:
+        return None
+    keys = ("source", "scenario", "seed", "seconds", "mode", "tick_period_ms")
+    out = {k: getattr(meta, k) for k in keys}
+    for f in fields(meta):
+        value = getattr(meta, f.name)
+        if f.name in ("robot", "sensors", "nominal_robot", "nominal_sensors", "scenario_parameters"):
+            out[f.name] = None if value is None else type(value).__name__
+    out["notes"] = to_jsonable(meta.notes)
+    return out

@@ -1,0 +1,195 @@
+"""MCAP logs: lossless round trip, library compatibility, atomic writes, damage and salvage."""
+
+import io
+import json
+import os
+import tracemalloc
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+from synthetic_logs import make_dataset
+
+from ranger_est.datasets import schema as S
+from ranger_est.datasets.dataset import read_dataset, write_dataset
+from ranger_est.datasets.mcap_log import (
+    CHUNK_SIZE,
+    FRAMES_TOPIC,
+    TRUTH_TOPIC,
+    LogReader,
+    LogWriter,
+)
+from ranger_est.datasets.metadata import LogMetadata
+from ranger_est.datasets.salvage import salvage_log
+from ranger_est.errors import LogError
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    data = make_dataset(3000, seed=4)
+    data.frames["gyro_inner_adc"][7] = np.inf
+    data.frames["hip_counts"][8] = -np.inf
+    data.frames["gyro_outer_adc"][9] = np.nan
+    path = tmp_path_factory.mktemp("mcap") / "log.mcap"
+    write_dataset(path, data)
+    return path, data
+
+
+def test_round_trip_is_bit_exact(log):
+    path, data = log
+    back = read_dataset(path)
+    assert back.frames.tobytes() == data.frames.tobytes()
+    assert back.truth.tobytes() == data.truth.tobytes()
+    assert back.metadata == data.metadata
+
+
+def test_mcap_library_reads_it_with_json_schemas_foxglove_can_parse(log):
+    path, data = log
+    validators = {k: jsonschema.Draft202012Validator(S.load_schema(k)) for k in ("frame", "truth")}
+    counts = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            kind = S.parse_schema_name(schema.name)[0]
+            assert schema.data == S.schema_file(kind).read_bytes()
+            validators[kind].validate(json.loads(message.data))
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert counts == {FRAMES_TOPIC: 3000, TRUTH_TOPIC: 3000}
+    doc = {k: json.loads(v) for k, v in meta["ranger_est"].items()}
+    jsonschema.validate(doc, S.load_schema("metadata"))
+    assert doc["seed"] == 4 and doc["library_version"]
+    # Small chunks: a crash loses at most one chunk of about CHUNK_SIZE bytes.
+    sizes = [c.uncompressed_size for c in summary.chunk_indexes]
+    assert len(sizes) > 10 and max(sizes) < CHUNK_SIZE + 2000
+
+
+def test_same_data_gives_the_same_bytes(tmp_path):
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    write_dataset(a, make_dataset(500, seed=1))
+    write_dataset(b, make_dataset(500, seed=1))
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_never_overwrites_without_force(tmp_path):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(ValueError, match="already exists; use --force"):
+        write_dataset(path, make_dataset(10))
+    assert path.read_bytes() == b"precious"
+    write_dataset(path, make_dataset(10), force=True)
+    assert len(read_dataset(path)) == 10
+
+
+def test_interrupted_write_leaves_no_half_file(tmp_path):
+    path = tmp_path / "x.mcap"
+    data = make_dataset(2000)
+    with pytest.raises(RuntimeError, match="power cut"):
+        with LogWriter(path, data.metadata, truth=True) as w:
+            w.write_ticks(data.frames[:1000], data.truth[:1000])
+            raise RuntimeError("power cut")
+    assert os.listdir(tmp_path) == []
+    path.write_bytes(b"old")
+    with pytest.raises(RuntimeError):
+        with LogWriter(path, data.metadata, force=True) as w:
+            w.write_ticks(data.frames[:10])
+            raise RuntimeError("power cut")
+    assert os.listdir(tmp_path) == ["x.mcap"] and path.read_bytes() == b"old"
+
+
+def _chunks(path):
+    with open(path, "rb") as f:
+        return make_reader(f).get_summary().chunk_indexes
+
+
+def _messages_in(path, chunk_index) -> int:
+    """Messages of one chunk, counted with the mcap library alone."""
+    with open(path, "rb") as f:
+        f.seek(chunk_index.chunk_start_offset)
+        raw = io.BytesIO(f.read(chunk_index.chunk_length))
+    chunk = next(iter(StreamReader(raw, skip_magic=True, emit_chunks=True).records))
+    return sum(isinstance(r, Message) for r in breakup_chunk(chunk, validate_crc=True))
+
+
+def test_truncated_file_gives_one_line_error_and_salvage_recovers_intact_chunks(log, tmp_path):
+    path, data = log
+    chunks = _chunks(path)
+    cut = chunks[5].chunk_start_offset + chunks[5].chunk_length // 2
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(path.read_bytes()[:cut])
+    with pytest.raises(LogError) as err:
+        read_dataset(bad)
+    msg = str(err.value)
+    assert "\n" not in msg and "truncated" in msg and f"byte {chunks[5].chunk_start_offset}" in msg
+    assert "--salvage" in msg
+    reader = LogReader(bad, salvage=True)
+    n_ticks = sum(len(b.frames) for b in reader.ticks())
+    report = reader.salvage_report
+    # Every message of the five intact chunks comes back; the cut chunk's are lost, and with
+    # no summary left their number is estimated from the chunk's declared size.
+    assert report.truncated and not report.lost_exact
+    assert report.messages_recovered == sum(_messages_in(path, c) for c in chunks[:5])
+    assert n_ticks == (report.messages_recovered + 1) // 2
+    true_lost = _messages_in(path, chunks[5])
+    assert abs(report.messages_lost - true_lost) <= 0.05 * true_lost + 1
+    salvaged = read_dataset(bad, salvage=True)
+    np.testing.assert_array_equal(salvaged.frames.tobytes(), data.frames[: len(salvaged)].tobytes())
+
+
+def test_corrupt_chunk_gives_one_line_error_and_exact_loss_with_salvage(log, tmp_path):
+    path, data = log
+    chunks = _chunks(path)
+    raw = bytearray(path.read_bytes())
+    target = chunks[3]
+    raw[target.chunk_start_offset + target.chunk_length - 40] ^= 0xFF  # inside the compressed data
+    bad = tmp_path / "flip.mcap"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(LogError) as err:
+        read_dataset(bad)
+    msg = str(err.value)
+    assert "\n" not in msg and "corrupt" in msg and f"chunk at byte {target.chunk_start_offset}" in msg
+    out = tmp_path / "fixed.mcap"
+    report = salvage_log(bad, out)
+    # The statistics record survives, so the loss is exact: the damaged chunk's messages.
+    assert report["lost_exact"] and report["messages_lost"] == _messages_in(path, target)
+    assert report["damaged"][0]["offset"] == target.chunk_start_offset
+    fixed = read_dataset(out)
+    assert len(fixed) == report["ticks_written"]
+    assert 3000 - len(fixed) - report["messages_lost"] / 2 in (0, 0.5, 1)
+    keep = np.isin(data.frames["t_ms"], fixed.frames["t_ms"])
+    assert fixed.frames.tobytes() == data.frames[keep].tobytes()
+    assert fixed.truth.tobytes() == data.truth[keep].tobytes()
+
+
+def test_not_an_mcap_file_and_missing_channels_are_named(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello world, not a log at all")
+    with pytest.raises(LogError, match="not an MCAP file"):
+        LogReader(junk)
+    with pytest.raises(LogError, match="no such file"):
+        LogReader(tmp_path / "absent.mcap")
+    only_estimates = tmp_path / "est.mcap"
+    with LogWriter(only_estimates, LogMetadata(source="replay"), frames=False, estimators=["x"]):
+        pass
+    with pytest.raises(LogError, match=r"no /ranger/frames channel \(it has /ranger/estimate/x\)"):
+        read_dataset(only_estimates)
+
+
+def test_reading_streams_in_constant_memory(tmp_path):
+    peaks = []
+    for n in (4000, 16000):
+        path = tmp_path / f"{n}.mcap"
+        write_dataset(path, make_dataset(n))
+        tracemalloc.start()
+        largest = 0
+        for block in LogReader(path).ticks(block_size=256):
+            largest = max(largest, len(block.frames))
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        assert largest == 256
+    assert peaks[1] < 1.3 * peaks[0]
