@@ -221,3 +221,123 @@ def test_bad_inputs_are_named():
 def test_empty_batch():
     got = simulate_batch(np.zeros((0, 4)), K)
     assert got.final_state.shape == (0, 4) and got.balanced.shape == (0,)
+
+
+# --- balance truth generator (issue 4) ---------------------------------------------------------
+
+
+def test_balance_truth_does_not_fall_in_ten_minutes_at_default_settings():
+    from ranger_est.records import model_state
+    from ranger_est.sim import generate_balance_truth
+
+    truth = generate_balance_truth(600.0, np.random.default_rng(0))
+    assert truth.shape == (600_000,)
+    x = model_state(truth)
+    assert np.max(np.abs(x[:, 0])) < 0.05  # a tenth of the fall angle, near theta*/2
+    assert np.max(np.abs(truth["hip_torque_nm"])) < 0.5 * PAPER_FINAL_DESIGN.saturation_nm
+    assert np.std(x[:, 0]) > 1e-3 and np.std(x[:, 2]) > 1e-2  # it does move
+    assert np.all(truth["contact_outer"] == 1) and np.all(truth["contact_inner"] == 0)
+    assert np.all(truth["stance"] == 0)
+    np.testing.assert_allclose(np.diff(truth["t_s"]), 1e-3)
+
+
+def test_balance_truth_is_deterministic_per_seed():
+    from ranger_est.sim import generate_balance_truth
+
+    a = generate_balance_truth(5.0, np.random.default_rng(11))
+    b = generate_balance_truth(5.0, np.random.default_rng(11))
+    c = generate_balance_truth(5.0, np.random.default_rng(12))
+    assert a.tobytes() == b.tobytes()
+    assert a.tobytes() != c.tobytes()
+
+
+def _trajectory(seconds=20.0, seed=5, **kwargs):
+    from ranger_est.sim import BalanceDisturbance, simulate_balance
+
+    dist = BalanceDisturbance(torque_std_nm=0.05, push_rate_hz=0.5, push_impulse_ns=0.05)
+    return simulate_balance(seconds, np.random.default_rng(seed), disturbance=dist, **kwargs)
+
+
+def test_balance_state_derivative_matches_the_model_with_the_external_force():
+    from ranger_est.model import mass_matrix, state_derivative
+
+    traj = _trajectory()
+    robot = PAPER_FINAL_DESIGN.plant(P)
+    expected = state_derivative(robot, traj.state, traj.hip_torque_nm)
+    # The generalized force Q on theta adds M^-1 [Q, 0] to the accelerations.
+    M = mass_matrix(robot, traj.state[:, 2])
+    extra = np.linalg.solve(M, np.stack([traj.generalized_force_nm, np.zeros(len(M))], -1)[..., None])
+    expected[:, 1] += extra[:, 0, 0]
+    expected[:, 3] += extra[:, 1, 0]
+    np.testing.assert_allclose(traj.state_dot, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        traj.generalized_force_nm,
+        traj.disturbance_torque_nm - traj.push_force_n * robot.l * np.cos(traj.state[:, 0]),
+    )
+
+
+def test_balance_energy_changes_by_the_work_of_the_torques_and_the_push():
+    """Held over a tick, T does work T dphi, tau does tau dtheta, and F at the hip F dx_hip."""
+    from ranger_est.model import total_energy
+
+    traj = _trajectory()
+    robot = PAPER_FINAL_DESIGN.plant(P)
+    x = traj.state
+    th, ph = x[:, 0], x[:, 2]
+    work = (traj.hip_torque_nm[:-1] * np.diff(ph) + traj.disturbance_torque_nm[:-1] * np.diff(th)
+            + traj.push_force_n[:-1] * np.diff(-robot.l * np.sin(th)))
+    energy = total_energy(robot, x)
+    np.testing.assert_allclose(energy[1:] - energy[0], np.cumsum(work), rtol=0,
+                               atol=1e-9 * np.sum(np.abs(work)))
+    assert np.sum(np.abs(work)) > 0.1  # the disturbances do real work
+
+
+def test_disturbance_statistics():
+    from ranger_est.sim import BalanceDisturbance, disturbance_signals, push_events
+
+    dist = BalanceDisturbance(torque_std_nm=0.2, torque_bandwidth_hz=2.0, push_rate_hz=0.2,
+                              push_impulse_ns=0.3, push_duration_s=0.1)
+    dt = 1e-3
+    tau, force = disturbance_signals(2_000_000, dt, np.random.default_rng(2), dist)
+    # OU correlation time 1/(2 pi fc): about 25,000 independent samples in 2000 s, so the
+    # relative standard error of the standard deviation is ~0.45 %; allow 6 of them.
+    assert np.std(tau) == pytest.approx(0.2, rel=0.03)
+    lag = int(round(1.0 / (2 * np.pi * 2.0) / dt))
+    rho = np.corrcoef(tau[:-lag], tau[lag:])[0, 1]
+    assert rho == pytest.approx(np.exp(-1.0), abs=0.03)
+    # Pushes: a Poisson count (mean 400, sd 20), magnitudes within [J/2, J], both signs.
+    starts, impulses = push_events(2000.0, np.random.default_rng(3), dist)
+    assert 400 - 6 * 20 < starts.size < 400 + 6 * 20
+    assert np.all(np.diff(starts) >= 0.0) and np.all((starts >= 0.0) & (starts < 2000.0))
+    assert np.all((np.abs(impulses) >= 0.15) & (np.abs(impulses) <= 0.3))
+    assert 0.4 < np.mean(impulses > 0.0) < 0.6
+
+
+def test_push_force_integrates_to_the_impulse():
+    from ranger_est.sim import push_force
+
+    dt = 1e-3
+    t = np.arange(3000) * dt
+    force = push_force(t, np.array([0.5004, 2.0]), np.array([0.2, -0.1]), 0.1)
+    # Trapezoid on a half-sine sampled at 1 ms: exact to O(dt^2).
+    np.testing.assert_allclose([force[t < 1.0].sum() * dt, force[t > 1.0].sum() * dt], [0.2, -0.1],
+                               rtol=1e-4)
+    assert np.all(force[(t < 0.5004) | ((t > 0.6004) & (t < 2.0)) | (t > 2.1)] == 0.0)
+
+
+def test_balance_with_quiet_disturbance_stays_at_rest():
+    from ranger_est.sim import QUIET, simulate_balance
+
+    traj = simulate_balance(2.0, np.random.default_rng(0), disturbance=QUIET)
+    assert np.all(traj.state == 0.0) and np.all(traj.hip_torque_nm == 0.0)
+
+
+def test_balance_too_strong_disturbance_raises():
+    from ranger_est.sim import BalanceDisturbance, simulate_balance
+
+    with pytest.raises(ValueError, match="the robot fell at t ="):
+        simulate_balance(60.0, np.random.default_rng(0), disturbance=BalanceDisturbance(torque_std_nm=1.0))
+    with pytest.raises(ValueError, match="torque_std_nm"):
+        BalanceDisturbance(torque_std_nm=-1.0)
+    with pytest.raises(ValueError, match="seconds must be"):
+        simulate_balance(0.0, np.random.default_rng(0))

@@ -186,23 +186,31 @@ def _sincos(x):
 
 
 @numba.njit(inline="always", **_JIT)
-def _closed_loop_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat):
-    """Commanded torque and (theta_ddot, phi_ddot) under the saturated LQR law, Eqs. 1-2.
-
-    ``c0, m22, lb, ga, gb`` are :func:`plant_coefficients`, ``k*`` the gains, ``o*`` the offsets.
-    """
-    u = -(k0 * (th + o0) + k1 * (thd + o1) + k2 * (ph + o2) + k3 * (phd + o3))
-    applied = min(max(u, -sat), sat)
+def _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, torque, q_theta):
+    """(theta_ddot, phi_ddot) of Eqs. 1-2 with hip torque ``torque`` and an external generalized
+    force ``q_theta`` on theta, N m; ``c0, m22, lb, ga, gb`` are :func:`plant_coefficients`."""
     s_ph, c_ph = _sincos(ph)
     s_th, c_th = _sincos(th)
     s_thph = s_th * c_ph + c_th * s_ph
     m11 = c0 - 2.0 * lb * c_ph
     m12 = m22 - lb * c_ph
     g_inner = gb * s_thph
-    rhs1 = -lb * s_ph * (2.0 * thd * phd + phd * phd) + ga * s_th - g_inner
-    rhs2 = applied + lb * s_ph * thd * thd - g_inner
+    rhs1 = -lb * s_ph * (2.0 * thd * phd + phd * phd) + ga * s_th - g_inner + q_theta
+    rhs2 = torque + lb * s_ph * thd * thd - g_inner
     inv_det = 1.0 / (m11 * m22 - m12 * m12)
-    return u, (m22 * rhs1 - m12 * rhs2) * inv_det, (m11 * rhs2 - m12 * rhs1) * inv_det
+    return (m22 * rhs1 - m12 * rhs2) * inv_det, (m11 * rhs2 - m12 * rhs1) * inv_det
+
+
+@numba.njit(inline="always", **_JIT)
+def _closed_loop_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat):
+    """Commanded torque and (theta_ddot, phi_ddot) under the saturated LQR law.
+
+    ``k*`` are the gains and ``o*`` the measurement offsets.
+    """
+    u = -(k0 * (th + o0) + k1 * (thd + o1) + k2 * (ph + o2) + k3 * (phd + o3))
+    applied = min(max(u, -sat), sat)
+    theta_ddot, phi_ddot = _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, applied, 0.0)
+    return u, theta_ddot, phi_ddot
 
 
 @numba.njit(**_JIT)
