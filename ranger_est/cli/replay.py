@@ -9,6 +9,9 @@ from ..datasets.replay import SCORE_NAMES, replay
 from ..fusion.registry import available, parse_names
 from .common import print_json, progress
 
+_LABELS = ("rms theta", "rms phi", "rms theta'", "rms phi'", "max |theta|", "|theta| 10s",
+           "|theta| 60s", "|theta| end")
+
 
 def register(subparsers) -> None:
     """Add the ``replay`` command."""
@@ -53,10 +56,9 @@ def _replay(args: argparse.Namespace) -> int:
         f"out-of-order timestamps dropped, {bad['gaps']} gaps, "
         f"{bad['ticks_flagged_input_missing']} ticks flagged input_missing"
     )
-    header = f"{'estimator':<16}" + "".join(f"{n.replace('_rad', '').replace('_s', ''):>16}" for n in SCORE_NAMES)
-    print(header)
+    print(f"{'estimator':<14}" + "".join(f"{label:>13}" for label in _LABELS))
     for name, scores in result.scores.items():
-        cells = "".join(f"{'-' if v is None else f'{v:.3g}':>16}" for v in scores.values())
-        print(f"{name:<16}{cells}")
+        cells = "".join(f"{'-' if scores[k] is None else f'{scores[k]:.3g}':>13}" for k in SCORE_NAMES)
+        print(f"{name:<14}{cells}")
     print("(errors in rad and rad/s; '-' where the log is too short or has no truth)")
     return 0

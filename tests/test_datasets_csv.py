@@ -1,0 +1,94 @@
+"""CSV export and import: lossless for frame and truth fields; bad files named precisely."""
+
+import numpy as np
+import pytest
+from synthetic_logs import make_dataset
+
+from ranger_est.datasets.csv_log import export_csv, import_csv
+from ranger_est.datasets.dataset import read_dataset, write_dataset
+from ranger_est.errors import LogError
+from ranger_est.records import FRAME_FIELDS
+
+
+@pytest.fixture()
+def log(tmp_path):
+    data = make_dataset(700, seed=9)
+    data.frames["gyro_outer_adc"][3] = np.inf
+    data.frames["hip_counts"][4] = -np.inf
+    data.frames["ankle_inner_counts"][5] = 0.1 + 0.2  # not a short decimal
+    data.truth["theta_outer"][6] = 1e-300
+    path = tmp_path / "log.mcap"
+    write_dataset(path, data)
+    return path, data
+
+
+def test_csv_round_trip_is_bit_exact(log, tmp_path):
+    path, data = log
+    csv_path = tmp_path / "log.csv"
+    assert export_csv(path, csv_path) == {"ticks": 700, "truth": True, "extra_channels_not_exported": 0}
+    text = csv_path.read_text().splitlines()
+    assert text[0] == "# ranger_est log, schema v1" and text[1].startswith("# metadata: ")
+    assert text[2].split(",")[:2] == ["t_ms", "gyro_outer_adc"] and "truth.t_s" in text[2]
+    back_path = tmp_path / "back.mcap"
+    assert import_csv(csv_path, back_path) == {"ticks": 700, "truth": True}
+    back = read_dataset(back_path)
+    assert back.frames.tobytes() == data.frames.tobytes()
+    assert back.truth.tobytes() == data.truth.tobytes()
+    assert back.metadata.seed == 9 and back.metadata.robot == data.metadata.robot
+    assert back.metadata.source == "csv" and back.metadata.notes["original_source"] == "scenario"
+
+
+def test_frames_only_csv_without_metadata(tmp_path):
+    data = make_dataset(20, truth=False)
+    names = [f.name for f in FRAME_FIELDS]
+    rows = [",".join(names)]
+    for rec in data.frames.tolist():
+        rows.append(",".join("" if isinstance(v, float) and v != v else repr(v) for v in rec))
+    path = tmp_path / "mine.csv"
+    path.write_text("\n".join(rows) + "\n")
+    import_csv(path, tmp_path / "mine.mcap")
+    back = read_dataset(tmp_path / "mine.mcap")
+    assert back.truth is None and back.frames.tobytes() == data.frames.tobytes()
+    assert back.metadata.source == "csv"
+
+
+@pytest.mark.parametrize(
+    ("header_edit", "message"),
+    [
+        (lambda h: h.replace("gyro_outer_adc,", ""), "missing frame column.*gyro_outer_adc"),
+        (lambda h: h.replace("hip_pwm", "hip_pmw"), "unknown column.*hip_pmw"),
+        (lambda h: h.replace(",truth.psi_outer", ",truth.bogus"), "unknown column.*truth.bogus"),
+    ],
+)
+def test_bad_headers_are_named(log, tmp_path, header_edit, message):
+    path, _ = log
+    csv_path = tmp_path / "x.csv"
+    export_csv(path, csv_path)
+    lines = csv_path.read_text().splitlines()
+    lines[2] = header_edit(lines[2])
+    csv_path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=message):
+        import_csv(csv_path, tmp_path / "y.mcap")
+    assert not (tmp_path / "y.mcap").exists()
+
+
+def test_bad_cell_names_line_and_column(log, tmp_path):
+    path, _ = log
+    csv_path = tmp_path / "x.csv"
+    export_csv(path, csv_path)
+    lines = csv_path.read_text().splitlines()
+    cells = lines[10].split(",")
+    cells[1] = "twelve"
+    lines[10] = ",".join(cells)
+    csv_path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=r"x.csv:11 gyro_outer_adc: 'twelve' is not a number"):
+        import_csv(csv_path, tmp_path / "y.mcap")
+
+
+def test_export_refuses_to_overwrite(log, tmp_path):
+    path, _ = log
+    out = tmp_path / "out.csv"
+    out.write_text("keep")
+    with pytest.raises(ValueError, match="already exists"):
+        export_csv(path, out)
+    assert out.read_text() == "keep"
