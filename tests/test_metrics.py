@@ -16,6 +16,10 @@ def test_integration_start_skips_nan_and_calibration_ticks():
     assert m.integration_start_s(t, finite) == 0.5
     assert m.integration_start_s(t, finite, mode) == 1.5
     assert m.integration_start_s(t, finite, np.full(6, np.nan)) == 0.5  # unknown mode counts
+    assert m.integration_start_s(t, finite, np.ones(6)) == 0.5  # calibration pose throughout
+    again = np.array([1, 0, 0, 1, 0, 0], dtype=float)  # only the leading run is skipped
+    assert m.integration_start_s(t, finite, again) == 0.5
+    assert m.integration_start_s(t, np.array([0, 0, 0, 0, 1, 1], bool), again) == 2.0
     assert math.isnan(m.integration_start_s(t, np.zeros(6, bool)))
 
 

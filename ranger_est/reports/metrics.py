@@ -46,18 +46,23 @@ def integration_start_s(
     estimate_finite : (n,) bool array
         True where the estimate of the angle in question is finite.
     robot_mode : (n,) array, optional
-        The frames' ``robot_mode`` (:data:`ranger_est.records.ROBOT_MODES`); ticks in a
-        calibration mode (:data:`CALIBRATION_MODES`) do not count. NaN means unknown and counts.
+        The frames' ``robot_mode`` (:data:`ranger_est.records.ROBOT_MODES`). A leading run of
+        calibration ticks (:data:`CALIBRATION_MODES`) is skipped when the log leaves
+        calibration afterwards; a log that stays in calibration throughout (the ``rest``
+        scenario: the robot held in the calibration pose) is integrating from its first finite
+        tick. NaN means unknown and is not calibration.
 
     Returns
     -------
     float
-        ``t_s`` of the first tick that is finite and not calibrating; NaN when there is none.
+        ``t_s`` of the first finite tick after the leading calibration; NaN when there is none.
     """
     t_s = np.asarray(t_s, dtype=float)
     usable = np.asarray(estimate_finite, dtype=bool).copy()
     if robot_mode is not None:
-        usable &= ~np.isin(np.asarray(robot_mode, dtype=float), CALIBRATION_MODES)
+        calibrating = np.isin(np.asarray(robot_mode, dtype=float), CALIBRATION_MODES)
+        if not calibrating.all():
+            usable[: int(np.argmax(~calibrating))] = False
     if not usable.any():
         return math.nan
     return float(t_s[int(np.argmax(usable))])
