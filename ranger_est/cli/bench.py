@@ -1,0 +1,64 @@
+"""``ranger-est bench --out DIR``: the drift and noise report of every estimator on every dataset."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..reports.report import BenchSettings, bench, bench_log, check_outputs, write_report
+from .common import print_json, progress
+
+
+def _names(text: str | None) -> tuple[str, ...]:
+    if text is None:
+        return ()
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise ValueError("empty list of names; give a comma-separated list such as rest,balance")
+    return names
+
+
+def register(subparsers) -> None:
+    """Add the ``bench`` command."""
+    p = subparsers.add_parser(
+        "bench",
+        help="report drift (Table 3), rate noise (Table 4), RMSE, NEES and figures per estimator",
+        description=(
+            "Run every registered estimator (or --estimators) on seeded trials of every standard "
+            "dataset (or --datasets), or on one log (--log), and write DIR/report.md, "
+            "DIR/report.html, DIR/results.json and the figures. The same command writes the same "
+            "bytes; --timing adds the (machine-dependent) estimator throughput."
+        ),
+    )
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--datasets", default=None, help="comma-separated scenario names (default: all)")
+    p.add_argument("--estimators", default=None, help="comma-separated estimator names (default: all)")
+    p.add_argument("--log", default=None, help="report on this .mcap log instead of the datasets")
+    p.add_argument("--quick", action="store_true", help="3 trials of 12 s, small closed loop (< 1 min)")
+    p.add_argument("--trials", type=int, default=None, help="trials per dataset (default 10; quick 3)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first trial (default 0)")
+    p.add_argument("--timing", action="store_true", help="measure estimator throughput (not reproducible)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing report in DIR")
+    p.add_argument("--json", action="store_true", help="print results.json's document on stdout")
+    p.set_defaults(handler=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    changes = {"estimators": _names(args.estimators), "datasets": _names(args.datasets),
+               "seed": args.seed, "timing": args.timing}
+    if args.trials is not None:
+        changes["trials"] = args.trials
+    settings = BenchSettings.quick(**changes) if args.quick else BenchSettings(**changes)
+    if args.log is not None and args.datasets is not None:
+        raise ValueError("--log and --datasets exclude each other: a log report uses the log only")
+    check_outputs(args.out, force=args.force)
+    if args.log is not None:
+        report = bench_log(args.log, settings.estimators, settings)
+    else:
+        report = bench(settings, progress=progress)
+    paths = write_report(report, args.out, force=args.force)
+    if args.json:
+        print_json(report.results)
+        return 0
+    for path in paths:
+        print(path)
+    return 0

@@ -1,0 +1,257 @@
+"""Benchmark report: known errors scored exactly end to end, tables, files, determinism, CLI, logs."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from ranger_est.cli.main import main
+from ranger_est.datasets import scenarios
+from ranger_est.datasets.dataset import Dataset, write_dataset
+from ranger_est.fusion import registry
+from ranger_est.fusion.base import Estimates, Estimator, empty_estimates
+from ranger_est.records import model_state
+from ranger_est.reports import report as rp
+
+DRIFT_THETA = 0.002  # rad/s: theta error grows as 0.002 t
+DRIFT_PHI = -0.0035  # rad/s
+RATE_BIAS = 0.004  # rad/s, constant theta_dot error
+RATE_NOISE = 0.012  # rad/s, +- alternating phi_dot error
+SIGMA = np.array([0.01, 0.004, 0.02, 0.012])  # covariance diagonal of test_drift, sqrt
+
+
+class KnownDrift(Estimator):
+    """Test estimator: truth plus a known error, with a constant diagonal covariance."""
+
+    name = "test_drift"
+    needs_truth = True
+    stateless = True
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def step(self, frame, truth=None):
+        raise NotImplementedError("batch only")
+
+    def run(self, frames, truth=None):
+        n = len(frames)
+        t = (frames["t_ms"] - frames["t_ms"][0]) / 1000.0
+        out = empty_estimates(n)
+        out["t_ms"] = frames["t_ms"]
+        x = model_state(truth)
+        out["theta"] = x[:, 0] + DRIFT_THETA * t
+        out["theta_dot"] = x[:, 1] + RATE_BIAS
+        out["phi"] = x[:, 2] + DRIFT_PHI * t
+        out["phi_dot"] = x[:, 3] + RATE_NOISE * (-1.0) ** np.arange(n)
+        out["stance_leg_angle"] = truth["theta_outer"]
+        out["swing_leg_angle"] = truth["theta_inner"]
+        out["gated"] = (np.arange(n) % 1000 == 0) * 2
+        out["reset_applied"] = np.arange(n) % 500 == 0
+        return Estimates(out, np.broadcast_to(np.diag(SIGMA**2), (n, 4, 4)).copy())
+
+
+class FromFrames(Estimator):
+    """Test estimator that needs no truth: a constant angle, an alternating rate, resets."""
+
+    name = "test_frames"
+    offset = 0.01
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def step(self, frame):
+        raise NotImplementedError("batch only")
+
+    def run(self, frames):
+        n = len(frames)
+        out = empty_estimates(n)
+        out["t_ms"] = frames["t_ms"]
+        k = np.arange(n)
+        out["theta"] = self.offset + 0.05 * (k >= n // 2)  # one reset jump of 0.05 rad
+        out["theta_dot"] = 0.0
+        out["phi"] = 0.2
+        out["phi_dot"] = 0.003 * (-1.0) ** k
+        out["reset_applied"] = k == n // 2
+        return Estimates(out)
+
+
+class FromFramesShifted(FromFrames):
+    name = "test_frames_b"
+    offset = 0.03
+
+
+class Failing(FromFrames):
+    name = "test_failing"
+
+    def run(self, frames):
+        raise RuntimeError("cannot run here")
+
+
+for _cls in (KnownDrift, FromFrames, FromFramesShifted, Failing):
+    if _cls.name not in registry.available():
+        registry.register(_cls.name, lambda context, c=_cls: c(), "test only")
+
+SETTINGS = rp.BenchSettings(
+    datasets=("rest", "balance"),
+    estimators=("test_drift", "truth", "test_failing"),
+    trials=2,
+    seed=4,
+    seconds=12.0,
+    drift_marks_s=(10.0, 60.0),
+)
+
+
+@pytest.fixture(scope="module")
+def report():
+    return rp.bench(SETTINGS)
+
+
+def test_known_error_is_scored_exactly(report):
+    for name in ("rest", "balance"):
+        s = report.results["datasets"][name]["estimators"]["test_drift"]
+        assert s["status"] == "ok" and s["trials"] == 2
+        assert s["integration_start_s"] == {"min": 0.0, "max": 0.0}
+        d = s["drift"]
+        assert d["theta"]["10s"]["mean_rad"] == pytest.approx(10 * DRIFT_THETA, rel=1e-9)
+        assert d["theta"]["10s"]["max_rad"] == pytest.approx(10 * DRIFT_THETA, rel=1e-9)
+        assert d["phi"]["10s"]["mean_rad"] == pytest.approx(10 * abs(DRIFT_PHI), rel=1e-9)
+        assert d["theta"]["60s"]["trials"] == 0 and math.isnan(d["theta"]["60s"]["mean_rad"])
+        n = s["rate_noise"]
+        assert n["theta_dot"]["p60_rad_s"] == pytest.approx(RATE_BIAS)
+        assert n["theta_dot"]["p90_rad_s"] == pytest.approx(RATE_BIAS)
+        assert n["phi_dot"]["p90_rad_s"] == pytest.approx(RATE_NOISE)
+        assert n["theta_dot"]["samples"] == 2 * 10_000  # ticks with 0 <= t < 10 s at 1 kHz
+        # RMSE of a ramp a t sampled at t = 0, 1 ms, ..., 12 s: a sqrt(mean(t^2)), independent numpy
+        t = np.arange(12_001) / 1000.0
+        assert s["rmse"]["theta_rad"] == pytest.approx(DRIFT_THETA * np.sqrt(np.mean(t**2)), rel=1e-9)
+        assert s["rmse"]["theta_dot_rad_s"] == pytest.approx(RATE_BIAS)
+        assert s["rmse"]["phi_dot_rad_s"] == pytest.approx(RATE_NOISE)
+        assert s["max_abs_error"]["phi_rad"] == pytest.approx(12 * abs(DRIFT_PHI))
+        # NEES of a diagonal covariance: sum of squared errors over variances, averaged
+        e = np.column_stack([DRIFT_THETA * t, np.full_like(t, RATE_BIAS), DRIFT_PHI * t, np.full_like(t, RATE_NOISE)])
+        assert s["nees"]["mean_nees"] == pytest.approx(np.mean(np.sum(e**2 / SIGMA**2, axis=1)), rel=1e-9)
+        assert s["nees"]["n_runs"] == 2 and s["nees"]["ticks"] == 12_001
+        assert s["gated"] == {"gated_measurements": 2 * 2 * 13, "ticks_with_gating": 2 * 13}
+        assert s["resets"] == 2 * 25
+        oracle = report.results["datasets"][name]["estimators"]["truth"]
+        assert oracle["drift"]["theta"]["10s"]["max_rad"] == 0.0
+        assert oracle["rmse"]["phi_dot_rad_s"] == 0.0 and oracle["nees"] is None
+
+
+def test_failing_estimator_is_reported_not_fatal(report):
+    s = report.results["datasets"]["rest"]["estimators"]["test_failing"]
+    assert s == {"status": "failed", "message": "RuntimeError: cannot run here"}
+    md = rp.render_markdown(report.blocks)
+    assert "RuntimeError: cannot run here" in md
+
+
+def test_every_registered_estimator_is_picked_up_and_missing_ones_are_listed():
+    names, absent = rp.resolve_estimators()
+    assert names == list(registry.available())
+    assert absent == [n for n in rp.EXPECTED_ESTIMATORS if n not in registry.available()]
+    with pytest.raises(ValueError, match="unknown estimator"):
+        rp.resolve_estimators(["no_such_estimator"])
+    assert rp.resolve_datasets() == list(scenarios.available())
+    with pytest.raises(ValueError, match="unknown dataset"):
+        rp.resolve_datasets(["nowhere"])
+
+
+def test_tables_hold_the_numbers_and_the_paper_values(report):
+    md = rp.render_markdown(report.blocks)
+    assert "| paper, Table 3 | Average | 0.02 | 0.035 | — | — |" in md
+    assert "| paper, Table 4 | 90 % | 0.007 | 0.0175 |" in md
+    assert f"| `test_drift` | Average | {10 * DRIFT_THETA:.3g} | {10 * abs(DRIFT_PHI):.3g} | — | — |" in md
+    for name in report.results["absent_estimators"]:
+        assert f"| `{name}` | absent: not registered in this library |" in md
+
+
+def test_paper_rows_follow_the_legacy_rows():
+    ok = {"status": "ok", "drift": {a: {"10s": {"mean_rad": 0.01, "max_rad": 0.03, "trials": 1}} for a in ("theta", "phi")},
+          "rate_noise": {r: {"p60_rad_s": 0.001, "p90_rad_s": 0.002} for r in ("theta_dot", "phi_dot")}}
+    table = rp._drift_table({"ekf": ok, "legacy": ok, "truth": ok}, (10.0,), with_paper=True)
+    labels = [row[0] for row in table[2]]
+    assert labels == ["`ekf`", "`ekf`", "`legacy`", "`legacy`", "paper, Table 3", "paper, Table 3", "`truth`", "`truth`"]
+    noise = rp._noise_table({"legacy": ok}, with_paper=True)
+    assert [row[0] for row in noise[2]] == ["`legacy`", "`legacy`", "paper, Table 4", "paper, Table 4"]
+
+
+def test_files_are_written_atomically_self_contained_and_never_overwritten(report, tmp_path):
+    out = tmp_path / "rep"
+    paths = rp.write_report(report, out)
+    assert [p.name for p in paths[:3]] == ["report.md", "report.html", "results.json"]
+    assert sorted(p.name for p in paths[3:]) == report.results["figures"]
+    for p in paths[3:]:
+        assert p.read_bytes().startswith(b"\x89PNG")
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(report.pngs)
+    assert 'src="' not in page.replace('src="data:image/png;base64,', "")
+    results = json.loads((out / "results.json").read_text())
+    assert results["datasets"]["rest"]["estimators"]["test_drift"]["drift"]["theta"]["60s"]["mean_rad"] is None
+    assert results["datasets"]["rest"]["seeds"] == [4, 5]
+    assert results["datasets"]["rest"]["provenance"]["sensors"]["__dataclass__"].endswith("SensorSuiteParameters")
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+    with pytest.raises(ValueError, match="already exists"):
+        rp.write_report(report, out)
+    rp.write_report(report, out, force=True)
+
+
+def test_same_settings_give_the_same_bytes(tmp_path):
+    settings = rp.BenchSettings(datasets=("walking",), estimators=("test_drift",), trials=1, seconds=11.0,
+                                drift_marks_s=(10.0,))
+    a = rp.write_report(rp.bench(settings), tmp_path / "a")
+    b = rp.write_report(rp.bench(settings), tmp_path / "b")
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.read_bytes() == pb.read_bytes(), pa.name
+
+
+def test_cli_quick_twice_gives_identical_files_and_refuses_to_overwrite(tmp_path, capsys):
+    args = ["bench", "--quick", "--datasets", "rest", "--estimators", "truth,test_drift"]
+    assert main(args + ["--out", str(tmp_path / "a"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["settings"]["trials"] == 3 and list(doc["datasets"]) == ["rest"]
+    assert main(args + ["--out", str(tmp_path / "b")]) == 0
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b").iterdir())
+    for n in names:
+        assert (tmp_path / "a" / n).read_bytes() == (tmp_path / "b" / n).read_bytes(), n
+    capsys.readouterr()
+    assert main(args + ["--out", str(tmp_path / "a")]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert main(["bench", "--quick", "--datasets", "nowhere", "--out", str(tmp_path / "c")]) == 2
+    assert "unknown dataset" in capsys.readouterr().err
+
+
+def test_log_with_truth_gives_the_errors(tmp_path):
+    path = tmp_path / "rest.mcap"
+    write_dataset(path, scenarios.generate("rest", 2, 11.0))
+    rep = rp.bench_log(path, ["test_drift", "truth"], rp.BenchSettings(drift_marks_s=(10.0, 60.0)))
+    log = rep.results["log"]
+    assert log["has_truth"] and log["ticks"] == 11_001 and log["path"] == "rest.mcap"
+    s = log["estimators"]["test_drift"]
+    assert s["drift"]["theta"]["10s"]["mean_rad"] == pytest.approx(10 * DRIFT_THETA, rel=1e-9)
+    assert s["rate_noise"]["phi_dot"]["p60_rad_s"] == pytest.approx(RATE_NOISE)
+    assert log["estimators"]["truth"]["rmse"]["theta_rad"] == 0.0
+    assert "error_log.png" in rep.pngs
+    rp.write_report(rep, tmp_path / "out")
+
+
+def test_log_without_truth_gives_noise_innovations_and_agreement(tmp_path):
+    data = scenarios.generate("rest", 3, 4.0)
+    path = tmp_path / "notruth.mcap"
+    write_dataset(path, Dataset(None, data.frames, data.metadata))
+    rep = rp.bench_log(path, ["test_frames", "test_frames_b", "truth"], highpass_window_s=0.005)
+    log = rep.results["log"]
+    assert not log["has_truth"] and log["highpass_window_ticks"] == 5
+    assert log["skipped"] == {"truth": "needs truth; this log has none"}
+    s = log["estimators"]["test_frames"]
+    # alternating +-0.003 minus the mean of 5 of them (+-0.003 / 5): 0.0024 everywhere
+    assert s["rate_noise_highpass"]["phi_dot"]["p90_rad_s"] == pytest.approx(0.0024)
+    assert s["rate_noise_highpass"]["theta_dot"]["p90_rad_s"] == 0.0
+    assert s["reset_corrections"]["theta"] == {"resets": 1, "rms_correction_rad": pytest.approx(0.05),
+                                               "max_abs_correction_rad": pytest.approx(0.05)}
+    agree = rep.results["agreement"]["test_frames vs test_frames_b"]
+    assert agree["theta_rad"] == pytest.approx(0.02) and agree["phi_rad"] == 0.0
+    md = rp.render_markdown(rep.blocks)
+    assert "| test_frames vs test_frames_b | 0.02 |" in md
+    rp.write_report(rep, tmp_path / "out")
