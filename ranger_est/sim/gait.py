@@ -66,7 +66,7 @@ OUTER, INNER = 0, 1
 class Jet:
     """Second-order Taylor jet ``(value, first derivative, second derivative)`` in time.
 
-    Arrays of any broadcastable shape. Supports ``+ - * /``, negation, integer powers and the
+    Arrays of any broadcastable shape. Supports ``+ - * /``, negation and the
     numpy ufuncs ``sin``, ``cos``, ``sqrt``, ``arctan2``, ``arccos``, so geometry written with
     numpy calls (e.g. :mod:`ranger_est.model.feet`) yields exact derivatives by the chain rule.
     """
@@ -117,14 +117,6 @@ class Jet:
 
     def __rtruediv__(self, other):
         return Jet._lift(other) / self
-
-    def __pow__(self, n: int):
-        if not (isinstance(n, int) and n >= 1):
-            raise TypeError("Jet powers must be positive integers")
-        out = self
-        for _ in range(n - 1):
-            out = out * self
-        return out
 
     def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
         if method != "__call__" or kwargs:
