@@ -150,6 +150,15 @@ def test_stance_is_the_front_leg_and_switches_at_heel_strike(walk):
         assert np.all(walk["stance"][strikes - 1] != code)
 
 
+@pytest.mark.parametrize("stance_at_start", [0, 1])
+def test_first_heel_strike_and_starting_stance(stance_at_start):
+    gait = GaitParameters(stance_at_start=stance_at_start, first_heel_strike_s=0.25)
+    truth = walking_truth(1.0, 0, gait=gait)
+    assert np.all(truth["stance"][:250] == stance_at_start)
+    assert truth[f"contact_{('outer', 'inner')[1 - stance_at_start]}"][249:251].tolist() == [0, 1]
+    assert truth["stance"][250] == 1 - stance_at_start
+
+
 def test_heel_strikes_follow_the_plan():
     gait = GaitParameters()
     steps = plan_steps(20.0, 5, gait)

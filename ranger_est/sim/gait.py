@@ -258,7 +258,8 @@ class GaitParameters:
     first_heel_strike_s : float
         Time of the first heel-strike after t = 0, s (t = 0 is in single stance before it).
     stance_at_start : int
-        Stance leg at t = 0: 0 outer, 1 inner (records' ``stance``).
+        Stance leg before the first heel-strike: 0 outer, 1 inner (records' ``stance``); the
+        other leg lands at ``first_heel_strike_s``.
     geometry : WalkerGeometry
         Leg and foot geometry (hardware facts).
     robot : RobotParameters
