@@ -1,0 +1,421 @@
+"""Extended Kalman filter on the raw frames: gyros, hip encoder, accelerometer, double stance.
+
+The filter fixes the failure of the paper's estimator (Section 7, C-4: gyro integration with no
+absolute reference drifts) by estimating the gyro biases and by taking absolute information
+from three places:
+
+* **the pendulum dynamics** (balance): with the commanded hip torque known, Eq. 2 (the inner
+  leg's row, which no ground disturbance enters) ties the absolute inner-leg angle theta + phi to
+  the measured accelerations, and the encoder gives phi, so theta is observable from the
+  encoder and the gyros through gravity, without the accelerometer;
+* **the accelerometer**, through its full specific-force model (gravity, centripetal and
+  tangential terms at its mounting point) — along Z it sees tilt only at second order, along
+  the optional X axis at first order;
+* **the double-stance kinematics** (walking): the general solver of
+  :mod:`ranger_est.model.double_stance` (heel and toe corners included, each foot resting on its
+  lowest part) gives the outer leg angle from the hip and ankle encoders, once per double stance.
+
+State, models and equations: :mod:`.ekf_models`; per-tick logic and the compiled path:
+:mod:`.ekf_kernel`; design, tuning and measured figures: ``docs/fusion.md``.
+
+Two backends run the same models and the same tick logic: ``"compiled"`` (numba, the default)
+and ``"filterpy"`` (``filterpy.kalman.ExtendedKalmanFilter.predict``/``update`` each tick, the
+reference). They agree to 1e-9 (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numba
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from ..model.double_stance import solve_double_stance_resting
+from ..model.feet import WalkerGeometry
+from ..model.parameters import RobotParameters
+from ..records import FRAME_DTYPE
+from ..sensors.parameters import G_STANDARD
+from . import ekf_kernel as kern
+from . import ekf_models as models
+from . import frontend as fe
+from .base import ESTIMATE_DTYPE, ESTIMATE_FIELDS, Estimate, Estimates, Estimator, EstimatorContext
+from .registry import register
+
+#: Process models by name.
+PROCESS_MODELS = {"dynamic": models.DYNAMIC, "kinematic": models.KINEMATIC}
+BACKENDS = ("compiled", "filterpy")
+
+
+@dataclass(frozen=True)
+class EKFParameters:
+    """Tuning of the EKF; every default says where it comes from. Densities are one-sided.
+
+    Attributes
+    ----------
+    process_model : str
+        ``"dynamic"`` (pendulum dynamics with the commanded hip torque, for balance),
+        ``"kinematic"`` (rates as random walks, for walking) or ``"auto"``: dynamic when the
+        context's mode is ``"balance"``, kinematic otherwise.
+    backend : str
+        ``"compiled"`` (numba) or ``"filterpy"`` (the reference path).
+    force_density_nm2_s : float
+        Spectral density of the unknown generalized force on theta, (N m)^2 s (assumption: the
+        low-frequency density 2 sigma^2 tau_c of the balance scenario's disturbance torque,
+        0.03 N m with a 1 Hz corner, ``sim.BalanceDisturbance``: 2 x 0.03^2 / (2 pi) = 2.9e-4).
+    accel_model_density : float
+        White acceleration on both angles for unmodelled dynamics (hip friction, parameter
+        error), (rad/s^2)^2 s (assumption: 1e-4, a 0.01 rad/s^2 rms error over a 1 Hz band).
+    walk_theta_density, walk_phi_density : float
+        Kinematic model: densities of theta_ddot and phi_ddot while walking, (rad/s^2)^2 s
+        (assumption: 20 and 60; a 0.6 s step swings the legs by about 0.4 rad with accelerations
+        of 2-5 rad/s^2 on theta and twice that between the legs, over a few hertz).
+    gyro_noise_outer_rad_s_rthz, gyro_noise_inner_rad_s_rthz : float
+        White rate noise of each gyro, (rad/s)/sqrt(Hz) (the figures derived from the paper's
+        Table 4, docs/sensors.md: 7.12e-4 outer, 2.27e-3 inner). A raw sample has variance
+        density^2 f_s / 2, plus the ADC's quantization LSB^2 / 12.
+    gyro_bias_walk_outer_rad_s_rts, gyro_bias_walk_inner_rad_s_rts : float
+        Bias random walks, (rad/s)/sqrt(s) (derived from Table 3, docs/sensors.md: 1.28e-3 and
+        1.66e-3).
+    gyro_bias_std_rad_s : float
+        Prior spread of a gyro's bias without an at-rest calibration, rad/s (hardware facts:
+        hand-measured biases of -0.0086 and -0.021 rad/s; 0.02).
+    accel_noise_m_s2_rthz : float
+        Accelerometer white noise, (m/s^2)/sqrt(Hz) (datasheet of the ADXL203 class,
+        110 ug/sqrt(Hz)).
+    accel_offset_walk_m_s2_rts : float
+        Random walk of the accelerometer offsets, (m/s^2)/sqrt(s) (assumption: 1e-4, thermal).
+    accel_offset_std_m_s2 : float
+        Prior spread of each axis's offset, m/s^2 (assumption: 10 mg turn-on offset plus 1 % gain
+        error on g for Z and 0.01 rad misalignment times g for X, combined: 0.15).
+    accel_walk_std_m_s2 : float
+        Extra accelerometer noise while walking, m/s^2: the rolling foot, unmodelled theta_ddot
+        (assumption: 0.5).
+    use_accel_z, use_accel_x : bool
+        Whether to use each axis (X only where the hardware has it).
+    hip_encoder_noise_counts : float
+        Hip encoder noise, counts: quantization 1/sqrt(12) and a 0.1 count edge error
+        (assumption, as the sensor model's default), combined.
+    half_backlash_rad, half_backlash_std_rad : float
+        Prior of half the hip gearbox backlash, rad (assumption: 1 deg full backlash of a small
+        planetary gearhead, 0.5 deg +- 0.5 deg).
+    backlash_walk_rad_rts : float
+        Random walk of the half backlash, rad/sqrt(s) (assumption: 1e-6; wear is slow).
+    double_stance_std_rad : float
+        Noise of the double-stance outer leg angle, rad (assumption: ankle backlash +-0.5 deg and
+        cable stretch of 0.03 rad/(N m), scaled by d theta / d psi ~ l1 / step ~ 0.4: 0.01).
+    double_stance_settle_s : float
+        Both contacts must be set this long before the double-stance measurement is taken, s
+        (assumption: 10 ms, past the contact filter's chatter at touchdown).
+    gate_threshold : float
+        Innovation gate on nu^2 / S per row (assumption: 25, i.e. 5 sigma; a chi-square(1) tail
+        of 6e-7, about one false rejection per gyro in 10 minutes at 1 kHz).
+    theta0_rad, theta_std_rad : float
+        Prior of theta at a start, rad (assumption: upright within 0.1 rad, 6 deg).
+    rate_std_rad_s : float
+        Prior spread of the rates at a start, rad/s (assumption: 0.05, robot nearly at rest).
+    phi_std_rad : float
+        Prior spread of phi about the encoder reading, rad (assumption: 0.02, the backlash).
+    geometry : WalkerGeometry
+        Feet and legs for the double-stance solver (hardware facts).
+    """
+
+    process_model: str = "auto"
+    backend: str = "compiled"
+    force_density_nm2_s: float = 2.0 * 0.03**2 / (2.0 * math.pi)
+    accel_model_density: float = 1e-4
+    walk_theta_density: float = 20.0
+    walk_phi_density: float = 60.0
+    gyro_noise_outer_rad_s_rthz: float = 7.12e-4
+    gyro_noise_inner_rad_s_rthz: float = 2.27e-3
+    gyro_bias_walk_outer_rad_s_rts: float = 1.28e-3
+    gyro_bias_walk_inner_rad_s_rts: float = 1.66e-3
+    gyro_bias_std_rad_s: float = 0.02
+    accel_noise_m_s2_rthz: float = 110e-6 * G_STANDARD
+    accel_offset_walk_m_s2_rts: float = 1e-4
+    accel_offset_std_m_s2: float = 0.15
+    accel_walk_std_m_s2: float = 0.5
+    use_accel_z: bool = True
+    use_accel_x: bool = True
+    hip_encoder_noise_counts: float = math.sqrt(1.0 / 12.0 + 0.1**2)
+    half_backlash_rad: float = math.radians(0.5)
+    half_backlash_std_rad: float = math.radians(0.5)
+    backlash_walk_rad_rts: float = 1e-6
+    double_stance_std_rad: float = 0.01
+    double_stance_settle_s: float = 0.01
+    gate_threshold: float = 25.0
+    theta0_rad: float = 0.0
+    theta_std_rad: float = 0.1
+    rate_std_rad_s: float = 0.05
+    phi_std_rad: float = 0.02
+    geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
+
+    def __post_init__(self) -> None:
+        if self.process_model not in (*PROCESS_MODELS, "auto"):
+            raise ValueError(f"EKFParameters.process_model must be dynamic, kinematic or auto, got {self.process_model!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"EKFParameters.backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
+        if not self.gate_threshold > 0.0:
+            raise ValueError(f"EKFParameters.gate_threshold must be > 0, got {self.gate_threshold!r}")
+
+    @classmethod
+    def from_options(cls, options: dict) -> EKFParameters:
+        """Parameters from ``EstimatorContext.options``; unknown names are refused."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f"unknown EKF option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        return replace(cls(), **options)
+
+
+def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
+    """The kernel's settings vector (``ekf_kernel.K_*``) from the parameters and nominal sensors."""
+    fs = nominal.loop_rate_hz
+    gyro_lsb = 1.0 / nominal.gyro.codes_per_rad_s
+    accel_lsb = 1.0 / nominal.accelerometer.codes_per_m_s2
+    K = np.zeros(kern.N_SETTINGS)
+    K[kern.K_KIND] = kind
+    K[kern.K_GATE] = params.gate_threshold
+    K[kern.K_R_GYRO_OUTER] = params.gyro_noise_outer_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
+    K[kern.K_R_GYRO_INNER] = params.gyro_noise_inner_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
+    K[kern.K_R_HIP] = (params.hip_encoder_noise_counts / nominal.hip_encoder.counts_per_rad) ** 2
+    # Gears free (no torque): the play is uniform over +-half backlash, variance (2 beta)^2 / 12.
+    K[kern.K_R_HIP_PLAY] = params.half_backlash_rad**2 / 3.0
+    K[kern.K_R_ACCEL] = params.accel_noise_m_s2_rthz**2 * fs / 2.0 + accel_lsb**2 / 12.0
+    K[kern.K_R_ACCEL_WALK] = params.accel_walk_std_m_s2**2
+    K[kern.K_R_DOUBLE_STANCE] = params.double_stance_std_rad**2
+    K[kern.K_USE_ACCEL_Z] = 1.0 if params.use_accel_z else 0.0
+    K[kern.K_USE_ACCEL_X] = 1.0 if (params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
+    K[kern.K_DT_S] = nominal.dt_s
+    K[kern.K_THETA0] = params.theta0_rad
+    K[kern.K_SD_THETA] = params.theta_std_rad
+    K[kern.K_SD_RATE] = params.rate_std_rad_s
+    K[kern.K_SD_PHI] = params.phi_std_rad
+    K[kern.K_SD_BIAS] = params.gyro_bias_std_rad_s
+    K[kern.K_Q_BIAS_OUTER] = params.gyro_bias_walk_outer_rad_s_rts**2
+    K[kern.K_Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
+    K[kern.K_SD_ACCEL_OFFSET] = params.accel_offset_std_m_s2
+    K[kern.K_BACKLASH0] = params.half_backlash_rad
+    K[kern.K_SD_BACKLASH] = params.half_backlash_std_rad
+    K[kern.K_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
+    return K
+
+
+def pack_process_noise(params: EKFParameters) -> np.ndarray:
+    """The process-noise densities vector (``ekf_models.Q_*``)."""
+    N = np.zeros(models.N_PROCESS)
+    N[models.Q_FORCE] = params.force_density_nm2_s
+    N[models.Q_ACCEL] = params.accel_model_density
+    N[models.Q_WALK_THETA] = params.walk_theta_density
+    N[models.Q_WALK_PHI] = params.walk_phi_density
+    N[models.Q_BIAS_OUTER] = params.gyro_bias_walk_outer_rad_s_rts**2
+    N[models.Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
+    N[models.Q_ACCEL_OFFSET] = params.accel_offset_walk_m_s2_rts**2
+    N[models.Q_BACKLASH] = params.backlash_walk_rad_rts**2
+    return N
+
+
+# The tick pieces compiled one by one for the filterpy path (same code as the fused kernel).
+_update_stance = numba.njit(cache=True)(kern.update_stance)
+_tick_begin = numba.njit(cache=True)(kern.tick_begin)
+_initialize = numba.njit(cache=True)(kern.initialize)
+_measurements = numba.njit(cache=True)(kern.measurements)
+_gate = numba.njit(cache=True)(kern.gate)
+_write_estimate = numba.njit(cache=True)(kern.write_estimate)
+_transition = numba.njit(cache=True)(models.transition)
+_process_noise = numba.njit(cache=True)(models.process_noise)
+
+
+class ModelEKF(ExtendedKalmanFilter):
+    """filterpy's ExtendedKalmanFilter with our process model as ``predict_x``.
+
+    ``predict(u=(torque_nm, dt_s))`` sets ``F`` to the Jacobian of the discrete model at the
+    posterior and ``x`` to the prior; filterpy then forms ``P = F P F^T + Q``. State is 1-D.
+    """
+
+    def __init__(self, kind: int, robot_constants: np.ndarray) -> None:
+        super().__init__(dim_x=models.N_STATE, dim_z=models.N_ROWS)
+        self.x = np.zeros(models.N_STATE)
+        self._kind = kind
+        self._robot = robot_constants
+
+    def predict_x(self, u=0):
+        torque_nm, dt_s = u
+        x_next = np.empty(models.N_STATE)
+        _transition(self.x, torque_nm, dt_s, self._kind, self._robot, x_next, self.F)
+        self.x = x_next
+
+
+class ExtendedKalmanEstimator(Estimator):
+    """The EKF behind the common estimator interface (module docstring).
+
+    Parameters
+    ----------
+    context : EstimatorContext
+        ``robot`` (the estimator's nominal model, including any foot mass of the balance design),
+        ``sensors`` (only the nominal constants are read) and ``mode``.
+    params : EKFParameters, optional
+        Default: ``EKFParameters.from_options(context.options)``.
+    """
+
+    name = "ekf"
+
+    def __init__(self, context: EstimatorContext, params: EKFParameters | None = None) -> None:
+        self.params = params or EKFParameters.from_options(dict(context.options))
+        self.robot = context.robot or RobotParameters()
+        self.frontend = fe.FrontEnd(context.sensors)
+        nominal = self.frontend.nominal
+        model = self.params.process_model
+        if model == "auto":
+            model = "dynamic" if context.mode == "balance" else "kinematic"
+        self.process_model = model
+        self.kind = PROCESS_MODELS[model]
+        self.settings = pack_settings(self.params, nominal, self.kind)
+        self.robot_constants = models.pack_robot(self.robot, nominal.accelerometer)
+        self.noise = pack_process_noise(self.params)
+        self.settle_ticks = int(self.settings[kern.K_SETTLE_TICKS])
+        self.x = np.zeros(models.N_STATE)
+        self.P = np.zeros((models.N_STATE, models.N_STATE))
+        self.scalars = np.zeros(kern.N_SCALARS)
+        self.calibration = fe.GyroCalibration()
+        self.ds_ticks = np.zeros(1)
+        self._z = np.empty(fe.N_MEASUREMENTS)
+        self._out = np.empty(kern.N_OUT)
+        self._cov = np.empty((4, 4))
+        self._filterpy: ModelEKF | None = None
+        self.reset()
+
+    @classmethod
+    def from_context(cls, context: EstimatorContext) -> ExtendedKalmanEstimator:
+        """Registry factory."""
+        return cls(context)
+
+    def reset(self) -> None:
+        self.frontend.reset()
+        self.calibration.reset()
+        self.x[:] = 0.0
+        self.P[:] = 0.0
+        self.scalars[:] = 0.0
+        self.scalars[kern.S_T_PREV] = math.nan
+        self.scalars[kern.S_TORQUE_PREV] = math.nan
+        self.ds_ticks[:] = 0.0
+        if self.params.backend == "filterpy":
+            self._filterpy = ModelEKF(self.kind, self.robot_constants)
+
+    # ---------------------------------------------------------------------------------------
+    def double_stance_measurement(self, z: np.ndarray) -> tuple[float, float]:
+        """(z_ds, slope) of the double-stance row, or NaNs when the solver has no clean answer.
+
+        The general solver, each foot resting on its lowest part (arc, heel or toe corner), gives
+        ``Theta(phi, psi_outer, psi_inner)``, the outer leg angle. The encoder's phi carries the
+        backlash, which the state knows better; linearized about the encoder's phi
+        (``Theta(phi) = Theta(phi_enc) + slope (phi - phi_enc)``, the neglected term is
+        ``Theta'' beta^2 / 2 < 1e-5 rad``) the row is ``theta - slope phi = z_ds``.
+        """
+        phi, psi_o, psi_i = z[fe.M_HIP], z[fe.M_ANKLE_OUTER], z[fe.M_ANKLE_INNER]
+        if not (math.isfinite(phi) and math.isfinite(psi_o) and math.isfinite(psi_i)):
+            return math.nan, math.nan
+        eps = 1e-5
+        sol = solve_double_stance_resting(self.params.geometry, np.array([phi - eps, phi, phi + eps]), psi_o, psi_i)
+        same_parts = np.all(sol.part_outer == sol.part_outer[1]) and np.all(sol.part_inner == sol.part_inner[1])
+        if not (np.all(sol.consistent) and same_parts):
+            return math.nan, math.nan
+        theta = float(sol.theta_outer[1])
+        slope = float((sol.theta_outer[2] - sol.theta_outer[0]) / (2.0 * eps))
+        return theta - slope * phi, slope
+
+    def _tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
+        if self._filterpy is None:
+            kern.run_one(z, t_ms, ds_z, ds_slope, self.x, self.P, self.scalars, self.calibration.state,
+                         self.settings, self.robot_constants, self.noise, out, cov)
+        else:
+            self._filterpy_tick(z, t_ms, ds_z, ds_slope, out, cov)
+
+    def _filterpy_tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
+        """The reference tick: our pieces around filterpy's predict and update."""
+        kf = self._filterpy
+        S, G, K = self.scalars, self.calibration.state, self.settings
+        _update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
+        action, dt, torque_prev = _tick_begin(z, G, S, K)
+        if action == kern.HOLD:
+            _initialize(z, G, K, kf.x, kf.P)
+            _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, 0, False, False)
+            return
+        if action == kern.INITIALIZE:
+            _initialize(z, G, K, kf.x, kf.P)
+        else:
+            _process_noise(kf.x, dt, self.kind, self.robot_constants, self.noise, kf.Q)
+            kf.predict(u=(torque_prev, dt))
+        y = np.empty(models.N_ROWS)
+        h = np.empty(models.N_ROWS)
+        H = np.empty((models.N_ROWS, models.N_STATE))
+        r = np.empty(models.N_ROWS)
+        active = np.zeros(models.N_ROWS, dtype=np.bool_)
+        missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active)
+        n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
+        if active.any():
+            H_sel, h_sel = H[active], h[active]
+            kf.update(y[active], HJacobian=lambda _x: H_sel, Hx=lambda _x: h_sel, R=np.diag(r[active]))
+        self.x[:] = kf.x
+        self.P[:] = kf.P
+        _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, missing, action == kern.INITIALIZE)
+
+    # ---------------------------------------------------------------------------------------
+    def step(self, frame: np.void) -> Estimate:
+        frames = np.asarray(frame).reshape(1)
+        if frames.dtype != FRAME_DTYPE:
+            frames = fe._as_frames(frames)
+        z = self._z
+        event = kern.front_one(frames, self.frontend.constants, self.frontend.unwrap_state, self.ds_ticks,
+                               self.settle_ticks, z)
+        ds_z, ds_slope = self.double_stance_measurement(z) if event else (math.nan, math.nan)
+        cov = np.empty((4, 4))
+        self._tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, cov)
+        record = np.empty(1, dtype=ESTIMATE_DTYPE)
+        record[0] = tuple(self._out.tolist())
+        return Estimate(record[0], cov)
+
+    def run(self, frames: np.ndarray) -> Estimates:
+        self.reset()
+        frames = fe._as_frames(frames)
+        n = len(frames)
+        Z = np.empty((n, fe.N_MEASUREMENTS))
+        events = np.zeros(n, dtype=np.bool_)
+        kern.front_batch(frames, self.frontend.constants, self.frontend.unwrap_state, self.ds_ticks,
+                         self.settle_ticks, Z, events)
+        ds_z = np.full(n, math.nan)
+        ds_slope = np.full(n, math.nan)
+        for k in np.flatnonzero(events):
+            ds_z[k], ds_slope[k] = self.double_stance_measurement(Z[k])
+        t_ms = frames["t_ms"].astype(float)
+        out = np.empty((n, kern.N_OUT))
+        cov = np.empty((n, 4, 4))
+        if self._filterpy is None:
+            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.x, self.P, self.scalars, self.calibration.state,
+                           self.settings, self.robot_constants, self.noise, out, cov)
+        else:
+            for k in range(n):
+                self._filterpy_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], out[k], cov[k])
+        records = np.empty(n, dtype=ESTIMATE_DTYPE)
+        for i, (name, _, _) in enumerate(ESTIMATE_FIELDS):
+            records[name] = out[:, i]
+        return Estimates(records, cov)
+
+    @property
+    def state_covariance(self) -> np.ndarray:
+        """The full (9, 9) covariance of the last tick (``ekf_models.STATE_NAMES`` order)."""
+        return self.P.copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The full (9,) state of the last tick."""
+        return self.x.copy()
+
+
+register("ekf", ExtendedKalmanEstimator.from_context,
+         "extended Kalman filter: gyro biases, backlash, accelerometer, dynamics/double stance")

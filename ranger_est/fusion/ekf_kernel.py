@@ -1,0 +1,413 @@
+"""The EKF's per-tick logic, written once as numba-compilable pieces, and its compiled fast path.
+
+One tick (:func:`filter_tick`) is
+
+1. :func:`tick_begin`: the gyro calibration at rest, the tick length, and what to do — hold
+   (robot in cal_gyros), initialize (first tick, or first tick after a calibration), or run;
+2. :func:`initialize` or :func:`ekf_models.transition` + :func:`ekf_models.process_noise` +
+   :func:`predict` (``P = F P F^T + Q``);
+3. :func:`measurements`: the measurement vector, predicted values, Jacobian and noise of the rows
+   present this tick (NaN readings skip their row and flag ``input_missing``);
+4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior;
+5. :func:`update`: joint update of the accepted rows, Joseph form;
+6. :func:`write_estimate`.
+
+The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
+and replaces 2 and 5 by ``ExtendedKalmanFilter.predict`` / ``update``; the tests hold the two to
+1e-9. :func:`run_batch` loops the compiled tick over a frame array; :func:`run_one` runs it for one
+frame (streaming), with the same code, so ``step`` and ``run`` agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+
+from . import frontend as fe
+from .ekf_models import (
+    KINEMATIC,
+    N_ROWS,
+    N_STATE,
+    X_ACCEL_X,
+    X_ACCEL_Z,
+    X_BACKLASH,
+    X_BIAS_INNER,
+    X_BIAS_OUTER,
+    X_PHI,
+    X_PHI_DOT,
+    X_THETA,
+    X_THETA_DOT,
+    Y_ACCEL_X,
+    Y_ACCEL_Z,
+    Y_DOUBLE_STANCE,
+    Y_GYRO_INNER,
+    Y_GYRO_OUTER,
+    Y_HIP,
+    measure,
+    process_noise,
+    transition,
+)
+
+# Packed filter settings (:func:`ranger_est.fusion.ekf.pack_settings`).
+(K_KIND, K_GATE, K_R_GYRO_OUTER, K_R_GYRO_INNER, K_R_HIP, K_R_HIP_PLAY, K_R_ACCEL, K_R_ACCEL_WALK,
+ K_R_DOUBLE_STANCE, K_USE_ACCEL_Z, K_USE_ACCEL_X, K_DT_S, K_THETA0, K_SD_THETA, K_SD_RATE,
+ K_SD_PHI, K_SD_BIAS, K_Q_BIAS_OUTER, K_Q_BIAS_INNER, K_SD_ACCEL_OFFSET, K_BACKLASH0,
+ K_SD_BACKLASH, K_SETTLE_TICKS) = range(23)
+N_SETTINGS = 23
+
+# Scalar filter state.
+(S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
+ S_CONTACT_INNER_PREV) = range(6)
+N_SCALARS = 6
+
+#: Actions of :func:`tick_begin`.
+HOLD, INITIALIZE, RUN = 0, 1, 2
+
+# Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
+(O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,
+ O_BIAS_OUTER, O_BIAS_INNER, O_GATED, O_MISSING, O_RESET) = range(13)
+N_OUT = 13
+
+
+@register_jitable
+def torque_sign(torque):
+    """sign(T_cmd) as the backlash side: +1, -1, or 0 (no torque, or unknown)."""
+    if torque > 0.0:
+        return 1.0
+    if torque < 0.0:
+        return -1.0
+    return 0.0
+
+
+@register_jitable
+def update_stance(S, contact_outer, contact_inner):
+    """Stance leg (0 outer, 1 inner) from the contact bits; a leg that touches down while the
+    other is on the ground becomes the stance leg (heel-strike, C-2.1). Updates S in place."""
+    c_o = contact_outer > 0.5
+    c_i = contact_inner > 0.5
+    if c_o and not c_i:
+        S[S_STANCE] = 0.0
+    elif c_i and not c_o:
+        S[S_STANCE] = 1.0
+    elif c_o and c_i:
+        if S[S_CONTACT_OUTER_PREV] < 0.5 and S[S_CONTACT_INNER_PREV] > 0.5:
+            S[S_STANCE] = 0.0
+        elif S[S_CONTACT_INNER_PREV] < 0.5 and S[S_CONTACT_OUTER_PREV] > 0.5:
+            S[S_STANCE] = 1.0
+    if not math.isnan(contact_outer):
+        S[S_CONTACT_OUTER_PREV] = contact_outer
+    if not math.isnan(contact_inner):
+        S[S_CONTACT_INNER_PREV] = contact_inner
+
+
+@register_jitable
+def double_stance_event(D, z, settle_ticks):
+    """True on the tick at which both contacts have been set for ``settle_ticks`` ticks.
+
+    ``D`` (1,) counts the ticks of the current double stance (updated in place).
+
+    One absolute-angle measurement per double stance: its errors (ankle backlash and cable
+    stretch, sole geometry) are the same for every tick of one double stance, so repeating it
+    each tick would count one error many times.
+    """
+    if z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5:
+        D[0] += 1.0
+    else:
+        D[0] = 0.0
+    return D[0] == settle_ticks
+
+
+@register_jitable
+def tick_begin(z, G, S, K):
+    """Calibration, tick length and action of one tick.
+
+    Returns
+    -------
+    action : int
+        HOLD (robot held in cal_gyros: the filter waits and re-initializes afterwards),
+        INITIALIZE or RUN.
+    dt : float
+        Time since the previous frame, s (the nominal tick if the clock did not advance).
+    torque_prev : float
+        The hip torque commanded on the previous frame and held over this tick (0 if unknown).
+    """
+    t = z[fe.M_T]
+    dt = K[K_DT_S]
+    if not math.isnan(S[S_T_PREV]) and t > S[S_T_PREV]:
+        dt = t - S[S_T_PREV]
+    if not math.isnan(t):
+        S[S_T_PREV] = t
+    torque_prev = S[S_TORQUE_PREV]
+    if math.isnan(torque_prev):
+        torque_prev = 0.0
+    S[S_TORQUE_PREV] = z[fe.M_TORQUE]
+    if fe.calibration_update(G, z[fe.M_MODE], z[fe.M_GYRO_OUTER], z[fe.M_GYRO_INNER]):
+        S[S_INITIALIZED] = 0.0
+        return HOLD, dt, torque_prev
+    if S[S_INITIALIZED] == 0.0:
+        S[S_INITIALIZED] = 1.0
+        return INITIALIZE, dt, torque_prev
+    return RUN, dt, torque_prev
+
+
+@register_jitable
+def initialize(z, G, K, x, P):
+    """Prior of a fresh start (after calibration or at the first frame), in place.
+
+    theta at ``theta0`` (upright); rates zero (the robot starts at rest); phi from the encoder
+    minus the expected backlash side; residual gyro biases zero with the calibration's standard
+    error plus the bias wander during the calibration window, or the turn-on spread without one.
+    """
+    for i in range(N_STATE):
+        x[i] = 0.0
+        for j in range(N_STATE):
+            P[i, j] = 0.0
+    s = torque_sign(z[fe.M_TORQUE])
+    x[X_THETA] = K[K_THETA0]
+    x[X_BACKLASH] = K[K_BACKLASH0]
+    phi = z[fe.M_HIP]
+    x[X_PHI] = 0.0 if math.isnan(phi) else phi - s * K[K_BACKLASH0]
+    P[X_THETA, X_THETA] = K[K_SD_THETA] ** 2
+    P[X_THETA_DOT, X_THETA_DOT] = K[K_SD_RATE] ** 2
+    P[X_PHI_DOT, X_PHI_DOT] = K[K_SD_RATE] ** 2
+    P[X_PHI, X_PHI] = K[K_SD_PHI] ** 2 if not math.isnan(phi) else 1.0
+    n_cal = G[fe.G_COUNT]
+    if n_cal >= 2.0:
+        window = n_cal * K[K_DT_S]
+        # The mean over a window of a random walk differs from its end value by var q T / 3.
+        P[X_BIAS_OUTER, X_BIAS_OUTER] = fe.calibration_standard_error(G, 0) ** 2 + K[K_Q_BIAS_OUTER] * window / 3.0
+        P[X_BIAS_INNER, X_BIAS_INNER] = fe.calibration_standard_error(G, 1) ** 2 + K[K_Q_BIAS_INNER] * window / 3.0
+    else:
+        P[X_BIAS_OUTER, X_BIAS_OUTER] = K[K_SD_BIAS] ** 2
+        P[X_BIAS_INNER, X_BIAS_INNER] = K[K_SD_BIAS] ** 2
+    P[X_ACCEL_Z, X_ACCEL_Z] = K[K_SD_ACCEL_OFFSET] ** 2
+    P[X_ACCEL_X, X_ACCEL_X] = K[K_SD_ACCEL_OFFSET] ** 2
+    P[X_BACKLASH, X_BACKLASH] = K[K_SD_BACKLASH] ** 2
+
+
+@register_jitable
+def predict(P, F, Q):
+    """Covariance prediction ``P = F P F^T + Q`` (in place), symmetrized."""
+    FP = F @ P
+    Pn = FP @ F.T + Q
+    for i in range(N_STATE):
+        for j in range(N_STATE):
+            P[i, j] = Pn[i, j]
+
+
+@register_jitable
+def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active):
+    """Measurement vector ``y``, prediction ``h``, Jacobian ``H``, noise variances ``r`` and the
+    rows present (``active``) this tick, in place. Returns True when a used reading is NaN.
+
+    Gyro readings are corrected by the calibration offsets (rad/s). The hip row uses the
+    commanded torque's sign as the backlash side; with no torque the play adds its variance.
+    The accelerometer rows use the dynamic model's theta_ddot; with the kinematic model they are
+    used only in single stance on the outer legs (where the pinned-foot model applies), with the
+    walking model-error variance added.
+    """
+    torque = z[fe.M_TORQUE]
+    s = torque_sign(torque)
+    if math.isnan(torque):
+        torque = 0.0
+    kind = int(K[K_KIND])
+    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, Rb, h, H)
+    for i in range(N_ROWS):
+        active[i] = False
+    missing = False
+    off_o = G[fe.G_MEAN_OUTER] if G[fe.G_COUNT] > 0.0 else 0.0
+    off_i = G[fe.G_MEAN_INNER] if G[fe.G_COUNT] > 0.0 else 0.0
+    y[Y_GYRO_OUTER] = z[fe.M_GYRO_OUTER] - off_o
+    y[Y_GYRO_INNER] = z[fe.M_GYRO_INNER] - off_i
+    y[Y_HIP] = z[fe.M_HIP]
+    y[Y_ACCEL_Z] = z[fe.M_ACCEL_Z]
+    y[Y_ACCEL_X] = z[fe.M_ACCEL_X]
+    y[Y_DOUBLE_STANCE] = ds_z
+    r[Y_GYRO_OUTER] = K[K_R_GYRO_OUTER]
+    r[Y_GYRO_INNER] = K[K_R_GYRO_INNER]
+    r[Y_HIP] = K[K_R_HIP] + (K[K_R_HIP_PLAY] if s == 0.0 else 0.0)
+    r[Y_ACCEL_Z] = K[K_R_ACCEL]
+    r[Y_ACCEL_X] = K[K_R_ACCEL]
+    r[Y_DOUBLE_STANCE] = K[K_R_DOUBLE_STANCE]
+    use = np.zeros(N_ROWS, dtype=np.bool_)
+    use[Y_GYRO_OUTER] = True
+    use[Y_GYRO_INNER] = True
+    use[Y_HIP] = True
+    use[Y_ACCEL_Z] = K[K_USE_ACCEL_Z] > 0.0
+    use[Y_ACCEL_X] = K[K_USE_ACCEL_X] > 0.0
+    if kind == KINEMATIC:
+        single_outer = z[fe.M_CONTACT_OUTER] > 0.5 and not z[fe.M_CONTACT_INNER] > 0.5
+        if not single_outer:
+            use[Y_ACCEL_Z] = False
+            use[Y_ACCEL_X] = False
+        r[Y_ACCEL_Z] += K[K_R_ACCEL_WALK]
+        r[Y_ACCEL_X] += K[K_R_ACCEL_WALK]
+    for i in range(Y_DOUBLE_STANCE):
+        if use[i]:
+            if math.isnan(y[i]):
+                missing = True
+            else:
+                active[i] = True
+    active[Y_DOUBLE_STANCE] = not math.isnan(ds_z)
+    if kind != KINEMATIC and math.isnan(z[fe.M_TORQUE]):
+        missing = True
+    return missing
+
+
+@register_jitable
+def gate(P, H, r, y, h, active, threshold):
+    """Reject active rows whose innovation fails ``nu^2 / S_ii <= threshold``; returns the count.
+
+    ``S_ii = H_i P H_i^T + r_i`` on the prior: each row is tested on its own marginal, so one bad
+    reading cannot hide behind the others.
+    """
+    n_gated = 0
+    for i in range(N_ROWS):
+        if not active[i]:
+            continue
+        s_ii = r[i]
+        for a in range(N_STATE):
+            if H[i, a] == 0.0:
+                continue
+            for b in range(N_STATE):
+                s_ii += H[i, a] * P[a, b] * H[i, b]
+        nu = y[i] - h[i]
+        if nu * nu > threshold * s_ii:
+            active[i] = False
+            n_gated += 1
+    return n_gated
+
+
+@register_jitable
+def selected(y, h, H, r, active):
+    """The accepted rows: (y_sel - h_sel, H_sel, diag(r_sel)) as dense arrays."""
+    m = 0
+    for i in range(N_ROWS):
+        if active[i]:
+            m += 1
+    nu = np.empty(m)
+    Hs = np.empty((m, N_STATE))
+    Rs = np.zeros((m, m))
+    k = 0
+    for i in range(N_ROWS):
+        if active[i]:
+            nu[k] = y[i] - h[i]
+            Hs[k, :] = H[i, :]
+            Rs[k, k] = r[i]
+            k += 1
+    return nu, Hs, Rs
+
+
+@register_jitable
+def update(x, P, nu, Hs, Rs):
+    """Joint update with the accepted rows; Joseph form ``(I-KH) P (I-KH)^T + K R K^T`` keeps P
+    symmetric positive semi-definite for any gain. ``K = P H^T S^-1`` by a Cholesky solve."""
+    m = nu.shape[0]
+    if m == 0:
+        return
+    PHt = P @ Hs.T
+    Sm = Hs @ PHt + Rs
+    L = np.linalg.cholesky(Sm)
+    # K^T = S^-1 (P H^T)^T, two triangular solves.
+    Kt = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T))
+    Kg = Kt.T
+    dx = Kg @ nu
+    for i in range(N_STATE):
+        x[i] += dx[i]
+    IKH = np.eye(N_STATE) - Kg @ Hs
+    Pn = IKH @ P @ IKH.T + Kg @ Rs @ Kg.T
+    for i in range(N_STATE):
+        for j in range(N_STATE):
+            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+
+
+@register_jitable
+def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
+    """One output row (ESTIMATE_FIELDS order) and the 4 x 4 covariance of [theta, theta_dot,
+    phi, phi_dot]. Gyro biases reported in full: calibration offset plus residual state."""
+    out[O_T_MS] = t_ms
+    out[O_THETA] = x[X_THETA]
+    out[O_THETA_DOT] = x[X_THETA_DOT]
+    out[O_PHI] = x[X_PHI]
+    out[O_PHI_DOT] = x[X_PHI_DOT]
+    inner = S[S_STANCE] > 0.5
+    theta_inner = x[X_THETA] + x[X_PHI]
+    out[O_STANCE_ANGLE] = theta_inner if inner else x[X_THETA]
+    out[O_SWING_ANGLE] = x[X_THETA] if inner else theta_inner
+    out[O_STANCE] = S[S_STANCE]
+    off_o = G[fe.G_MEAN_OUTER] if G[fe.G_COUNT] > 0.0 else 0.0
+    off_i = G[fe.G_MEAN_INNER] if G[fe.G_COUNT] > 0.0 else 0.0
+    out[O_BIAS_OUTER] = off_o + x[X_BIAS_OUTER]
+    out[O_BIAS_INNER] = off_i + x[X_BIAS_INNER]
+    out[O_GATED] = n_gated
+    out[O_MISSING] = 1.0 if missing else 0.0
+    out[O_RESET] = 1.0 if reset else 0.0
+    for i in range(4):
+        for j in range(4):
+            cov[i, j] = P[i, j]
+
+
+@register_jitable
+def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov):
+    """One EKF tick on a measurement vector ``z`` (module docstring), compiled path."""
+    update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
+    action, dt, torque_prev = tick_begin(z, G, S, K)
+    if action == HOLD:
+        # Held in cal_gyros: report the prior a fresh start would have.
+        initialize(z, G, K, x, P)
+        write_estimate(out, t_ms, x, P, cov, S, G, 0, False, False)
+        return
+    if action == INITIALIZE:
+        initialize(z, G, K, x, P)
+    else:
+        F = np.empty((N_STATE, N_STATE))
+        Q = np.empty((N_STATE, N_STATE))
+        xn = np.empty(N_STATE)
+        kind = int(K[K_KIND])
+        process_noise(x, dt, kind, Rb, N, Q)
+        transition(x, torque_prev, dt, kind, Rb, xn, F)
+        x[:] = xn
+        predict(P, F, Q)
+    y = np.empty(N_ROWS)
+    h = np.empty(N_ROWS)
+    H = np.empty((N_ROWS, N_STATE))
+    r = np.empty(N_ROWS)
+    active = np.zeros(N_ROWS, dtype=np.bool_)
+    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active)
+    n_gated = gate(P, H, r, y, h, active, K[K_GATE])
+    nu, Hs, Rs = selected(y, h, H, r, active)
+    update(x, P, nu, Hs, Rs)
+    write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
+
+
+@numba.njit(cache=True)
+def front_batch(frames, C, U, D, settle_ticks, Z, events):
+    """Convert a frame array and mark the double-stance events (one pass, compiled)."""
+    for k in range(frames.shape[0]):
+        fe.convert_tick(frames[k], C, U, Z[k])
+        events[k] = double_stance_event(D, Z[k], settle_ticks) if settle_ticks > 0 else False
+
+
+@numba.njit(cache=True)
+def front_one(frames, C, U, D, settle_ticks, z):
+    """:func:`front_batch` for a single frame; returns the event flag."""
+    fe.convert_tick(frames[0], C, U, z)
+    if settle_ticks > 0:
+        return double_stance_event(D, z, settle_ticks)
+    return False
+
+
+@numba.njit(cache=True)
+def run_batch(Z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov):
+    """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS)."""
+    for k in range(Z.shape[0]):
+        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k])
+
+
+@numba.njit(cache=True)
+def run_one(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov):
+    """The compiled filter for one measurement vector (streaming)."""
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov)
