@@ -238,14 +238,15 @@ class LogWriter:
             raise
         self._context.__exit__(None, None, None)
 
-    def abort(self, exc_info=None) -> None:
-        """Discard the partial file."""
-        if not self._closed:
-            self._closed = True
-            try:
-                raise exc_info[1] if exc_info and exc_info[1] else RuntimeError("aborted")
-            except BaseException:
-                self._context.__exit__(*sys.exc_info())
+    def abort(self, exc_info: tuple | None = None) -> None:
+        """Discard the partial file (``exc_info``: the exception that stopped the writing)."""
+        if self._closed:
+            return
+        self._closed = True
+        if exc_info is None or exc_info[1] is None:
+            error = RuntimeError("log writing aborted")
+            exc_info = (RuntimeError, error, None)
+        self._context.__exit__(*exc_info)
 
     def __enter__(self) -> LogWriter:
         return self
