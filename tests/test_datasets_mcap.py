@@ -193,3 +193,21 @@ def test_reading_streams_in_constant_memory(tmp_path):
         tracemalloc.stop()
         assert largest == 256
     assert peaks[1] < 1.3 * peaks[0]
+
+
+def test_salvage_names_channels_from_the_metadata_when_the_first_chunk_is_lost(log, tmp_path):
+    path, data = log
+    chunks = _chunks(path)
+    raw = bytearray(path.read_bytes()[: chunks[4].chunk_start_offset + 100])  # and truncated
+    raw[chunks[0].chunk_start_offset + 9 + 4] ^= 0x01  # chunk 0's header (its time range)
+    raw[chunks[0].chunk_start_offset + chunks[0].chunk_length - 10] ^= 0x01  # and its data
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(raw))
+    reader = LogReader(bad, salvage=True)
+    assert set(reader.topics) == {FRAMES_TOPIC, TRUTH_TOPIC}  # from the ranger_est record
+    frames = np.concatenate([b.frames for b in reader.ticks()])
+    expected = sum(_messages_in(path, c) for c in chunks[1:4])
+    assert reader.salvage_report.messages_recovered == expected
+    assert len(reader.salvage_report.damaged) == 2 and reader.salvage_report.truncated
+    first = np.searchsorted(data.frames["t_ms"], frames["t_ms"][0])
+    assert frames.tobytes() == data.frames[first : first + len(frames)].tobytes()
