@@ -400,6 +400,7 @@ class LogReader:
             raise LogError(f"{self.path}: no such file") from None
         self.salvage_report = SalvageReport()
         self._statistics: Statistics | None = None
+        self._summary_damaged = False
         self._schemas: dict[int, str] = {}
         self.channels: dict[int, ChannelInfo] = {}
         self.metadata: LogMetadata | None = None
@@ -454,22 +455,31 @@ class LogReader:
                     f"{self.path}: corrupt summary section at byte {summary_start} (CRC mismatch); "
                     "use --salvage to read the data anyway"
                 )
+            self._summary_damaged = True
             self.salvage_report.damaged.append(
                 Damage(summary_start, len(summary), "summary section fails its CRC check", "other")
             )
             return
         pos = 0
-        while pos + 9 <= len(summary):
-            opcode, length = _HEADER.unpack_from(summary, pos)
-            body = summary[pos + 9 : pos + 9 + length]
-            stream = ReadDataStream(io.BytesIO(body))
-            if opcode == Opcode.SCHEMA:
-                self._add_schema(Schema.read(stream))
-            elif opcode == Opcode.CHANNEL:
-                self._add_channel(Channel.read(stream))
-            elif opcode == Opcode.STATISTICS:
-                self._statistics = Statistics.read(stream)
-            pos += 9 + length
+        try:
+            while pos + 9 <= len(summary):
+                opcode, length = _HEADER.unpack_from(summary, pos)
+                stream = ReadDataStream(io.BytesIO(summary[pos + 9 : pos + 9 + length]))
+                if opcode == Opcode.SCHEMA:
+                    self._add_schema(Schema.read(stream))
+                elif opcode == Opcode.CHANNEL:
+                    self._add_channel(Channel.read(stream))
+                elif opcode == Opcode.STATISTICS:
+                    self._statistics = Statistics.read(stream)
+                pos += 9 + length
+        except (McapError, struct.error, UnicodeDecodeError):
+            if not self.salvage:
+                raise LogError(
+                    f"{self.path}: corrupt summary section: the record at byte {summary_start + pos} "
+                    "is unreadable; use --salvage to read the data anyway"
+                ) from None
+            self._summary_damaged = True
+            self._statistics = None
 
     def _read_leading_records(self, f) -> None:
         """The metadata record (and any schema/channel records) before the first chunk."""
@@ -726,7 +736,7 @@ class LogReader:
                         self._add_schema(Schema.read(stream))
                     elif opcode == Opcode.CHANNEL:
                         self._add_channel(Channel.read(stream))
-                    elif opcode == Opcode.STATISTICS and self._statistics is None:
+                    elif opcode == Opcode.STATISTICS and self._statistics is None and not self._summary_damaged:
                         self._statistics = Statistics.read(stream)
                     elif opcode == Opcode.METADATA:
                         record = Metadata.read(stream)
