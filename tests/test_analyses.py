@@ -78,13 +78,14 @@ def test_final_design_delta_theta_star_is_the_papers_0013():
     assert value == pytest.approx(0.013, rel=0.1)
 
 
-def test_com_output_improves_robustness_by_about_one_percent():
-    """Section 4.5: regulating the centre of mass gives "less than 1%" more robustness; we measure
-    0.5-1.2 % (R = 0.3, no foot mass) and accept up to 2 %."""
+def test_com_output_improves_robustness_by_less_than_one_percent():
+    """Section 4.5: regulating the centre of mass gives "less than 1%" more robustness in each of
+    the four measures; we measure +0.45 % to +0.77 % (R = 0.3, no foot mass)."""
     for state in STATES:
-        th = float(max_measurement_offset(state, 0.3, output="theta", tol=1e-6 if state == "theta" else 1e-5))
-        com = float(max_measurement_offset(state, 0.3, output="com", tol=1e-6 if state == "theta" else 1e-5))
-        assert 0.0 < com / th - 1.0 < 0.02
+        tol = 1e-6 if state == "theta" else 1e-5
+        th = float(max_measurement_offset(state, 0.3, output="theta", tol=tol))
+        com = float(max_measurement_offset(state, 0.3, output="com", tol=tol))
+        assert 0.0 < com / th - 1.0 < 0.01
 
 
 def test_foot_mass_raises_theta_star_and_delta_theta_star():

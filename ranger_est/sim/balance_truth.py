@@ -44,10 +44,9 @@ class BalanceDisturbance:
     The closed loop is fragile: the final design's basin along theta is theta* = 0.040 rad at
     5 N m (docs/control.md), and its slow oscillatory pair (-0.023 +- 3.71j 1/s) is a resonance of
     quality factor 3.71 / (2 x 0.023) = 80 near 0.6 Hz, which a random torque excites. The
-    defaults give, over
-    twenty seeded ten-minute runs, a peak |theta| of 0.025 rad, theta and phi standard deviations
-    of 0.006 and 0.07 rad, and a peak hip torque of 1.1 N m: the loop never saturates, and
-    disturbances three times larger still did not make it fall (docs/control.md).
+    defaults give, over twenty seeded ten-minute runs, a peak |theta| of 0.025 rad, theta and phi
+    standard deviations of 0.006 and 0.07 rad, and a peak hip torque of 1.1 N m: the loop never
+    saturates, and 0.1 N m with 0.1 N s pushes (3x and 2x) still did not make it fall.
 
     Attributes
     ----------
