@@ -79,7 +79,8 @@ class LegacyParameters:
         Assumption: 0.25 (the paper says "a fraction").
     gain_fraction : float
         Fraction of the gain ratio's error factored in per inner-to-outer (outer-to-inner) half
-        cycle. Assumption: 0.3.
+        cycle. Assumption: 0.5 (with the gain at half its nominal value this reaches 5 % of
+        nominal in 12 heel-strikes, ``docs/legacy.md``).
     min_gain_rotation_rad : float
         A gain update needs at least this integrated rotation since the leg's reset, rad
         (assumption: 0.1 rad; the legs turn about 0.35 rad per step).
@@ -104,7 +105,7 @@ class LegacyParameters:
     reset_gyro_delay_ms: int = 10
     auto_gyro_calibration: bool = False
     offset_fraction: float = 0.25
-    gain_fraction: float = 0.3
+    gain_fraction: float = 0.5
     min_gain_rotation_rad: float = 0.1
     hip_angle_source: str = "encoder"
     reset_uses_corrected_ankles: bool = False
