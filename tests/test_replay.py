@@ -10,12 +10,15 @@ from synthetic_logs import make_dataset
 from ranger_est.cli.main import main
 from ranger_est.datasets.dataset import write_dataset
 from ranger_est.datasets.mcap_log import LogReader
-from ranger_est.datasets.replay import SCORE_NAMES, replay
+from ranger_est.datasets.metadata import LogMetadata
+from ranger_est.datasets.replay import SCORE_NAMES, estimator_context, replay
 from ranger_est.errors import LogError
 from ranger_est.fusion import registry
 from ranger_est.fusion.base import Estimate, Estimator, empty_estimates
 from ranger_est.fusion.oracle import TruthPassthrough
+from ranger_est.model import RobotParameters
 from ranger_est.records import model_state
+from ranger_est.sensors.parameters import SensorSuiteParameters
 
 SEEN: list = []
 
@@ -186,3 +189,13 @@ def test_cli_json_is_exactly_the_documented_document(log, tmp_path, capsys):
     assert main(["replay", str(path), "--estimators", "nope", "--out", str(out), "--force"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "unknown estimator(s) nope" in err
+
+
+def test_estimator_context_prefers_the_recorded_nominal_parameters():
+    true_robot, believed = RobotParameters().with_foot_mass(0.2), RobotParameters()
+    suite = SensorSuiteParameters()
+    ctx = estimator_context(LogMetadata(source="scenario", robot=true_robot, nominal_robot=believed,
+                                        sensors=suite, mode="walking"))
+    assert ctx.robot == believed and ctx.sensors == suite and ctx.mode == "walking"
+    ctx = estimator_context(None)
+    assert ctx.robot == RobotParameters() and ctx.sensors == SensorSuiteParameters()

@@ -29,6 +29,7 @@ from ..fusion import registry
 from ..fusion.base import ESTIMATE_FIELDS, EstimatorContext
 from ..model.parameters import RobotParameters
 from ..records import model_state
+from ..sensors.parameters import SensorSuiteParameters
 from .codec import codec
 from .mcap_log import (
     FRAMES_TOPIC,
@@ -162,11 +163,12 @@ def estimator_context(metadata: LogMetadata | None, options: dict | None = None)
     """The context an estimator gets for a log: the nominal parameters the log recorded.
 
     Nominal robot/sensor parameters are used when recorded, else the true ones the log was made
-    with, else the defaults (paper Table 1; the sensor suite's defaults).
+    with, else the defaults (paper Table 1; the sensor suite's defaults). Estimators read only
+    ``sensors.nominal`` (the sensor package's contract), so passing the true record is safe.
     """
     meta = metadata or LogMetadata(source="unknown")
     robot = meta.nominal_robot or meta.robot or RobotParameters()
-    sensors = meta.nominal_sensors or meta.sensors
+    sensors = meta.nominal_sensors or meta.sensors or SensorSuiteParameters()
     return EstimatorContext(robot=robot, sensors=sensors, mode=meta.mode, options=dict(options or {}))
 
 

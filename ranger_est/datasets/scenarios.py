@@ -1,8 +1,22 @@
 """Named scenarios: deterministic datasets (truth through the sensor suite into raw frames).
 
-``generate(name, seed, seconds)`` returns a :class:`~ranger_est.datasets.dataset.Dataset`; the
-same name, seed and duration give the same bytes. Each scenario records its parameters, the
-seed and the library version in the dataset's metadata.
+``generate(name, seed, seconds)`` returns a :class:`~ranger_est.datasets.dataset.Dataset` whose
+ticks run from t = 0 to t = ``seconds`` inclusive at the sensor loop period (so a 10 s scenario
+has a tick at 10 s, where ``replay`` scores |theta error| at 10 s). The same name, seed and
+duration give the same bytes: the seed is split (``numpy.random.SeedSequence.spawn``) into one
+stream for the truth generator and one for the sensor suite. The dataset's metadata records the
+scenario, seed, duration, true robot and sensor parameters, the generator's parameters and the
+library version; frames carry the firmware's robot mode (``records.ROBOT_MODES``).
+
+=========== ===================================================== ==================
+name        truth                                                 robot mode
+=========== ===================================================== ==================
+balance     :func:`ranger_est.sim.balance_truth.generate_balance_truth` balance
+rest        :func:`ranger_est.sim.rest.rest_truth`                cal_gyros
+encoder-    :func:`ranger_est.sim.encoder_calibration.            standby, cal_encoders
+calibration encoder_calibration_truth` (with its commands)        (per tick)
+walking     :func:`ranger_est.sim.gait.walking_truth`             walk
+=========== ===================================================== ==================
 """
 
 from __future__ import annotations
@@ -10,19 +24,132 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
+from .. import __version__
+from ..control.lqr import PAPER_FINAL_DESIGN
+from ..model.parameters import RobotParameters
+from ..records import ROBOT_MODES
+from ..sensors import SensorSuite, SensorSuiteParameters
+from ..sim.balance_truth import DEFAULT_DISTURBANCE, generate_balance_truth
+from ..sim.encoder_calibration import EncoderCalibrationParameters, encoder_calibration_truth
+from ..sim.gait import GaitParameters, walking_truth
+from ..sim.rest import CALIBRATION_HIP_ANGLE_RAD, rest_truth
 from .dataset import Dataset
+from .metadata import LogMetadata
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A registered scenario: its generator ``make(seed, seconds) -> Dataset`` and a summary."""
+    """A registered scenario: ``make(seed, seconds) -> Dataset`` and a one-line summary."""
 
     name: str
     make: Callable[[int, float], Dataset]
     summary: str
 
 
-_SCENARIOS: dict[str, Scenario] = {}
+def _streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    truth_seq, sensor_seq = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(truth_seq), np.random.default_rng(sensor_seq)
+
+
+def _dataset(
+    name: str,
+    seed: int,
+    seconds: float,
+    truth: np.ndarray,
+    sensors: SensorSuiteParameters,
+    sensor_rng: np.random.Generator,
+    *,
+    robot: RobotParameters,
+    mode: str,
+    robot_mode: str | np.ndarray,
+    scenario_parameters: dict,
+    commands: np.ndarray | None = None,
+) -> Dataset:
+    frames = SensorSuite(sensors).frames(truth, sensor_rng, commands)
+    frames["robot_mode"] = ROBOT_MODES[robot_mode] if isinstance(robot_mode, str) else robot_mode
+    metadata = LogMetadata(
+        source="scenario",
+        scenario=name,
+        seed=seed,
+        seconds=seconds,
+        mode=mode,
+        tick_period_ms=1000.0 * sensors.nominal.dt_s,
+        robot=robot,
+        sensors=sensors,
+        nominal_robot=robot,
+        scenario_parameters=scenario_parameters,
+        library_version=__version__,
+    )
+    return Dataset(truth, frames, metadata)
+
+
+def _balance(seed: int, seconds: float) -> Dataset:
+    sensors = SensorSuiteParameters()
+    dt = sensors.nominal.dt_s
+    truth_rng, sensor_rng = _streams(seed)
+    truth = generate_balance_truth(seconds + dt, truth_rng, dt_s=dt)
+    design, robot = PAPER_FINAL_DESIGN, RobotParameters()
+    return _dataset(
+        "balance", seed, seconds, truth, sensors, sensor_rng,
+        robot=design.plant(robot), mode="balance", robot_mode="balance",
+        scenario_parameters={"design": design, "disturbance": DEFAULT_DISTURBANCE},
+    )
+
+
+def _rest(seed: int, seconds: float) -> Dataset:
+    sensors = SensorSuiteParameters()
+    dt = sensors.nominal.dt_s
+    _, sensor_rng = _streams(seed)
+    robot = RobotParameters()
+    truth = rest_truth(seconds + dt, dt_s=dt, params=robot)
+    return _dataset(
+        "rest", seed, seconds, truth, sensors, sensor_rng,
+        robot=robot, mode="walking", robot_mode="cal_gyros",
+        scenario_parameters={"hip_angle_rad": CALIBRATION_HIP_ANGLE_RAD},
+    )
+
+
+def _encoder_calibration(seed: int, seconds: float) -> Dataset:
+    sensors = SensorSuiteParameters()
+    dt = sensors.nominal.dt_s
+    _, sensor_rng = _streams(seed)
+    params = EncoderCalibrationParameters()
+    run = encoder_calibration_truth(seconds + dt, dt_s=dt, params=params)
+    return _dataset(
+        "encoder-calibration", seed, seconds, run.truth, sensors, sensor_rng,
+        robot=params.robot, mode="walking", robot_mode=run.commands["robot_mode"],
+        scenario_parameters={"routine": params}, commands=run.commands,
+    )
+
+
+def _walking(seed: int, seconds: float) -> Dataset:
+    sensors = SensorSuiteParameters()
+    dt = sensors.nominal.dt_s
+    truth_rng, sensor_rng = _streams(seed)
+    gait = GaitParameters()
+    truth = walking_truth(seconds + dt, truth_rng, dt_s=dt, gait=gait)
+    return _dataset(
+        "walking", seed, seconds, truth, sensors, sensor_rng,
+        robot=RobotParameters(), mode="walking", robot_mode="walk",
+        scenario_parameters={"gait": gait},
+    )
+
+
+_SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario("walking", _walking, "flat-ground walk of both leg pairs (sim.gait), sensors on"),
+        Scenario("rest", _rest, "held still in the gyro-calibration pose (sim.rest)"),
+        Scenario(
+            "encoder-calibration",
+            _encoder_calibration,
+            "C-3.1 routine: four 500 ms phases of hip PWM and ankle torque (sim.encoder_calibration)",
+        ),
+        Scenario("balance", _balance, "LQR balance on the true state, disturbances and pushes"),
+    )
+}
 
 
 def available() -> dict[str, str]:
@@ -31,7 +158,7 @@ def available() -> dict[str, str]:
 
 
 def generate(name: str, seed: int, seconds: float) -> Dataset:
-    """Generate scenario ``name`` for ``seconds`` of robot time from ``seed``."""
+    """Generate scenario ``name`` for ``seconds`` of robot time from ``seed`` (see module docs)."""
     try:
         scenario = _SCENARIOS[name]
     except KeyError:
@@ -39,6 +166,6 @@ def generate(name: str, seed: int, seconds: float) -> Dataset:
         raise ValueError(f"unknown scenario {name!r}; registered: {known}") from None
     if not (seconds > 0.0) or seconds == float("inf"):
         raise ValueError(f"seconds must be a positive finite duration, got {seconds!r}")
-    if not isinstance(seed, int) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return scenario.make(seed, float(seconds))
