@@ -2,6 +2,7 @@
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -99,6 +100,7 @@ SETTINGS = rp.BenchSettings(
     seed=4,
     seconds=12.0,
     drift_marks_s=(10.0, 60.0),
+    closed_loop_controllers=(),
 )
 
 
@@ -152,7 +154,9 @@ def test_every_registered_estimator_is_picked_up_and_missing_ones_are_listed():
     assert absent == [n for n in rp.EXPECTED_ESTIMATORS if n not in registry.available()]
     with pytest.raises(ValueError, match="unknown estimator"):
         rp.resolve_estimators(["no_such_estimator"])
-    assert rp.resolve_datasets() == list(scenarios.available())
+    datasets = rp.resolve_datasets()
+    assert [d for d in datasets if d not in rp.DERIVED_DATASETS] == list(scenarios.available())
+    assert datasets.index("rest-standby") == datasets.index("rest") + 1
     with pytest.raises(ValueError, match="unknown dataset"):
         rp.resolve_datasets(["nowhere"])
 
@@ -197,8 +201,9 @@ def test_files_are_written_atomically_self_contained_and_never_overwritten(repor
 
 
 def test_same_settings_give_the_same_bytes(tmp_path):
-    settings = rp.BenchSettings(datasets=("walking",), estimators=("test_drift",), trials=1, seconds=11.0,
-                                drift_marks_s=(10.0,))
+    settings = rp.BenchSettings(datasets=("walking",), estimators=("test_drift", "truth"), trials=1, seconds=11.0,
+                                drift_marks_s=(10.0,), closed_loop_trials=1, closed_loop_seconds=1.0,
+                                closed_loop_controllers=("lqr",))
     a = rp.write_report(rp.bench(settings), tmp_path / "a")
     b = rp.write_report(rp.bench(settings), tmp_path / "b")
     for pa, pb in zip(a, b, strict=True):
@@ -206,10 +211,10 @@ def test_same_settings_give_the_same_bytes(tmp_path):
 
 
 def test_cli_quick_twice_gives_identical_files_and_refuses_to_overwrite(tmp_path, capsys):
-    args = ["bench", "--quick", "--datasets", "rest", "--estimators", "truth,test_drift"]
+    args = ["bench", "--quick", "--trials", "1", "--datasets", "rest", "--estimators", "truth,test_drift"]
     assert main(args + ["--out", str(tmp_path / "a"), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["settings"]["trials"] == 3 and list(doc["datasets"]) == ["rest"]
+    assert doc["settings"]["trials"] == 1 and list(doc["datasets"]) == ["rest"]
     assert main(args + ["--out", str(tmp_path / "b")]) == 0
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "b").iterdir())
@@ -255,3 +260,49 @@ def test_log_without_truth_gives_noise_innovations_and_agreement(tmp_path):
     md = rp.render_markdown(rep.blocks)
     assert "| test_frames vs test_frames_b | 0.02 |" in md
     rp.write_report(rep, tmp_path / "out")
+
+
+def test_rest_standby_calibrates_then_integrates():
+    data = rp.generate_dataset("rest-standby", 1, 3.0)
+    t = (data.frames["t_ms"] - data.frames["t_ms"][0]) / 1000.0
+    assert t[-1] == pytest.approx(5.0)  # 2 s of calibration, then the 3 s asked for
+    assert np.all(data.frames["robot_mode"][t < 2.0] == 1) and np.all(data.frames["robot_mode"][t >= 2.0] == 0)
+    plain = scenarios.generate("rest", 1, 5.0)
+    for name in data.frames.dtype.names:
+        if name != "robot_mode":
+            assert np.array_equal(data.frames[name], plain.frames[name], equal_nan=True), name
+    assert np.array_equal(data.truth, plain.truth)
+    s = rp.bench(rp.BenchSettings(datasets=("rest-standby",), estimators=("test_drift",), trials=1,
+                                  seconds=3.0, drift_marks_s=(1.0,), closed_loop_controllers=()))
+    est = s.results["datasets"]["rest-standby"]["estimators"]["test_drift"]
+    assert est["integration_start_s"]["min"] == 2.0
+    assert est["drift"]["theta"]["1s"]["mean_rad"] == pytest.approx(3.0 * DRIFT_THETA)  # at t = 3 s
+
+
+@pytest.mark.skipif("legacy" not in registry.available(), reason="the legacy estimator is not registered")
+def test_report_reproduces_the_papers_table_3_with_the_legacy_estimator():
+    settings = rp.BenchSettings(datasets=("rest-standby",), estimators=("legacy",), trials=40, seconds=10.0,
+                                drift_marks_s=(10.0,), closed_loop_controllers=())
+    d = rp.bench(settings).results["datasets"]["rest-standby"]["estimators"]["legacy"]["drift"]
+    # issue 3: the means within +-25 % of the paper's 0.02 rad and 0.035 rad
+    assert d["theta"]["10s"]["mean_rad"] == pytest.approx(rp.PAPER_TABLE3["theta"]["mean_rad"], rel=0.25)
+    assert d["phi"]["10s"]["mean_rad"] == pytest.approx(rp.PAPER_TABLE3["phi"]["mean_rad"], rel=0.25)
+
+
+def test_closed_loop_section_scores_each_estimator_and_reports_failures():
+    settings = rp.BenchSettings(datasets=("rest",), estimators=("truth", "test_drift"), trials=1, seconds=1.0,
+                                drift_marks_s=(0.5,), closed_loop_trials=2, closed_loop_seconds=1.5,
+                                closed_loop_controllers=("lqr",))
+    rep = rp.bench(settings)
+    closed = rep.results["closed_loop"]
+    assert closed["status"] == "ok" and closed["balance_s"] == 1.5
+    truth, drift = closed["results"]
+    assert (truth["estimator"], truth["controller"], truth["status"]) == ("truth", "lqr", "ok")
+    assert truth["trials"] == 2 and truth["balanced_fraction"] == 1.0 and truth["median_time_to_fall_s"] is None
+    assert truth["median_theta_error_rms_rad"] == 0.0
+    assert drift["status"] == "failed" and "NotImplementedError" in drift["message"]
+    assert "closed_loop.png" in rep.pngs
+    md = rp.render_markdown(rep.blocks)
+    assert "| `truth` | lqr | 1 | — |" in md
+    skipped = rp.bench(replace(settings, closed_loop_controllers=())).results["closed_loop"]
+    assert skipped["status"] == "skipped"

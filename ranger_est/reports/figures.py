@@ -153,7 +153,10 @@ def gyro_calibration(
     gain_ratio: Mapping[str, np.ndarray],
     offset_rad_s: Mapping[str, np.ndarray],
     title: str,
-    heel_strike_error_rad: Mapping[str, np.ndarray] | None = None,
+    heel_strike_error_rad: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
+    *,
+    gain_label: str = "gain / true gain",
+    offset_label: str = "offset error (rad/s)",
 ) -> Figure:
     """Figure C-13 style: automatic gyro calibration converging.
 
@@ -162,20 +165,22 @@ def gyro_calibration(
     step_s : (n,) array, s
         Time of each sample (e.g. every tick, or every heel-strike).
     gain_ratio : mapping gyro label -> (n,) array
-        Estimator's gyro gain divided by the true gain (1 is calibrated).
+        Estimator's gyro gain divided by a reference gain (the true or the nominal one).
     offset_rad_s : mapping gyro label -> (n,) array, rad/s
-        Estimator's gyro offset minus the true offset.
+        Estimator's gyro offset minus a reference (the true offset, or its initial value).
     title : str
-    heel_strike_error_rad : mapping label -> (n,) array, optional
-        Integrated minus kinematically determined leg angle at each heel-strike (panel a).
+    heel_strike_error_rad : mapping label -> (times_s, values_rad), optional
+        Integrated minus kinematically determined leg angle at each heel-strike reset (panel a).
+    gain_label, offset_label : str
+        Axis labels naming the references.
     """
     panels = 3 if heel_strike_error_rad else 2
     fig = Figure(figsize=(10, 2.6 * panels + 0.6), layout="constrained")
     axes = list(fig.subplots(panels, 1, sharex=True))
     if heel_strike_error_rad:
         ax = axes.pop(0)
-        for label, y in heel_strike_error_rad.items():
-            ax.plot(step_s, y, marker=".", lw=0.8, label=label)
+        for label, (t, y) in heel_strike_error_rad.items():
+            ax.plot(t, y, marker=".", lw=0.8, label=label)
         ax.axhline(0.0, color="k", lw=0.6)
         _finish(ax, "", "integrated - kinematic (rad)")
         ax.legend(loc="upper right", fontsize="small")
@@ -184,13 +189,13 @@ def gyro_calibration(
     for label, y in gain_ratio.items():
         ax_gain.plot(step_s, y, lw=1.0, label=label)
     ax_gain.axhline(1.0, color="k", lw=0.6)
-    _finish(ax_gain, "", "gain / true gain")
+    _finish(ax_gain, "", gain_label)
     ax_gain.legend(loc="lower right", fontsize="small")
     ax_gain.set_title("(b) gyro gains")
     for label, y in offset_rad_s.items():
         ax_offset.plot(step_s, y, lw=1.0, label=label)
     ax_offset.axhline(0.0, color="k", lw=0.6)
-    _finish(ax_offset, "time t (s)", "offset error (rad/s)")
+    _finish(ax_offset, "time t (s)", offset_label)
     ax_offset.legend(loc="upper right", fontsize="small")
     ax_offset.set_title("(c) gyro offsets")
     fig.suptitle(title)

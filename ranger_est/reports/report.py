@@ -50,7 +50,7 @@ from ..datasets.quality import InputMonitor
 from ..datasets.replay import estimator_context
 from ..fusion import registry
 from ..fusion.base import STATE_NAMES, Estimates
-from ..records import model_state
+from ..records import ROBOT_MODES, model_state
 from . import figures, metrics
 
 #: The paper's Table 3: magnitude of the angle error after 10 s of integration drift, rad.
@@ -64,6 +64,51 @@ PAPER_TABLE4 = {
 EXPECTED_ESTIMATORS = ("legacy", "complementary", "ekf")
 #: Name of the paper's estimator, whose rows carry the paper's values beside them.
 LEGACY = "legacy"
+
+
+
+@dataclass(frozen=True)
+class DerivedDataset:
+    """A dataset the report derives from a registered scenario by the operator's mode timeline.
+
+    The frames and truth are the scenario's own; only ``robot_mode`` (the firmware state an
+    operator sets with the buttons, not a sensor reading) is rewritten: ``cal_gyros`` for the
+    first ``calibration_s`` seconds, ``standby`` after.
+
+    Attributes
+    ----------
+    scenario : str
+        The registered scenario generated.
+    calibration_s : float
+        Length of the gyro calibration, s.
+    summary : str
+    """
+
+    scenario: str
+    calibration_s: float
+    summary: str
+
+    def generate(self, seed: int, seconds: float) -> Dataset:
+        """``seconds`` of integration after the calibration (ticks from 0 to calibration + seconds)."""
+        data = scenarios.generate(self.scenario, seed, seconds + self.calibration_s)
+        frames = data.frames.copy()
+        t_s = _t_s(frames)
+        frames["robot_mode"] = np.where(
+            t_s < self.calibration_s - 1e-9, ROBOT_MODES["cal_gyros"], ROBOT_MODES["standby"]
+        )
+        notes = dict(data.metadata.notes, derived_by="ranger_est.reports.report",
+                     robot_mode=f"cal_gyros for {self.calibration_s:g} s, then standby")
+        return Dataset(data.truth, frames, replace(data.metadata, notes=notes))
+
+
+#: The paper's Table 3 and 4 conditions: the robot at rest, gyro calibration, then balance
+#: standby, where the estimator integrates (Section 5). 2 s of calibration is the closed loop's
+#: ``HandlingProcedure.calibration_s`` default (assumption).
+DERIVED_DATASETS = {
+    "rest-standby": DerivedDataset(
+        "rest", 2.0, "rest, gyro calibration for 2 s, then standby (the paper's Table 3/4 conditions)"
+    ),
+}
 
 _ANGLES = ("theta", "phi")
 _RATES = ("theta_dot", "phi_dot")
@@ -103,7 +148,11 @@ class BenchSettings:
     noise_fractions : tuple of float
         Table 4's fractions, 60 % and 90 %.
     closed_loop_trials, closed_loop_seconds : int, float
-        Size of the closed-loop comparison (when :mod:`ranger_est.sim.monte_carlo` exists).
+        Trials per estimator and controller, and the time after the release a trial must stay up
+        to count as balanced, s (issue 7: 60 s; 10 trials keep a full report within minutes).
+    closed_loop_controllers : tuple of str
+        Controllers of the comparison (:func:`ranger_est.control.designs.available`): the
+        paper's final LQR and the robust design by default; empty skips the closed loop.
     timing : bool
         Measure estimator throughput (wall clock: the only machine-dependent numbers).
     """
@@ -117,8 +166,9 @@ class BenchSettings:
     settle_s: float = 2.0
     noise_window_s: float = 10.0
     noise_fractions: tuple[float, ...] = (0.6, 0.9)
-    closed_loop_trials: int = 20
+    closed_loop_trials: int = 10
     closed_loop_seconds: float = 60.0
+    closed_loop_controllers: tuple[str, ...] = ("lqr", "robust")
     timing: bool = False
 
     def __post_init__(self) -> None:
@@ -140,8 +190,10 @@ class BenchSettings:
 
     @classmethod
     def quick(cls, **changes) -> BenchSettings:
-        """Settings for ``--quick`` (under a minute): 3 trials of 12 s, a small closed loop."""
-        base = cls(trials=3, seconds=12.0, closed_loop_trials=4, closed_loop_seconds=10.0)
+        """Settings for ``--quick`` (under a minute): 3 trials of 12 s; closed loop: the LQR, 3
+        trials of 5 s."""
+        base = cls(trials=3, seconds=12.0, closed_loop_trials=3, closed_loop_seconds=5.0,
+                   closed_loop_controllers=("lqr",))
         return replace(base, **changes)
 
 
@@ -186,9 +238,25 @@ def resolve_estimators(names: Iterable[str] = ()) -> tuple[list[str], list[str]]
     return names, [n for n in EXPECTED_ESTIMATORS if n not in known]
 
 
+def available_datasets() -> dict[str, str]:
+    """Standard datasets: every registered scenario, each derived one after its scenario."""
+    out = {}
+    for name, summary in scenarios.available().items():
+        out[name] = summary
+        out.update({d: v.summary for d, v in DERIVED_DATASETS.items() if v.scenario == name})
+    return out
+
+
+def generate_dataset(name: str, seed: int, seconds: float) -> Dataset:
+    """A standard dataset: a registered scenario or a :data:`DERIVED_DATASETS` entry."""
+    if name in DERIVED_DATASETS:
+        return DERIVED_DATASETS[name].generate(seed, seconds)
+    return scenarios.generate(name, seed, seconds)
+
+
 def resolve_datasets(names: Iterable[str] = ()) -> list[str]:
-    """Scenario names to report (given ones checked, or all registered)."""
-    known = scenarios.available()
+    """Dataset names to report (given ones checked, or all of :func:`available_datasets`)."""
+    known = available_datasets()
     names = list(names) or list(known)
     unknown = [n for n in names if n not in known]
     if unknown:
@@ -363,7 +431,7 @@ def bench(settings: BenchSettings = BenchSettings(), progress: Progress | None =
     provenance = {}
     items = progress(jobs, len(jobs), "bench") if progress is not None else jobs
     for dataset_name, seed in items:
-        data = scenarios.generate(dataset_name, seed, settings.trial_seconds)
+        data = generate_dataset(dataset_name, seed, settings.trial_seconds)
         provenance.setdefault(dataset_name, _dataset_provenance(data))
         t_s = _t_s(data.frames)
         kept = {}
@@ -392,6 +460,7 @@ def bench(settings: BenchSettings = BenchSettings(), progress: Progress | None =
             first_trial[dataset_name] = (t_s, data, kept)
     for dataset_name in datasets:
         results["datasets"][dataset_name] = {
+            "summary": available_datasets()[dataset_name],
             "seeds": seeds,
             "seconds": settings.trial_seconds,
             "provenance": provenance[dataset_name],
@@ -399,8 +468,9 @@ def bench(settings: BenchSettings = BenchSettings(), progress: Progress | None =
         }
         t_s, data, kept = first_trial[dataset_name]
         pngs.update(_dataset_figures(dataset_name, t_s, kept, scores[dataset_name], settings))
-    closed_loop, closed_pngs = _closed_loop(settings, names)
-    results["closed_loop"] = closed_loop
+    results["legacy_figures"], legacy_pngs = _legacy_figures(first_trial, names)
+    pngs.update(legacy_pngs)
+    results["closed_loop"], closed_pngs = _closed_loop(settings, names, progress)
     pngs.update(closed_pngs)
     results["throughput"] = throughput if settings.timing else None
     results["figures"] = sorted(pngs)
@@ -469,13 +539,137 @@ def _dataset_figures(dataset_name: str, t_s, kept: dict, scores: dict, settings:
     return pngs
 
 
-def _closed_loop(settings: BenchSettings, names: list[str]) -> tuple[dict, dict]:
-    """The closed-loop comparison, when the library has it (``ranger_est.sim.monte_carlo``)."""
-    import importlib.util
+def _closed_loop(settings: BenchSettings, names: list[str], progress: Progress | None) -> tuple[dict, dict]:
+    """Closed-loop balance per estimator and controller (``ranger_est.sim.closed_loop``).
 
-    if importlib.util.find_spec("ranger_est.sim.monte_carlo") is None:
-        return {"status": "absent", "reason": "ranger_est.sim.monte_carlo is not in this library"}, {}
-    return {"status": "absent", "reason": "closed-loop comparison not yet wired into the report"}, {}
+    Every estimator x controller pair runs the same seeded trials (trial i of seed
+    :attr:`BenchSettings.seed`: common hold pose and sensor realization); the traces figure shows
+    trial 0 with the first controller.
+    """
+    if not settings.closed_loop_controllers:
+        return {"status": "skipped", "reason": "no controller was asked for"}, {}
+    try:
+        from ..sim.closed_loop import ClosedLoopConfig, run_trial
+    except ImportError as exc:
+        return {"status": "absent", "reason": f"the closed loop is not in this library ({exc})"}, {}
+    config = replace(ClosedLoopConfig(), balance_s=settings.closed_loop_seconds)
+    pairs = [(e, c) for e in names for c in settings.closed_loop_controllers]
+    jobs = [(e, c, i) for e, c in pairs for i in range(settings.closed_loop_trials)]
+    outcomes: dict[tuple[str, str], list] = {p: [] for p in pairs}
+    failures: dict[tuple[str, str], str] = {}
+    traces = {}
+    items = progress(jobs, len(jobs), "closed loop") if progress is not None else jobs
+    for estimator, controller, trial in items:
+        if (estimator, controller) in failures:
+            continue
+        record = trial == 0 and controller == settings.closed_loop_controllers[0]
+        try:
+            result = run_trial(config, estimator, controller, settings.seed, trial, record=record)
+        except Exception as exc:  # an estimator that cannot run in the loop is reported, not fatal
+            failures[(estimator, controller)] = f"{type(exc).__name__}: {exc}"
+            continue
+        outcomes[(estimator, controller)].append(result)
+        if record:
+            series = result.series
+            t = (np.arange(len(series.applied_nm)) - series.release_tick) * config.dt_s
+            traces[estimator] = (t, series.truth["theta_outer"], series.applied_nm)
+    rows = []
+    for estimator, controller in pairs:
+        row = {"estimator": estimator, "controller": controller}
+        if (estimator, controller) in failures:
+            row.update(status="failed", message=failures[(estimator, controller)])
+        else:
+            res = outcomes[(estimator, controller)]
+            fall = np.array([r.fall_time_s for r in res], dtype=float)
+            row.update(status="ok", **metrics.time_to_fall_summary(fall, config.balance_s))
+            for key in ("torque_rms_nm", "torque_peak_hz", "theta_error_rms_rad", "saturated_fraction"):
+                values = np.array([getattr(r, key) for r in res], dtype=float)
+                values = values[np.isfinite(values)]
+                row[f"median_{key}"] = float(np.median(values)) if values.size else None
+        rows.append(row)
+    closed = {
+        "status": "ok",
+        "trials": settings.closed_loop_trials,
+        "balance_s": config.balance_s,
+        "seed": settings.seed,
+        "controllers": list(settings.closed_loop_controllers),
+        "config": to_jsonable(config),
+        "results": rows,
+    }
+    pngs = {}
+    if traces:
+        fig = figures.closed_loop_traces(
+            traces, f"closed loop, controller {settings.closed_loop_controllers[0]}, trial 0 "
+            "(t = 0 at the release)", saturation_nm=config.actuator.saturation_nm,
+        )
+        pngs["closed_loop.png"] = figures.png_bytes(fig)
+    return closed, pngs
+
+
+def _legacy_figures(first_trial: dict, names: list[str]) -> tuple[dict, dict]:
+    """Figures C-12 and C-13 from the legacy estimator's own variables on the walking dataset."""
+    if LEGACY not in names:
+        return {"status": "absent", "reason": "the legacy estimator is not in this report"}, {}
+    if "walking" not in first_trial:
+        return {"status": "absent", "reason": "the walking dataset is not in this report"}, {}
+    t_s, data, _ = first_trial["walking"]
+    context = estimator_context(data.metadata)
+    model = registry.create(LEGACY, context)
+    if not hasattr(model, "run_variables"):
+        return {"status": "absent", "reason": "the legacy estimator does not expose its variables"}, {}
+    run = model.run_variables(data.frames)
+    v, est = run.variables, run.estimates
+    resets = np.flatnonzero(est["reset_applied"])
+    pngs = {}
+    info = {"status": "ok", "seed": data.metadata.seed, "resets": int(resets.size)}
+    late = resets[t_s[resets] >= 2.0]
+    if late.size >= 3:
+        lo, hi = late[0] - 50, late[2] + 50
+        window = slice(max(lo, 0), min(hi, len(t_s)))
+        inner = data.truth["stance"][window] == 1
+        tr = data.truth[window]
+        fig = figures.leg_angle_overlay(
+            t_s[window],
+            {name: v[name][window] for name in ("AngleStanceLeg", "AngleSwingLeg", "AngleGyroInner", "AngleGyroOuter")},
+            t_s[late[:3]],
+            "Figure C-12 style: legacy leg angles through heel-strike resets (walking, + from vertical to back)",
+            truth={
+                "true stance leg": -np.where(inner, tr["theta_inner"], tr["theta_outer"]),
+                "true swing leg": -np.where(inner, tr["theta_outer"], tr["theta_inner"]),
+            },
+        )
+        pngs["c12_leg_angles.png"] = figures.png_bytes(fig)
+        info["c12_window_s"] = [float(t_s[window][0]), float(t_s[window][-1])]
+    options = {"auto_gyro_calibration": True, "gyro_gain_scale_inner": 0.5}
+    calibrating = registry.create(LEGACY, replace(context, options=options)).run_variables(data.frames)
+    cv, ce = calibrating.variables, calibrating.estimates
+    nominal_gain = v["GyroGainInner"][0], v["GyroGainOuter"][0]
+    k = _every(len(t_s))
+    gain = {"inner": cv["GyroGainInner"][k] / nominal_gain[0], "outer": cv["GyroGainOuter"][k] / nominal_gain[1]}
+    offset = {
+        "inner": (cv["OffsetGyroInner"][k] - cv["OffsetGyroInner"][0]) * abs(nominal_gain[0]),
+        "outer": (cv["OffsetGyroOuter"][k] - cv["OffsetGyroOuter"][0]) * abs(nominal_gain[1]),
+    }
+    reset = ce["reset_applied"].astype(bool)
+    agreement = {}
+    for leg in ("Inner", "Outer"):
+        # the reset's correction, sign flipped: integrated minus kinematic, for the struck leg only
+        ticks = np.flatnonzero(reset)
+        ticks = ticks[ticks > 0]
+        c = -metrics.reset_corrections(t_s, cv[f"AngleGyro{leg}"], cv[f"AngleRateGyro{leg}"], reset)
+        struck = np.abs(c) > 1e-9
+        agreement[f"AngleGyro{leg}"] = (t_s[ticks][struck], c[struck])
+    fig = figures.gyro_calibration(
+        t_s[k], gain, offset,
+        "Figure C-13 style: automatic gyro calibration from an inner gain of half its nominal value (walking)",
+        heel_strike_error_rad=agreement,
+        gain_label="GyroGain / nominal", offset_label="offset change (rad/s)",
+    )
+    pngs["c13_gyro_calibration.png"] = figures.png_bytes(fig)
+    final = {g: float(cv[f"GyroGain{g.title()}"][-1] / nominal_gain[i]) for i, g in enumerate(("inner", "outer"))}
+    info.update(c13_options=options, c13_final_gain_over_nominal=final,
+                c13_resets=int(np.count_nonzero(ce["reset_applied"])))
+    return info, pngs
 
 
 # --------------------------------------------------------------------------------------------
@@ -562,6 +756,7 @@ def bench_log(
     results["log"]["estimators"] = {n: per_estimator[n] for n in names if n in per_estimator}
     results["log"]["skipped"] = skipped
     results["figures"] = sorted(pngs)
+    results["legacy_figures"] = None
     results["closed_loop"] = None
     results["throughput"] = None
     return _report(results, _log_document(results, settings), pngs)
@@ -642,7 +837,9 @@ def _document(results: dict, settings: BenchSettings) -> list:
     b.extend(_estimator_list(results))
     for name, d in results["datasets"].items():
         b.append(("h2", f"Dataset `{name}`"))
+        b.append(("p", f"{d['summary']}; {d['provenance']['ticks_per_trial']} ticks per trial."))
         b.extend(_dataset_blocks(name, d["estimators"], marks, settings))
+    b.extend(_legacy_blocks(results.get("legacy_figures")))
     b.extend(_closed_loop_blocks(results["closed_loop"]))
     b.extend(_throughput_blocks(results["throughput"]))
     b.extend(_provenance_blocks(results))
@@ -707,8 +904,9 @@ def _dataset_blocks(name: str, est: dict, marks, settings: BenchSettings) -> lis
     b.append(("h3", "Drift (the form of the paper's Table 3)"))
     b.append(("p", (
         "Mean and max over trials of |estimate − truth| at the first tick at least T after the start "
-        "of integration. The paper's values (robot at rest right after gyro calibration, after 10 s) "
-        "stand beside the legacy row; a dash is a time the trials do not reach."
+        "of integration. The paper's values (robot at rest right after gyro calibration, after 10 s: "
+        "the conditions of `rest-standby`) stand beside the legacy row; a dash is a time the trials "
+        "do not reach."
     )))
     b.append(_drift_table(est, marks, with_paper=True))
     b.append(("h3", "Rate noise (the form of the paper's Table 4)"))
@@ -757,10 +955,54 @@ def _accuracy_blocks(est: dict) -> list:
 def _closed_loop_blocks(closed: dict | None) -> list:
     if closed is None:
         return []
-    b = [("h2", "Closed loop")]
+    b = [("h2", "Closed loop: does the robot balance with this estimator?")]
     if closed.get("status") != "ok":
         b.append(("p", f"Not in this report: {closed.get('reason', 'unavailable')}."))
         return b
+    b.append(("p", (
+        f"{closed['trials']} seeded trials per estimator and controller (seed {closed['seed']}, common "
+        "hold poses and sensor realizations): gyro calibration held near balance, then balance mode "
+        f"and full release (paper, Section 5). Balanced: still up {closed['balance_s']:g} s after the "
+        "release. Times to fall are over the trials that fell; torque and θ error are medians over "
+        "trials (RMS over balance mode). All numbers from ranger_est.sim.closed_loop."
+    )))
+    rows, failed = [], []
+    for r in closed["results"]:
+        if r["status"] != "ok":
+            failed.append([f"`{r['estimator']}`", r["controller"], r["message"]])
+            continue
+        rows.append([f"`{r['estimator']}`", r["controller"], _fmt(r["balanced_fraction"]),
+                     _fmt(r["median_time_to_fall_s"]), _fmt(r["min_time_to_fall_s"]),
+                     _fmt(r["median_torque_rms_nm"]), _fmt(r["median_torque_peak_hz"]),
+                     _fmt(r["median_theta_error_rms_rad"])])
+    b.append(("table", ["estimator", "controller", "balanced fraction", "median time to fall (s)",
+                        "first fall (s)", "torque RMS (N m)", "torque peak (Hz)", "θ error RMS (rad)"], rows))
+    if failed:
+        b.append(("p", "Pairs that could not run in the loop:"))
+        b.append(("table", ["estimator", "controller", "error"], failed))
+    b.append(("img", "closed_loop.png", "closed-loop θ and hip torque, trial 0, one line per estimator"))
+    return b
+
+
+def _legacy_blocks(info: dict | None) -> list:
+    if info is None:
+        return []
+    b = [("h2", "The legacy estimator's own variables (Figures C-12 and C-13)")]
+    if info.get("status") != "ok":
+        b.append(("p", f"Not in this report: {info.get('reason', 'unavailable')}."))
+        return b
+    b.append(("p", (
+        f"Walking dataset, seed {info['seed']}, in the legacy sign convention (+ from vertical to back). "
+        "C-12: AngleStanceLeg, AngleSwingLeg, AngleGyroInner and AngleGyroOuter through heel-strike "
+        "resets (dotted lines), true stance and swing angles dashed. C-13: the same walk with automatic "
+        f"gyro calibration on and the inner GyroGain started at half its nominal value; after "
+        f"{info['c13_resets']} resets GyroGain / nominal is "
+        f"{_fmt(info['c13_final_gain_over_nominal']['inner'])} (inner) and "
+        f"{_fmt(info['c13_final_gain_over_nominal']['outer'])} (outer; the simulated gyros' true gains "
+        "differ from nominal by their gain errors)."
+    )))
+    b.append(("img", "c12_leg_angles.png", "Figure C-12 style: leg angles through heel-strikes"))
+    b.append(("img", "c13_gyro_calibration.png", "Figure C-13 style: automatic gyro calibration"))
     return b
 
 
