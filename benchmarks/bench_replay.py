@@ -4,8 +4,8 @@
   policy checks, estimate, encode, write estimates and errors), in ticks/s, against the ``mcap``
   library reading every message of the same log and writing it unchanged to a new file with
   the same chunk size and compression (the floor the library sets; the same number of messages
-  in and out per tick). Target: ratio >= 0.5. Best of three runs each (two with ``--quick``, on
-  a 5 s log instead of 60 s), in the same process.
+  in and out per tick). Target: ratio >= 0.5. Best of three interleaved runs each (two with
+  ``--quick``, on a 5 s log instead of 60 s), in the same process.
 * Memory: peak RSS of a fresh process while it replays a short and a ten times longer log (1
   and 10 minutes; 3 and 30 s with ``--quick``), measured from after the imports (Linux
   ``VmHWM``, reset before the replay). Reported as short/long (1.0 = flat in log length).
@@ -55,12 +55,14 @@ def _mcap_copy(src: Path, dst: Path) -> None:
         writer.finish()
 
 
-def _best_seconds(fn, repeats: int) -> float:
-    best = float("inf")
+def _best_seconds(functions, repeats: int) -> list[float]:
+    """Best wall time of each function, runs interleaved so that load drift hits all alike."""
+    best = [float("inf")] * len(functions)
     for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
+        for i, fn in enumerate(functions):
+            start = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - start)
     return best
 
 
@@ -69,9 +71,10 @@ def bench_replay_throughput(quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         log, out, copy = Path(tmp) / "log.mcap", Path(tmp) / "out.mcap", Path(tmp) / "copy.mcap"
         ticks = _make_log(log, seconds)
-        repeats = 2 if quick else 3
-        peer = _best_seconds(lambda: _mcap_copy(log, copy), repeats)
-        ours = _best_seconds(lambda: replay(log, ["truth"], out, force=True), repeats)
+        peer, ours = _best_seconds(
+            [lambda: _mcap_copy(log, copy), lambda: replay(log, ["truth"], out, force=True)],
+            2 if quick else 3,
+        )
     return [
         {
             "name": f"replay truth estimator, {seconds:g} s balance log",
