@@ -1,0 +1,517 @@
+"""Balance controllers for the closed loop: the paper's LQR designs, an LQG design, a robust one.
+
+Every controller maps, once per control tick, the state estimate x_hat = [theta, theta_dot, phi,
+phi_dot] (model convention) and the torque being applied during this tick to the hip torque
+command for the next tick (the loop has one tick of computation delay: the command computed at
+tick k acts from tick k + 1). The LQG controller runs its own Kalman filter on measurements
+instead of using x_hat. Control knows nothing about sensors: measurement noise enters as numbers
+(:class:`MeasurementNoise`), filled in by whoever builds the loop.
+
+Registered designs (:func:`available`, :func:`create`):
+
+``standby``
+    No torque: the paper's "balance standby" (Section 6, Figure B-9), the passive robot.
+``lqr``
+    The paper's final design as implemented on the robot (Section 4.5-5): centre-of-mass output,
+    R = 0.3, delta m2 = 0.2 kg; T = -K x_hat, continuous-time gain, no delay compensation. Its slow
+    pair is barely damped (-0.024 +- 3.71j 1/s), the "high damping gain" on theta_dot of Section 6
+    being what damps it at all.
+``lqr-relaxed``
+    The same gain with the theta_dot entry relaxed by :data:`RELAXED_THETA_DOT_FACTOR` (Section 6:
+    "the gain on the theta_dot term is relaxed"). Any relaxation beyond about 7 % makes the
+    linearized loop itself unstable (an oscillation near 0.5 Hz that grows): "the robot oscillates
+    unstably about the balanced state".
+``lqr-theta``
+    The paper's first design (Sections 3-4.3: theta output, R = 0.03), recomputed for the robot
+    with the added foot mass.
+``lqg``
+    A steady-state Kalman filter on the linearized model discretized at the loop rate (states: the
+    four of x plus both gyro biases; measurements: both raw gyro rates and the hip encoder; noise
+    from :class:`MeasurementNoise`) plus the delay-aware discrete LQR of the final design's weights:
+    the EKF's linear cousin.
+``robust``
+    Delay-aware discrete LQR with a torque-rate weight (frequency-shaped LQR): the model includes
+    the tick of delay, and the cost adds rho * (dT/dt)^2, which puts a low-pass in the loop and
+    trades high-frequency gain (the noise amplification Section 7 blames for the shaking) for
+    phase. See :class:`RobustDesign` for why this design and its weight.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg
+
+from ..model.linear import linearize, linearized_mass_matrix
+from ..model.parameters import RobotParameters
+from .lqr import DEFAULT_DESIGN, PAPER_FINAL_DESIGN, BalanceDesign
+from .outputs import state_weight
+
+#: Factor applied to the theta_dot gain by ``lqr-relaxed`` (assumption: the paper gives none; any
+#: factor below about 0.93 destabilizes the linearized loop, 0.8 makes the growth visible within
+#: seconds: eigenvalues 0.19 +- 2.70j 1/s).
+RELAXED_THETA_DOT_FACTOR = 0.8
+
+#: Measurements of the LQG Kalman filter, in order.
+LQG_MEASUREMENTS = ("gyro_outer_rad_s", "gyro_inner_rad_s", "hip_encoder_rad")
+
+
+# ---------------------------------------------------------------------------------------------
+# discrete-time building blocks
+# ---------------------------------------------------------------------------------------------
+
+
+def zero_order_hold(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretization with the input held over each tick: (Phi, Gamma).
+
+    ``Phi = expm(A dt)``, ``Gamma = int_0^dt expm(A s) ds B``, from one matrix exponential of
+    the augmented matrix [[A, B], [0, 0]] (Van Loan).
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n,) or (n, m) array
+    dt_s : float, s
+
+    Returns
+    -------
+    Phi : (n, n) array
+    Gamma : same shape as ``B``
+    """
+    b = np.asarray(B, dtype=float)
+    b2 = b.reshape(b.shape[0], -1)
+    n, m = b2.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = b2
+    E = scipy.linalg.expm(M * dt_s)
+    return E[:n, :n], E[:n, n:].reshape(b.shape)
+
+
+def delayed_lqr_gain(
+    Phi: np.ndarray, Gamma: np.ndarray, Q: np.ndarray, R: float, rate_weight: float = 0.0
+) -> np.ndarray:
+    """Discrete LQR for the loop with one tick of computation delay and a torque-change weight.
+
+    State z_k = [x_k, a_k]: a_k is the torque applied during tick k (computed at tick k - 1).
+    Dynamics z_{k+1} = [Phi x_k + Gamma a_k, c_k], c_k the command computed at tick k. Stage cost
+    ``x^T Q x + R c^2 + rate_weight (c - a)^2`` (the weights are per tick). Solved with the cross
+    term of ``scipy.linalg.solve_discrete_are``.
+
+    Returns
+    -------
+    K : (5,) array, the law c_k = -K z_k (the last entry multiplies a_k).
+    """
+    n = Phi.shape[0]
+    F = np.zeros((n + 1, n + 1))
+    F[:n, :n] = Phi
+    F[:n, n] = Gamma
+    G = np.zeros((n + 1, 1))
+    G[n, 0] = 1.0
+    Qz = np.zeros((n + 1, n + 1))
+    Qz[:n, :n] = Q
+    Qz[n, n] = rate_weight
+    Rc = np.array([[R + rate_weight]])
+    N = np.zeros((n + 1, 1))
+    N[n, 0] = -rate_weight
+    P = scipy.linalg.solve_discrete_are(F, G, Qz, Rc, s=N)
+    K = np.linalg.solve(Rc + G.T @ P @ G, G.T @ P @ F + N.T)
+    return K.ravel()
+
+
+def delayed_closed_loop(Phi: np.ndarray, Gamma: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Closed-loop matrix of z_k = [x_k, a_k] under c_k = -K z_k (K of length n + 1)."""
+    n = Phi.shape[0]
+    F = np.zeros((n + 1, n + 1))
+    F[:n, :n] = Phi
+    F[:n, n] = Gamma
+    F[n, :] = -np.asarray(K, dtype=float)
+    return F
+
+
+def steady_state_kalman_gain(
+    F: np.ndarray, H: np.ndarray, W: np.ndarray, V: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state Kalman gain of x_{k+1} = F x_k + w, y_k = H x_k + v (current-estimate form).
+
+    The prior covariance P solves the filter DARE ``P = F P F^T - F P H^T (H P H^T + V)^-1 H P
+    F^T + W`` (``solve_discrete_are`` on the dual system); the gain is ``L = P H^T (H P H^T +
+    V)^-1``, computed by a solve, not an inverse.
+
+    Returns
+    -------
+    L : (n, p) array
+    P : (n, n) array, the prior covariance
+    """
+    P = scipy.linalg.solve_discrete_are(F.T, H.T, W, V)
+    S = H @ P @ H.T + V
+    L = np.linalg.solve(S, H @ P).T  # S symmetric: (P H^T S^-1)^T = S^-1 H P
+    return L, P
+
+
+# ---------------------------------------------------------------------------------------------
+# controllers
+# ---------------------------------------------------------------------------------------------
+
+
+class Controller(ABC):
+    """A balance controller run once per tick.
+
+    Attributes
+    ----------
+    name : str
+        Registry name.
+    saturation_nm : float
+        The command is limited to +-this (the firmware's torque limit).
+    uses_measurements : bool
+        True for controllers that filter measurements themselves (LQG): the loop then passes the
+        measurement vector of :data:`LQG_MEASUREMENTS` to :meth:`step`.
+    """
+
+    name: str = ""
+    saturation_nm: float = 5.0
+    uses_measurements: bool = False
+
+    def reset(self) -> None:  # noqa: B027 - a stateless law has nothing to forget
+        """Forget all state (a new trial)."""
+
+    @abstractmethod
+    def step(self, x_hat: np.ndarray, applied_nm: float, measurement: np.ndarray | None = None,
+             balancing: bool = True) -> float:
+        """The command for the next tick, N m.
+
+        Parameters
+        ----------
+        x_hat : (4,) array
+            State estimate [theta, theta_dot, phi, phi_dot] at this tick.
+        applied_nm : float
+            Torque commanded for (and applied during) this tick.
+        measurement : (3,) array, optional
+            Measurements of :data:`LQG_MEASUREMENTS` (only for ``uses_measurements``).
+        balancing : bool
+            False during the gyro-calibration hold (the command is then ignored by the loop).
+        """
+
+    def _limit(self, u: float) -> float:
+        return min(max(u, -self.saturation_nm), self.saturation_nm)
+
+
+class StateFeedback(Controller):
+    """T = clip(-K x_hat): the paper's law (Eq. 9 with the sign of docs/model.md)."""
+
+    def __init__(self, name: str, gain: np.ndarray, saturation_nm: float) -> None:
+        self.name = name
+        self.gain = np.asarray(gain, dtype=float).copy()
+        self.saturation_nm = saturation_nm
+        self._k = tuple(float(v) for v in self.gain)
+
+    def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
+        k0, k1, k2, k3 = self._k
+        return self._limit(-(k0 * x_hat[0] + k1 * x_hat[1] + k2 * x_hat[2] + k3 * x_hat[3]))
+
+
+class Standby(Controller):
+    """No torque at all (the paper's balance standby, Section 6)."""
+
+    name = "standby"
+
+    def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
+        return 0.0
+
+
+class DelayedFeedback(Controller):
+    """c_k = clip(-K [x_hat_k, a_k]): a discrete law that knows the torque already in flight."""
+
+    def __init__(self, name: str, gain: np.ndarray, saturation_nm: float) -> None:
+        self.name = name
+        self.gain = np.asarray(gain, dtype=float).copy()
+        self.saturation_nm = saturation_nm
+        self._k = tuple(float(v) for v in self.gain)
+
+    def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
+        k0, k1, k2, k3, k4 = self._k
+        return self._limit(
+            -(k0 * x_hat[0] + k1 * x_hat[1] + k2 * x_hat[2] + k3 * x_hat[3] + k4 * applied_nm)
+        )
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """What a designer knows of the sensors, as numbers (for the LQG Kalman filter).
+
+    Attributes
+    ----------
+    gyro_std_rad_s : (float, float)
+        White noise of one raw sample of the outer and inner gyro, rad/s.
+    gyro_bias_walk_rad_s_rts : (float, float)
+        Bias random walk of each gyro, (rad/s)/sqrt(s).
+    encoder_std_rad : float
+        Hip encoder error, rad (backlash taken as white noise: half-backlash / sqrt(3), plus
+        quantization).
+    torque_disturbance_std_nm : float
+        Unmodelled torque per tick on each joint (backlash, friction, model error), N m
+        (assumption of the designer: 0.3 N m, about the size of the torque lost in a backlash
+        crossing at balance torques).
+    """
+
+    gyro_std_rad_s: tuple[float, float] = (0.016, 0.051)
+    gyro_bias_walk_rad_s_rts: tuple[float, float] = (1.28e-3, 1.66e-3)
+    encoder_std_rad: float = 0.005
+    torque_disturbance_std_nm: float = 0.3
+
+    def __post_init__(self) -> None:
+        if len(self.gyro_std_rad_s) != 2 or len(self.gyro_bias_walk_rad_s_rts) != 2:
+            raise ValueError("MeasurementNoise gyro figures are pairs (outer, inner)")
+        positive = (*self.gyro_std_rad_s, self.encoder_std_rad, self.torque_disturbance_std_nm)
+        if not all(np.isfinite(v) and v > 0.0 for v in positive):
+            raise ValueError(f"MeasurementNoise noise levels must be positive numbers, got {self!r}")
+        if not all(np.isfinite(v) and v >= 0.0 for v in self.gyro_bias_walk_rad_s_rts):
+            raise ValueError(f"MeasurementNoise bias walks must be numbers >= 0, got {self!r}")
+
+
+class LQGController(Controller):
+    """Steady-state Kalman filter on the linearized model plus the delay-aware discrete LQR.
+
+    Filter state xi = [theta, theta_dot, phi, phi_dot, b_outer, b_inner] (gyro biases as random
+    walks); measurements y = [theta_dot + b_outer, theta_dot + phi_dot + b_inner, phi] (+ noise).
+    While the robot is held for calibration (``balancing=False``) the filter is not run; the
+    controller averages the measurements (rates are zero then: the averages are the biases and
+    the hip angle) and starts the filter from them, theta from 0 (the reference set at the
+    hand-over, Section 5), when balancing begins.
+    """
+
+    uses_measurements = True
+
+    def __init__(self, name: str, Phi: np.ndarray, Gamma: np.ndarray, kalman_gain: np.ndarray,
+                 gain: np.ndarray, saturation_nm: float) -> None:
+        self.name = name
+        self.saturation_nm = saturation_nm
+        n = Phi.shape[0]
+        self.F = np.eye(n + 2)
+        self.F[:n, :n] = Phi
+        self.G = np.zeros(n + 2)
+        self.G[:n] = Gamma
+        self.H = np.array([[0.0, 1.0, 0.0, 0.0, 1.0, 0.0],
+                           [0.0, 1.0, 0.0, 1.0, 0.0, 1.0],
+                           [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
+        self.L = np.asarray(kalman_gain, dtype=float)
+        self.gain = np.asarray(gain, dtype=float)
+        # Fold the filter into one affine map per tick (the same arithmetic, fewer array calls):
+        # xi_post = (I - L H) xi_prior + L y; xi_prior(next) = F xi_post + G a.
+        self._IKH = np.eye(n + 2) - self.L @ self.H
+        self.reset()
+
+    def reset(self) -> None:
+        self._prior: np.ndarray | None = None
+        self._sum = np.zeros(3)
+        self._count = 0
+        self.posterior = np.zeros(6)
+
+    def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
+        if measurement is None:
+            raise ValueError("the lqg controller needs the measurement vector")
+        y = np.asarray(measurement, dtype=float)
+        if not balancing:
+            if np.all(np.isfinite(y)):
+                self._sum += y
+                self._count += 1
+            return 0.0
+        if self._prior is None:
+            mean = self._sum / self._count if self._count else np.zeros(3)
+            self._prior = np.array([0.0, 0.0, mean[2], 0.0, mean[0], mean[1]])
+        prior = self._prior
+        if np.all(np.isfinite(y)):
+            post = self._IKH @ prior + self.L @ y
+        else:
+            post = prior  # a missing reading: keep predicting
+        self.posterior = post
+        u = self._limit(-(self.gain[:4] @ post[:4] + self.gain[4] * applied_nm))
+        self._prior = self.F @ post + self.G * applied_nm
+        return u
+
+
+# ---------------------------------------------------------------------------------------------
+# designs
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobustDesign:
+    """Delay-aware, torque-rate-weighted discrete LQR (the ``robust`` controller).
+
+    Why this one. Section 7 diagnoses the robot's failure as sensor noise amplified by the damping
+    gain, through lag (filtering), discrete time, delay and backlash, "rendering the controller
+    completely ineffective", and the paper's LQR as "not particularly suited to making the closed
+    loop stable in the presence of uncertainties like sensor noise". The paper's own design
+    ignores the tick of delay and has a nearly undamped slow pair; its gain on theta_dot turns the
+    gyro noise directly into torque at every frequency up to the loop rate. This design attacks
+    exactly those two: it is solved for the sampled loop *with* the tick of delay in the model
+    (so the phase the delay costs is paid for in the gains, not discovered on the robot), and its
+    cost penalizes the rate of change of torque, J = sum x^T Q x + R T^2 + rho (dT/dt)^2, which
+    makes the optimal law a first-order low-pass on top of state feedback: torque no longer
+    follows the noise at high frequency, and the backlash is crossed less often. It keeps the
+    final design's output and weights (Q, R), so the comparison isolates the two changes.
+
+    An H-infinity or loop-transfer-recovery design would also do; they need a noise/uncertainty
+    model we would have to invent, while this one has one physical knob (the torque bandwidth)
+    whose effect is measurable in the loop (docs/closed_loop.md).
+
+    Attributes
+    ----------
+    base : BalanceDesign
+        Output, R, foot mass and torque limit (default: the paper's final design).
+    torque_rate_weight : float
+        rho, weight on (dT/dt)^2 relative to the continuous cost of ``base``, s^2 R units
+        (assumption: 2e-4 x R: a torque bandwidth of roughly sqrt(R / rho) / (2 pi) = 11 Hz, well
+        above the 0.6 Hz balance mode and below the noise band; docs/closed_loop.md shows the
+        sweep that chose it).
+    """
+
+    base: BalanceDesign = PAPER_FINAL_DESIGN
+    torque_rate_weight: float = 2e-4 * PAPER_FINAL_DESIGN.R
+
+    def __post_init__(self) -> None:
+        if not (self.torque_rate_weight >= 0.0) or not np.isfinite(self.torque_rate_weight):
+            raise ValueError(f"RobustDesign.torque_rate_weight must be >= 0, got {self.torque_rate_weight!r}")
+
+    def gain(self, params: RobotParameters, dt_s: float) -> np.ndarray:
+        """Gain (5,) of c_k = -K [x_k, a_k] for the robot with the base design's foot mass."""
+        robot = self.base.plant(params)
+        A, B = linearize(robot)
+        Phi, Gamma = zero_order_hold(A, B, dt_s)
+        Q = state_weight(robot, self.base.output) * dt_s
+        return delayed_lqr_gain(Phi, Gamma, Q, self.base.R * dt_s, self.torque_rate_weight / dt_s)
+
+
+@dataclass(frozen=True)
+class LQGDesign:
+    """The ``lqg`` controller's design: the final design's weights, noise from the sensors.
+
+    Attributes
+    ----------
+    base : BalanceDesign
+        Output, R, foot mass, torque limit of the LQR part (default: the paper's final design).
+    noise : MeasurementNoise
+        Sensor noise the Kalman filter is designed for.
+    """
+
+    base: BalanceDesign = PAPER_FINAL_DESIGN
+    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+
+    def matrices(self, params: RobotParameters, dt_s: float):
+        """(Phi, Gamma, K, L): discrete model, LQR gain (5,) and steady-state Kalman gain (6, 3)."""
+        robot = self.base.plant(params)
+        A, B = linearize(robot)
+        Phi, Gamma = zero_order_hold(A, B, dt_s)
+        Q = state_weight(robot, self.base.output) * dt_s
+        K = delayed_lqr_gain(Phi, Gamma, Q, self.base.R * dt_s)
+        # Generalized-force disturbances on theta and on phi: inputs M^-1 e_i into the rates.
+        minv = np.linalg.inv(linearized_mass_matrix(robot))
+        Bw = np.zeros((4, 2))
+        Bw[[1, 3], :] = minv
+        _, Gw = zero_order_hold(A, Bw, dt_s)
+        nz = self.noise
+        W = np.zeros((6, 6))
+        W[:4, :4] = nz.torque_disturbance_std_nm**2 * (Gw @ Gw.T)
+        W[4, 4] = nz.gyro_bias_walk_rad_s_rts[0] ** 2 * dt_s
+        W[5, 5] = nz.gyro_bias_walk_rad_s_rts[1] ** 2 * dt_s
+        F = np.eye(6)
+        F[:4, :4] = Phi
+        H = np.array([[0.0, 1.0, 0.0, 0.0, 1.0, 0.0],
+                      [0.0, 1.0, 0.0, 1.0, 0.0, 1.0],
+                      [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
+        V = np.diag([nz.gyro_std_rad_s[0] ** 2, nz.gyro_std_rad_s[1] ** 2, nz.encoder_std_rad**2])
+        L, _ = steady_state_kalman_gain(F, H, W, V)
+        return Phi, Gamma, K, L
+
+
+def relaxed_gain(design: BalanceDesign, params: RobotParameters,
+                 factor: float = RELAXED_THETA_DOT_FACTOR) -> np.ndarray:
+    """The design's LQR gain with the theta_dot entry multiplied by ``factor`` (Section 6)."""
+    K = design.gain(params).copy()
+    K[1] *= factor
+    return K
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A registered controller: ``make(params, dt_s, noise) -> Controller`` and a summary."""
+
+    name: str
+    make: Callable[[RobotParameters, float, MeasurementNoise], Controller]
+    summary: str
+    design: BalanceDesign
+
+
+THETA_DESIGN = replace(DEFAULT_DESIGN, foot_mass_kg=PAPER_FINAL_DESIGN.foot_mass_kg)
+"""The paper's first design (theta output, R = 0.03) for the robot with the added foot mass."""
+
+
+def _lqg(params: RobotParameters, dt_s: float, noise: MeasurementNoise) -> Controller:
+    design = LQGDesign(noise=noise)
+    Phi, Gamma, K, L = design.matrices(params, dt_s)
+    return LQGController("lqg", Phi, Gamma, L, K, design.base.saturation_nm)
+
+
+_REGISTRY: dict[str, ControllerSpec] = {
+    spec.name: spec
+    for spec in (
+        ControllerSpec(
+            "standby", lambda p, dt, nz: Standby(),
+            "no torque: the passive robot (Section 6 balance standby)", PAPER_FINAL_DESIGN,
+        ),
+        ControllerSpec(
+            "lqr",
+            lambda p, dt, nz: StateFeedback("lqr", PAPER_FINAL_DESIGN.gain(p), PAPER_FINAL_DESIGN.saturation_nm),
+            "paper's final LQR (com output, R = 0.3, dm2 = 0.2 kg), as run on the robot",
+            PAPER_FINAL_DESIGN,
+        ),
+        ControllerSpec(
+            "lqr-relaxed",
+            lambda p, dt, nz: StateFeedback("lqr-relaxed", relaxed_gain(PAPER_FINAL_DESIGN, p),
+                                            PAPER_FINAL_DESIGN.saturation_nm),
+            f"the final LQR with the theta_dot gain x {RELAXED_THETA_DOT_FACTOR} (Section 6)",
+            PAPER_FINAL_DESIGN,
+        ),
+        ControllerSpec(
+            "lqr-theta",
+            lambda p, dt, nz: StateFeedback("lqr-theta", THETA_DESIGN.gain(p), THETA_DESIGN.saturation_nm),
+            "paper's first LQR (theta output, R = 0.03) for the robot with dm2 = 0.2 kg",
+            THETA_DESIGN,
+        ),
+        ControllerSpec(
+            "lqg", _lqg,
+            "steady-state Kalman filter (gyros + hip encoder, bias states) + delay-aware LQR",
+            PAPER_FINAL_DESIGN,
+        ),
+        ControllerSpec(
+            "robust",
+            lambda p, dt, nz: DelayedFeedback("robust", RobustDesign().gain(p, dt),
+                                              PAPER_FINAL_DESIGN.saturation_nm),
+            "delay-aware discrete LQR with a torque-rate weight (final design's Q, R)",
+            PAPER_FINAL_DESIGN,
+        ),
+    )
+}
+
+
+def available() -> dict[str, str]:
+    """Registered controller names and summaries, in registration order."""
+    return {name: spec.summary for name, spec in _REGISTRY.items()}
+
+
+def spec(name: str) -> ControllerSpec:
+    """The registered controller ``name``; unknown names list the known ones."""
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; registered: {', '.join(_REGISTRY)}") from None
+
+
+def create(name: str, params: RobotParameters, dt_s: float,
+           noise: MeasurementNoise | None = None) -> Controller:
+    """Build controller ``name`` for the nominal robot ``params`` (before the design's foot mass)."""
+    return spec(name).make(params, dt_s, noise or MeasurementNoise())

@@ -1,0 +1,649 @@
+"""Closed-loop balance with the estimator in the loop: plant, sensors, estimator, controller, actuator.
+
+One trial follows the paper's procedure (Section 5):
+
+1. **Calibration hold** (``robot_mode = cal_gyros``, :attr:`HandlingProcedure.calibration_s`):
+   the operator holds the robot still near balance, at a pose ``theta_hold, phi_hold`` drawn per
+   trial (the operator's balance error); the estimator zeroes its gyros; no torque.
+2. **Balance mode** (``robot_mode = balance``): the estimator sets its reference angles as if the
+   robot were balanced (the hold pose is then the initial estimate error), the control law is
+   enabled, and the operator lets go: the robot is either fully released or "retained by its
+   leash", a soft restoring torque ``-k theta - c theta_dot`` about the foot
+   (:attr:`HandlingProcedure.release`).
+
+Each control tick k (period ``1 / loop_rate_hz`` of the sensor suite's nominal constants):
+
+* the true state at t_k becomes a truth record (:func:`ranger_est.records.balance_truth` fields,
+  with the torque the mesh transmits at t_k);
+* the sensor suite turns it, with the command record of the tick (the torque being applied, its
+  PWM, the robot mode, and the actuator's mesh side so that the hip encoder reads the motor shaft
+  the actuator simulates), into the raw frame of tick k;
+* the estimator consumes the frame, the controller maps the estimate to the command c_k;
+* the plant (:mod:`ranger_est.sim.actuator`: Eqs. 1-2 with saturation, backlash, rotor inertia,
+  friction) is integrated over [t_k, t_k+1) by RK4 sub-steps with the torque held (zero-order
+  hold) at the command of ``delay_ticks`` ticks earlier, a_k = c_{k - delay} (one tick of
+  computation delay by default).
+
+A trial falls when |theta| exceeds the fall angle (:class:`ranger_est.sim.BalanceCriterion`); it
+balances when it has not fallen ``balance_s`` seconds after the release.
+
+Two engines give the same numbers (tested):
+
+``"plain"``
+    The public pieces one call at a time: :func:`actuator.advance`,
+    :func:`ranger_est.records.balance_truth`, :meth:`SensorStream.step`, the estimator's ``step``.
+``"fused"``
+    Plant integration, truth record and sensor tick in one compiled call per tick (the sensor
+    kernel inlined); the estimator and controller are still called from Python.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numba
+import numpy as np
+
+from ..control.designs import Controller, MeasurementNoise
+from ..control.designs import create as create_controller
+from ..control.designs import spec as controller_spec
+from ..errors import ParameterError
+from ..fusion import registry as estimators
+from ..fusion.base import STATE_NAMES, EstimatorContext, empty_estimates
+from ..fusion.frontend import M_GYRO_INNER, M_GYRO_OUTER, M_HIP, FrontEnd
+from ..model.parameters import RobotParameters
+from ..records import ROBOT_MODES, TRUTH_DTYPE, balance_truth, empty_frames
+from ..sensors import kernel as sensor_kernel
+from ..sensors.parameters import SensorSuiteParameters
+from ..sensors.random_stream import draw_ticks
+from ..sensors.suite import COMMAND_DTYPE, SensorSuite, hip_pwm_from_torque
+from . import actuator as act
+from .actuator import ActuatorParameters
+from .batch import DEFAULT_CRITERION
+
+#: Names accepted by ``engine=``.
+ENGINES = ("fused", "plain")
+#: Release modes of :class:`HandlingProcedure`.
+RELEASES = ("full", "leash")
+
+MODE_CAL_GYROS = float(ROBOT_MODES["cal_gyros"])
+MODE_BALANCE = float(ROBOT_MODES["balance"])
+
+#: Command field that carries the actuator's mesh side to the sensor suite, when it has one.
+MESH_FIELD = "hip_backlash_rad"
+
+
+@dataclass(frozen=True)
+class HandlingProcedure:
+    """How the operator handles the robot (paper, Section 5); defaults are assumptions.
+
+    Attributes
+    ----------
+    calibration_s : float
+        Duration of the still hold in ``cal_gyros`` mode before balance mode, s (assumption:
+        2 s; the firmware's GyroZero averages over the calibration mode).
+    hold_theta_std_rad : float
+        Spread of the stance angle at which the operator holds the robot "near balance", rad
+        (assumption: 0.005 rad = 0.3 deg, a careful operator; the estimator's reference is set
+        there, so this is its initial theta error).
+    hold_phi_std_rad : float
+        Spread of the hip angle the operator holds, rad (assumption: 0.01 rad).
+    release : str
+        ``"full"`` (fully released) or ``"leash"`` (retained by the leash).
+    leash_stiffness_nm_rad : float
+        Leash restoring stiffness on theta, N m/rad (assumption: 30 N m/rad, half the
+        toppling stiffness g (m_a a + m_b (l - b)) = 60 N m/rad of the robot: retained, it still
+        falls, slowly, as in Section 6 balance standby).
+    leash_damping_nm_s_rad : float
+        Leash damping on theta_dot, N m s/rad (assumption: 5).
+    """
+
+    calibration_s: float = 2.0
+    hold_theta_std_rad: float = 0.005
+    hold_phi_std_rad: float = 0.01
+    release: str = "full"
+    leash_stiffness_nm_rad: float = 30.0
+    leash_damping_nm_s_rad: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("calibration_s", "hold_theta_std_rad", "hold_phi_std_rad",
+                     "leash_stiffness_nm_rad", "leash_damping_nm_s_rad"):
+            value = getattr(self, name)
+            if not (value >= 0.0) or not math.isfinite(value):
+                raise ParameterError(f"HandlingProcedure.{name} must be a finite number >= 0, got {value!r}")
+        if self.release not in RELEASES:
+            raise ParameterError(f"HandlingProcedure.release must be one of {RELEASES}, got {self.release!r}")
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Everything one closed-loop trial needs except the estimator, controller and seed.
+
+    Attributes
+    ----------
+    robot : RobotParameters
+        The true robot before the foot mass (default: Table 1).
+    nominal_robot : RobotParameters
+        What the estimator and controller believe (default: Table 1). Differs from ``robot`` in
+        model-error studies.
+    foot_mass_kg : float
+        Mass added at the swing foot of both (Section 4.5: 0.2 kg, on the robot of Section 5).
+    sensors : SensorSuiteParameters
+        The sensor suite (nominal constants and true imperfections); its loop rate is the loop's.
+    actuator : ActuatorParameters
+        Hip drive; its backlash must equal the sensors' hip-encoder backlash.
+    procedure : HandlingProcedure
+    balance_s : float
+        Time after the release a trial must stay up to count as balanced, s (issue: 60 s).
+    fall_angle_rad : float
+        Fall threshold on |theta|, rad (:class:`BalanceCriterion` default, 0.5 rad).
+    substeps : int
+        RK4 sub-steps per control tick (assumption: 10, 0.1 ms at 1 kHz: resolves the backlash
+        crossings, a few ms each, and is stable against the friction law).
+    delay_ticks : int
+        Computation delay, ticks (>= 1; the issue: one tick).
+    estimator_options : dict
+        Passed to the estimator factory (``EstimatorContext.options``).
+    """
+
+    robot: RobotParameters = field(default_factory=RobotParameters)
+    nominal_robot: RobotParameters = field(default_factory=RobotParameters)
+    foot_mass_kg: float = 0.2
+    sensors: SensorSuiteParameters = field(default_factory=SensorSuiteParameters)
+    actuator: ActuatorParameters = field(default_factory=ActuatorParameters)
+    procedure: HandlingProcedure = field(default_factory=HandlingProcedure)
+    balance_s: float = 60.0
+    fall_angle_rad: float = DEFAULT_CRITERION.fall_angle_rad
+    substeps: int = 10
+    delay_ticks: int = 1
+    estimator_options: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (self.balance_s > 0.0) or not math.isfinite(self.balance_s):
+            raise ParameterError(f"ClosedLoopConfig.balance_s must be a positive duration, got {self.balance_s!r}")
+        if not (0.0 < self.fall_angle_rad < math.pi):
+            raise ParameterError(f"ClosedLoopConfig.fall_angle_rad must lie in (0, pi), got {self.fall_angle_rad!r}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ParameterError(f"ClosedLoopConfig.substeps must be an int >= 1, got {self.substeps!r}")
+        if not (isinstance(self.delay_ticks, int) and self.delay_ticks >= 1):
+            raise ParameterError(f"ClosedLoopConfig.delay_ticks must be an int >= 1, got {self.delay_ticks!r}")
+        if not (self.foot_mass_kg >= 0.0):
+            raise ParameterError(f"ClosedLoopConfig.foot_mass_kg must be >= 0, got {self.foot_mass_kg!r}")
+        hip = self.sensors.hardware.hip_encoder.backlash_rad
+        if abs(self.actuator.backlash_rad - hip) > 1e-12:
+            raise ParameterError(
+                f"the actuator's backlash ({self.actuator.backlash_rad!r} rad) must equal the sensor "
+                f"suite's hip-encoder backlash ({hip!r} rad): one gearbox; use "
+                "ActuatorParameters.for_sensors(sensors, ...)"
+            )
+
+    @property
+    def dt_s(self) -> float:
+        """Control tick, s (the sensor suite's loop period)."""
+        return self.sensors.nominal.dt_s
+
+    @property
+    def plant(self) -> RobotParameters:
+        """The true robot with the foot mass."""
+        return self.robot.with_foot_mass(self.foot_mass_kg)
+
+    @property
+    def nominal_plant(self) -> RobotParameters:
+        """The robot the estimator and controller believe in, with the foot mass."""
+        return self.nominal_robot.with_foot_mass(self.foot_mass_kg)
+
+    @property
+    def calibration_ticks(self) -> int:
+        return int(round(self.procedure.calibration_s / self.dt_s))
+
+    @property
+    def balance_ticks(self) -> int:
+        return max(1, int(round(self.balance_s / self.dt_s)))
+
+    def with_sensors(self, sensors: SensorSuiteParameters) -> ClosedLoopConfig:
+        """The same loop with another sensor suite (the actuator's backlash follows it)."""
+        return replace(self, sensors=sensors,
+                       actuator=replace(self.actuator, backlash_rad=sensors.hardware.hip_encoder.backlash_rad))
+
+    def with_loop_rate(self, loop_rate_hz: float) -> ClosedLoopConfig:
+        """The same loop run at another control rate, Hz."""
+        nominal = replace(self.sensors.nominal, loop_rate_hz=float(loop_rate_hz))
+        return replace(self, sensors=replace(self.sensors, nominal=nominal))
+
+    def measurement_noise(self) -> MeasurementNoise:
+        """Sensor noise figures for the LQG design: the paper-calibrated sensor model's values.
+
+        Gyro white noise of one raw sample, ``density sqrt(f_s / 2)`` (Table 4 derivation), with
+        the ADC's quantization ``LSB / sqrt(12)`` added in quadrature; bias random walks (Table 3
+        derivation); hip encoder half-backlash / sqrt(3), at least one count.
+        """
+        hw, nom = self.sensors.hardware, self.sensors.nominal
+        fs = nom.loop_rate_hz
+        quantization = 1.0 / (nom.gyro.codes_per_rad_s * math.sqrt(12.0))
+
+        def gyro(imp):
+            return math.hypot(imp.noise_density_rad_s_rthz * math.sqrt(fs / 2.0), quantization)
+
+        return MeasurementNoise(
+            gyro_std_rad_s=(gyro(hw.gyro_outer), gyro(hw.gyro_inner)),
+            gyro_bias_walk_rad_s_rts=(hw.gyro_outer.bias_random_walk_rad_s_rts,
+                                      hw.gyro_inner.bias_random_walk_rad_s_rts),
+            encoder_std_rad=max(0.5 * hw.hip_encoder.backlash_rad / math.sqrt(3.0),
+                                1.0 / nom.hip_encoder.counts_per_rad),
+        )
+
+
+@dataclass(frozen=True)
+class TrialSeeds:
+    """The random draws of one trial, shared by every estimator and controller run on it."""
+
+    hold_theta_rad: float
+    hold_phi_rad: float
+    sensor_seed: np.random.SeedSequence
+
+    @classmethod
+    def draw(cls, seed: int, trial: int, procedure: HandlingProcedure) -> TrialSeeds:
+        """Trial ``trial`` of the study seeded ``seed`` (independent streams per trial)."""
+        hold, sensors = np.random.SeedSequence([int(seed), int(trial)]).spawn(2)
+        z = np.random.default_rng(hold).standard_normal(2)
+        return cls(float(procedure.hold_theta_std_rad * z[0]), float(procedure.hold_phi_std_rad * z[1]),
+                   sensors)
+
+
+@dataclass(frozen=True)
+class TrialSeries:
+    """Per-tick records of a trial (time-major, one row per tick up to the fall or the end).
+
+    Attributes
+    ----------
+    truth : ndarray of TRUTH_DTYPE
+    frames : ndarray of FRAME_DTYPE
+    estimates : ndarray of ESTIMATE_DTYPE
+        What the controller was given (for ``lqg``: its own Kalman filter's posterior).
+    command_nm : (n,) array
+        c_k, the command computed at each tick, N m.
+    applied_nm : (n,) array
+        a_k, the command applied (held) during each tick, N m.
+    transmitted_nm : (n,) array
+        Mean torque the mesh transmitted over each tick, N m.
+    gap_rad : (n,) array
+        Mesh side (motor shaft minus joint) at each tick, rad.
+    release_tick : int
+        First tick of balance mode.
+    """
+
+    truth: np.ndarray
+    frames: np.ndarray
+    estimates: np.ndarray
+    command_nm: np.ndarray
+    applied_nm: np.ndarray
+    transmitted_nm: np.ndarray
+    gap_rad: np.ndarray
+    release_tick: int
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """Outcome of one trial.
+
+    Attributes
+    ----------
+    trial : int
+    estimator, controller : str
+    balanced : bool
+        Stayed up for ``balance_s`` after the release.
+    fall_time_s : float
+        Time from the release to the fall, s; NaN when balanced.
+    torque_rms_nm : float
+        RMS of the applied command over balance mode, N m.
+    torque_peak_hz : float
+        Dominant frequency of the applied command over balance mode (largest periodogram peak
+        above 0.2 Hz of the mean-removed series), Hz; NaN when balance mode lasted under 1 s.
+    theta_error_rms_rad : float
+        RMS of (estimate - truth) of theta over balance mode, rad.
+    theta_error_end_rad : float
+        |estimate - truth| of theta at the last tick, rad.
+    saturated_fraction : float
+        Fraction of balance-mode ticks with the command at its limit.
+    series : TrialSeries or None
+        The per-tick records, when requested.
+    """
+
+    trial: int
+    estimator: str
+    controller: str
+    balanced: bool
+    fall_time_s: float
+    torque_rms_nm: float
+    torque_peak_hz: float
+    theta_error_rms_rad: float
+    theta_error_end_rad: float
+    saturated_fraction: float
+    series: TrialSeries | None = None
+
+    def summary(self) -> dict:
+        """The scalar outcome as a JSON-ready dict (no series)."""
+        return {
+            "trial": self.trial, "estimator": self.estimator, "controller": self.controller,
+            "balanced": self.balanced, "fall_time_s": self.fall_time_s,
+            "torque_rms_nm": self.torque_rms_nm, "torque_peak_hz": self.torque_peak_hz,
+            "theta_error_rms_rad": self.theta_error_rms_rad,
+            "theta_error_end_rad": self.theta_error_end_rad,
+            "saturated_fraction": self.saturated_fraction,
+        }
+
+
+def dominant_frequency_hz(signal: np.ndarray, dt_s: float, min_hz: float = 0.2) -> float:
+    """Frequency of the largest periodogram peak above ``min_hz`` of a mean-removed series, Hz.
+
+    NaN for a series shorter than 1 s or without variation.
+    """
+    x = np.asarray(signal, dtype=float)
+    if x.size * dt_s < 1.0:
+        return math.nan
+    x = x - x.mean()
+    if not np.any(x):
+        return math.nan
+    spectrum = np.abs(np.fft.rfft(x * np.hanning(x.size))) ** 2
+    freqs = np.fft.rfftfreq(x.size, dt_s)
+    band = freqs >= min_hz
+    return float(freqs[band][np.argmax(spectrum[band])])
+
+
+# ---------------------------------------------------------------------------------------------
+# per-tick pieces
+# ---------------------------------------------------------------------------------------------
+
+
+def _has_mesh_field() -> bool:
+    return MESH_FIELD in COMMAND_DTYPE.names
+
+
+def _truth_record(plant: RobotParameters, t_s: float, X: np.ndarray, applied_nm: float,
+                  P: np.ndarray) -> np.ndarray:
+    """The truth record (shape (1,)) of the plant state ``X`` at ``t_s`` (plain path)."""
+    a_th, a_ph, hip = act.snapshot(X, applied_nm, P)
+    x = X[None, :4]
+    x_dot = np.array([[X[1], a_th, X[3], a_ph]])
+    return balance_truth(plant, np.array([t_s]), x, x_dot, np.array([hip]))
+
+
+def _command_record(applied_nm: float, mode: float, gap_rad: float, drive) -> np.ndarray:
+    cmd = np.zeros(1, dtype=COMMAND_DTYPE)
+    cmd["hip_torque_cmd_nm"] = applied_nm
+    cmd["hip_pwm"] = hip_pwm_from_torque(applied_nm, drive)
+    cmd["robot_mode"] = mode
+    if MESH_FIELD in cmd.dtype.names:
+        cmd[MESH_FIELD] = gap_rad
+    return cmd
+
+
+#: Compile options of the fused tick: no floating-point contraction, so that the truth fields
+#: and the inlined sensor kernel round exactly as the plain path's numpy and kernel calls do.
+_EXACT = dict(cache=True)
+
+
+@numba.njit(**_EXACT)
+def _fill_truth(truth, k, t_s, X, a_th, a_ph, hip, l, g, m_a, a, m_b, b, total_mass):
+    """Write truth[k] exactly as :func:`ranger_est.records.balance_truth` computes it."""
+    tr = truth[k]
+    th, thd, thdd = X[0], X[1], a_th
+    ps, psd, psdd = th + X[2], thd + X[3], thdd + a_ph
+    tr["t_s"] = t_s
+    tr["theta_outer"] = th
+    tr["theta_inner"] = ps
+    tr["theta_outer_dot"] = thd
+    tr["theta_inner_dot"] = psd
+    tr["theta_outer_ddot"] = thdd
+    tr["theta_inner_ddot"] = psdd
+    s = np.sin(th)
+    c = np.cos(th)
+    tr["hip_x"] = -l * s
+    tr["hip_y"] = l * c
+    tr["hip_x_dot"] = -l * c * thd
+    tr["hip_y_dot"] = -l * s * thd
+    tr["hip_x_ddot"] = -l * (c * thdd - s * thd**2)
+    tr["hip_y_ddot"] = -l * (s * thdd + c * thd**2)
+    y_acc_outer = -(s * thdd + c * thd**2)
+    y_acc_inner_rel = np.sin(ps) * psdd + np.cos(ps) * psd**2
+    m_y_com_ddot = m_a * a * y_acc_outer + m_b * (l * y_acc_outer + b * y_acc_inner_rel)
+    tr["load_outer_n"] = total_mass * g + m_y_com_ddot
+    tr["contact_outer"] = 1
+    tr["stance"] = 0
+    tr["hip_torque_nm"] = hip
+
+
+# ---------------------------------------------------------------------------------------------
+# the trial
+# ---------------------------------------------------------------------------------------------
+
+
+class _Plant:
+    """Plant state, truth records, command records and raw frames of a trial, for either engine."""
+
+    def __init__(self, config: ClosedLoopConfig, seeds: TrialSeeds, n_ticks: int, engine: str) -> None:
+        self.config = config
+        self.engine = engine
+        self.plant = plant = config.plant
+        proc = config.procedure
+        leash = proc.release == "leash"
+        self.P = act.pack_parameters(
+            plant, config.actuator,
+            leash_stiffness_nm_rad=proc.leash_stiffness_nm_rad if leash else 0.0,
+            leash_damping_nm_s_rad=proc.leash_damping_nm_s_rad if leash else 0.0,
+        )
+        self.P[act.P_HELD] = 1.0
+        suite = SensorSuite(config.sensors)
+        realization = suite.realize(np.random.default_rng(seeds.sensor_seed))
+        # The actuator's mesh starts where the sensor realization put the hip gears.
+        gap0 = float(realization.backlash_start_rad[0])
+        self.X = act.initial_state([seeds.hold_theta_rad, 0.0, seeds.hold_phi_rad, 0.0], gap0)
+        self.dt = config.dt_s
+        self.substeps = config.substeps
+        self.release_tick = config.calibration_ticks
+        self.drive = config.sensors.nominal.hip_drive
+        self.truth = np.zeros(n_ticks, dtype=TRUTH_DTYPE)
+        self.frames = empty_frames(n_ticks)
+        self.commands = np.zeros(n_ticks, dtype=LOOP_COMMAND_DTYPE)
+        self.modes = np.where(np.arange(n_ticks) < self.release_tick, MODE_CAL_GYROS, MODE_BALANCE)
+        self.applied = np.zeros(n_ticks)
+        self.transmitted = np.zeros(n_ticks)
+        self.gap = np.zeros(n_ticks)
+        if engine == "plain":
+            self.stream = suite.stream(realization)
+        else:
+            # The sensor kernel's packed constants and mutable state, as one plain tuple.
+            self.kernel_arrays = (tuple(sensor_kernel.pack_constants(config.sensors, realization))
+                                  + tuple(sensor_kernel.initial_state(config.sensors, realization)))
+            self.noise = draw_ticks(realization.noise_seed, n_ticks)
+            self.hidden = np.zeros((1, len(sensor_kernel.HIDDEN_NAMES)))
+            p = plant
+            self.geometry = (p.l, p.g, p.m_a, p.a, p.m_b, p.b, p.total_mass)
+            self.pwm = (float(self.drive.pwm_per_nm), float(self.drive.pwm_limit))
+
+    def tick(self, k: int) -> None:
+        """Integrate tick k - 1 (if any), then write truth, command and frame of tick k.
+
+        ``self.applied[k]`` must hold the torque applied during tick k.
+        """
+        if self.engine == "fused":
+            _tick_fused(k, self.X, self.P, self.dt, self.substeps, self.release_tick, self.applied,
+                        self.modes, self.transmitted, self.gap, self.geometry, self.pwm, self.truth,
+                        self.commands, self.frames, self.noise, self.hidden, self.kernel_arrays)
+            return
+        if k > 0:
+            self.transmitted[k - 1] = act.advance(self.X, self.applied[k - 1], self.P, self.dt,
+                                                  self.substeps)
+        if k == self.release_tick:
+            self.P[act.P_HELD] = 0.0
+        X, applied = self.X, float(self.applied[k])
+        self.gap[k] = X[act.GAP]
+        a_th, a_ph, hip = act.snapshot(X, applied, self.P)
+        truth = balance_truth(self.plant, np.array([k * self.dt]), X[None, :4],
+                              np.array([[X[1], a_th, X[3], a_ph]]), np.array([hip]))
+        cmd = np.zeros(1, dtype=LOOP_COMMAND_DTYPE)
+        cmd["hip_torque_cmd_nm"] = applied
+        cmd["hip_pwm"] = hip_pwm_from_torque(applied, self.drive)
+        cmd["robot_mode"] = self.modes[k]
+        cmd[MESH_FIELD] = X[act.GAP]
+        self.truth[k] = truth[0]
+        self.commands[k] = cmd[0]
+        self.frames[k] = self.stream.step(truth[0], cmd[0])
+
+    def finish(self, k: int) -> None:
+        """Integrate the last tick k (the trial ended without a fall)."""
+        self.transmitted[k] = act.advance(self.X, self.applied[k], self.P, self.dt, self.substeps)
+
+
+#: The loop's command records: the sensor suite's, plus the mesh side if the suite lacks it.
+LOOP_COMMAND_DTYPE = (COMMAND_DTYPE if MESH_FIELD in COMMAND_DTYPE.names
+                      else np.dtype(COMMAND_DTYPE.descr + [(MESH_FIELD, "f8")]))
+
+
+@numba.njit(**_EXACT)
+def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted, gap, geometry,
+                pwm, truth, commands, frames, noise, hidden, kernel_arrays):
+    """One compiled call per tick: integrate tick k - 1, then truth, command and frame of tick k."""
+    if k > 0:
+        transmitted[k - 1] = act.advance(X, applied[k - 1], P, dt, substeps)
+    if k == release_tick:
+        P[act.P_HELD] = 0.0
+    a_k = applied[k]
+    gap[k] = X[act.GAP]
+    a_th, a_ph, hip = act.snapshot(X, a_k, P)
+    l, g, m_a, a, m_b, b, total_mass = geometry
+    _fill_truth(truth, k, k * dt, X, a_th, a_ph, hip, l, g, m_a, a, m_b, b, total_mass)
+    cm = commands[k]
+    cm["hip_torque_cmd_nm"] = a_k
+    pwm_per_nm, pwm_limit = pwm
+    cm["hip_pwm"] = min(max(np.floor(a_k * pwm_per_nm + 0.5), -pwm_limit), pwm_limit)
+    cm["robot_mode"] = modes[k]
+    cm["hip_backlash_rad"] = X[act.GAP]
+    sensor_kernel.tick_compiled(truth, k, commands, k, 0, noise, k, frames, k, hidden, 0,
+                                *kernel_arrays)
+
+
+def _nominal_context(config: ClosedLoopConfig) -> EstimatorContext:
+    return EstimatorContext(robot=config.nominal_plant, sensors=config.sensors, mode="balance",
+                            options=dict(config.estimator_options))
+
+
+def run_trial(
+    config: ClosedLoopConfig,
+    estimator: str,
+    controller: str,
+    seed: int,
+    trial: int = 0,
+    *,
+    engine: str = "fused",
+    record: bool = False,
+) -> TrialResult:
+    """Run one closed-loop trial (module docstring).
+
+    Parameters
+    ----------
+    config : ClosedLoopConfig
+    estimator : str
+        Registered estimator (:func:`ranger_est.fusion.available`). With the ``lqg``
+        controller it still runs (its theta error is not reported: the controller's own Kalman
+        filter's is).
+    controller : str
+        Registered controller (:func:`ranger_est.control.designs.available`).
+    seed, trial : int
+        The study seed and the trial index: trial ``i`` of seed ``s`` draws the same hold pose and
+        sensor realization whatever the estimator and controller (common random numbers).
+    engine : {"fused", "plain"}
+        Implementation (module docstring); both give the same result.
+    record : bool
+        Keep the per-tick series (:class:`TrialSeries`).
+
+    Returns
+    -------
+    TrialResult
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    controller_spec(controller)
+    model = estimators.create(estimator, _nominal_context(config))
+    ctrl: Controller = create_controller(controller, config.nominal_robot, config.dt_s,
+                                         config.measurement_noise())
+    seeds = TrialSeeds.draw(seed, trial, config.procedure)
+    n_cal = config.calibration_ticks
+    n_total = n_cal + config.balance_ticks
+    plant = _Plant(config, seeds, n_total, engine)
+    estimates = empty_estimates(n_total)
+    command = np.zeros(n_total)
+    applied = plant.applied
+    frames, truth, X = plant.frames, plant.truth, plant.X
+    needs_truth = bool(getattr(model, "needs_truth", False))
+    front = FrontEnd(config.sensors) if ctrl.uses_measurements else None
+    model.reset()
+    ctrl.reset()
+    estimator_step, controller_step = model.step, ctrl.step
+    delay = config.delay_ticks
+    fall_angle = config.fall_angle_rad
+    fall_tick = -1
+    for k in range(n_total):
+        balancing = k >= n_cal
+        if k - delay >= n_cal:
+            applied[k] = command[k - delay]
+        plant.tick(k)
+        if balancing and not abs(X[0]) <= fall_angle:
+            fall_tick = k
+            break
+        frame = frames[k]
+        est = estimator_step(frame, truth[k]) if needs_truth else estimator_step(frame)
+        rec = est.record
+        estimates[k] = rec
+        if front is not None:
+            z = front.step(frame)
+            c_k = controller_step(None, applied[k], np.array([z[M_GYRO_OUTER], z[M_GYRO_INNER], z[M_HIP]]),
+                                  balancing)
+            if balancing:
+                post = ctrl.posterior
+                row = estimates[k]
+                for i, name in enumerate(STATE_NAMES):
+                    row[name] = post[i]
+        elif balancing:
+            x_hat = rec.item()[1:5]
+            c_k = controller_step(x_hat, applied[k]) if math.isfinite(sum(x_hat)) else 0.0
+        else:
+            c_k = 0.0
+        if balancing:
+            command[k] = c_k
+    n = n_total if fall_tick < 0 else fall_tick + 1
+    if fall_tick < 0:
+        plant.finish(n_total - 1)
+    return _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal,
+                   fall_tick, record)
+
+
+def _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal, fall_tick,
+            record) -> TrialResult:
+    dt = config.dt_s
+    sat = config.actuator.saturation_nm
+    fell = fall_tick >= 0
+    # Balance mode up to the end, or up to (not including) the fall tick, which has no estimate.
+    bal = slice(n_cal, fall_tick if fell else n)
+    a = plant.applied[bal]
+    err = estimates["theta"][bal] - plant.truth["theta_outer"][bal]
+    series = None
+    if record:
+        series = TrialSeries(plant.truth[:n].copy(), plant.frames[:n].copy(), estimates[:n].copy(),
+                             command[:n].copy(), plant.applied[:n].copy(),
+                             plant.transmitted[:n].copy(), plant.gap[:n].copy(), n_cal)
+    finite = err[np.isfinite(err)]
+    return TrialResult(
+        trial=trial,
+        estimator=estimator,
+        controller=controller,
+        balanced=not fell,
+        fall_time_s=(fall_tick - n_cal) * dt if fell else math.nan,
+        torque_rms_nm=float(np.sqrt(np.mean(a**2))) if a.size else math.nan,
+        torque_peak_hz=dominant_frequency_hz(a, dt),
+        theta_error_rms_rad=float(np.sqrt(np.mean(finite**2))) if finite.size else math.nan,
+        theta_error_end_rad=float(abs(err[-1])) if err.size and np.isfinite(err[-1]) else math.nan,
+        saturated_fraction=float(np.mean(np.abs(a) >= sat * (1.0 - 1e-12))) if a.size else math.nan,
+        series=series,
+    )

@@ -1,0 +1,160 @@
+"""Closed loop: fused == plain, an independent ZOH + delay reference, the Section 5 procedure."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ranger_est.control import PAPER_FINAL_DESIGN, designs
+from ranger_est.errors import ParameterError
+from ranger_est.model import RobotParameters, state_derivative
+from ranger_est.records import ROBOT_MODES
+from ranger_est.sensors import SensorSuiteParameters
+from ranger_est.sim.actuator import ActuatorParameters
+from ranger_est.sim.closed_loop import (
+    ClosedLoopConfig,
+    HandlingProcedure,
+    TrialSeeds,
+    dominant_frequency_hz,
+    run_trial,
+)
+
+SHORT = ClosedLoopConfig(balance_s=0.6, procedure=HandlingProcedure(calibration_s=0.3))
+
+
+def _registered(name):
+    from ranger_est.fusion import available
+
+    return name in available()
+
+
+@pytest.mark.parametrize(
+    ("estimator", "controller"),
+    [("truth", "lqr"), ("legacy", "lqr"), ("ekf", "robust"), ("legacy", "lqg")],
+)
+def test_fused_engine_equals_plain_engine(estimator, controller):
+    if not _registered(estimator):
+        pytest.skip(f"estimator {estimator} not registered")
+    plain = run_trial(SHORT, estimator, controller, seed=3, engine="plain", record=True)
+    fused = run_trial(SHORT, estimator, controller, seed=3, engine="fused", record=True)
+    p, f = plain.series, fused.series
+    assert p.frames.tobytes() == f.frames.tobytes()
+    np.testing.assert_array_equal(p.command_nm, f.command_nm)
+    assert p.estimates.tobytes() == f.estimates.tobytes()
+    for name in p.truth.dtype.names:
+        np.testing.assert_allclose(p.truth[name], f.truth[name], rtol=1e-15, atol=1e-15)
+    assert plain.summary() == pytest.approx(fused.summary(), nan_ok=True)
+
+
+def test_truth_oracle_loop_equals_zoh_delay_reference_by_solve_ivp():
+    """Ideal sensors and actuator, the oracle: the loop is Eqs. 1-2 with T_k = -K x_{k-1} held.
+
+    Reference: solve_ivp (DOP853) tick by tick with the torque held, computed independently.
+    """
+    sensors = SensorSuiteParameters.ideal()
+    config = ClosedLoopConfig(
+        sensors=sensors, actuator=ActuatorParameters.ideal(), balance_s=1.0,
+        procedure=HandlingProcedure(calibration_s=0.01, hold_theta_std_rad=0.02,
+                                    hold_phi_std_rad=0.0),
+    )
+    result = run_trial(config, "truth", "lqr", seed=11, record=True)
+    s = result.series
+    robot = RobotParameters().with_foot_mass(0.2)
+    K = PAPER_FINAL_DESIGN.gain(RobotParameters())
+    seeds = TrialSeeds.draw(11, 0, config.procedure)
+    x = np.array([seeds.hold_theta_rad, 0.0, seeds.hold_phi_rad, 0.0])
+    dt, n_cal = config.dt_s, s.release_tick
+    previous = 0.0  # command computed at the tick before (one tick of delay)
+    states = []
+    for _ in range(n_cal, len(s.truth)):
+        states.append(x.copy())
+        applied = previous
+        previous = float(np.clip(-K @ x, -5.0, 5.0))
+        sol = solve_ivp(lambda t, y, T=applied: state_derivative(robot, y, T), (0.0, dt), x,
+                        method="DOP853", rtol=1e-12, atol=1e-14)
+        x = sol.y[:, -1]
+    states = np.array(states)
+    got = np.stack([s.truth["theta_outer"], s.truth["theta_outer_dot"],
+                    s.truth["theta_inner"] - s.truth["theta_outer"],
+                    s.truth["theta_inner_dot"] - s.truth["theta_outer_dot"]], axis=1)[n_cal:]
+    np.testing.assert_allclose(got, states, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(s.applied_nm[n_cal + 1:], np.clip(-states[:-1] @ K, -5, 5), atol=1e-9)
+
+
+def test_procedure_hold_then_balance_mode():
+    result = run_trial(SHORT, "truth", "lqr", seed=5, record=True)
+    s = result.series
+    n_cal = s.release_tick
+    assert n_cal == 300
+    modes = s.frames["robot_mode"]
+    assert np.all(modes[:n_cal] == ROBOT_MODES["cal_gyros"])
+    assert np.all(modes[n_cal:] == ROBOT_MODES["balance"])
+    seeds = TrialSeeds.draw(5, 0, SHORT.procedure)
+    np.testing.assert_array_equal(s.truth["theta_outer"][: n_cal + 1], seeds.hold_theta_rad)
+    np.testing.assert_array_equal(s.truth["theta_outer_dot"][: n_cal + 1], 0.0)
+    np.testing.assert_array_equal(s.applied_nm[: n_cal + 1], 0.0)
+    # The first command acts one tick after it is computed.
+    assert s.applied_nm[n_cal + 1] == s.command_nm[n_cal] != 0.0
+    np.testing.assert_array_equal(s.frames["hip_torque_cmd_nm"], s.applied_nm)
+
+
+def test_common_random_numbers_across_controllers():
+    a = run_trial(SHORT, "legacy", "lqr", seed=9, trial=4, record=True).series
+    b = run_trial(SHORT, "legacy", "robust", seed=9, trial=4, record=True).series
+    n_cal = a.release_tick
+    assert a.frames[: n_cal + 1].tobytes() == b.frames[: n_cal + 1].tobytes()
+    c = run_trial(SHORT, "legacy", "lqr", seed=9, trial=5, record=True).series
+    assert a.frames[:n_cal].tobytes() != c.frames[:n_cal].tobytes()
+
+
+def test_same_seed_same_bytes():
+    a = run_trial(SHORT, "ekf", "lqr", seed=2, record=True)
+    b = run_trial(SHORT, "ekf", "lqr", seed=2, record=True)
+    assert a.series.frames.tobytes() == b.series.frames.tobytes()
+    assert a.summary() == pytest.approx(b.summary(), nan_ok=True)
+
+
+def test_standby_falls_and_the_leash_slows_the_fall():
+    """Section 6, balance standby: released, the passive robot falls; on the leash, slower."""
+    config = replace(SHORT, balance_s=10.0)
+    free = run_trial(config, "truth", "standby", seed=1)
+    leash = run_trial(replace(config, procedure=replace(config.procedure, release="leash")),
+                      "truth", "standby", seed=1)
+    assert not free.balanced and not leash.balanced
+    assert leash.fall_time_s > 1.5 * free.fall_time_s
+
+
+def test_backlash_must_match_the_sensor_suite():
+    with pytest.raises(ParameterError, match="backlash"):
+        ClosedLoopConfig(actuator=ActuatorParameters(backlash_rad=0.0))
+    sensors = SensorSuiteParameters.ideal()
+    config = ClosedLoopConfig().with_sensors(sensors)
+    assert config.actuator.backlash_rad == 0.0
+
+
+def test_unknown_names_are_reported():
+    with pytest.raises(ValueError, match="unknown controller 'nope'"):
+        run_trial(SHORT, "truth", "nope", seed=0)
+    with pytest.raises(ValueError, match="unknown estimator"):
+        run_trial(SHORT, "nope", "lqr", seed=0)
+    with pytest.raises(ValueError, match="engine"):
+        run_trial(SHORT, "truth", "lqr", seed=0, engine="fast")
+
+
+def test_dominant_frequency_of_a_sine():
+    t = np.arange(0, 4.0, 1e-3)
+    assert dominant_frequency_hz(np.sin(2 * np.pi * 12.5 * t) + 0.3, 1e-3) == pytest.approx(12.5, abs=0.25)
+    assert math.isnan(dominant_frequency_hz(np.ones(100), 1e-3))
+
+
+def test_relaxed_theta_dot_gain_destabilizes_the_linear_loop():
+    """Section 6: relaxing the theta_dot gain leaves the linearized loop unstable."""
+    from ranger_est.model import linearize
+
+    p = RobotParameters()
+    A, B = linearize(PAPER_FINAL_DESIGN.plant(p))
+    full = np.linalg.eigvals(A - np.outer(B, PAPER_FINAL_DESIGN.gain(p)))
+    relaxed = np.linalg.eigvals(A - np.outer(B, designs.relaxed_gain(PAPER_FINAL_DESIGN, p)))
+    assert full.real.max() < 0 < relaxed.real.max()
