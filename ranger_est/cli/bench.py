@@ -33,7 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("--datasets", default=None, help="comma-separated scenario names (default: all)")
     p.add_argument("--estimators", default=None, help="comma-separated estimator names (default: all)")
     p.add_argument("--log", default=None, help="report on this .mcap log instead of the datasets")
-    p.add_argument("--quick", action="store_true", help="3 trials of 12 s, small closed loop (< 1 min)")
+    p.add_argument("--quick", action="store_true", help="3 trials of 12 s, closed loop 2 trials of 5 s (< 1 min)")
     p.add_argument("--trials", type=int, default=None, help="trials per dataset (default 10; quick 3)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first trial (default 0)")
     p.add_argument("--timing", action="store_true", help="measure estimator throughput (not reproducible)")

@@ -60,10 +60,10 @@ def error_vs_time(t_s: np.ndarray, errors: Mapping[str, np.ndarray], title: str)
     """
     fig = Figure(figsize=(10, 7), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True).ravel()
-    for ax, (label, k) in zip(axes, _STATE_LABELS, strict=True):
+    for i, (ax, (label, k)) in enumerate(zip(axes, _STATE_LABELS, strict=True)):
         for name, err in errors.items():
             ax.plot(t_s, err[:, k], lw=0.8, label=name)
-        _finish(ax, "time t (s)", label)
+        _finish(ax, "time t (s)" if i >= 2 else "", label)
     axes[0].legend(loc="best", fontsize="small")
     fig.suptitle(title)
     return fig

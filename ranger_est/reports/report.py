@@ -115,6 +115,7 @@ _RATES = ("theta_dot", "phi_dot")
 _STATE_UNIT = {"theta": "rad", "theta_dot": "rad_s", "phi": "rad", "phi_dot": "rad_s"}
 _LEG_ANGLES = ("stance_leg_angle", "swing_leg_angle")
 _PLOT_POINTS = 4000  # points per line in time plots (every k-th tick)
+C13_SECONDS_SHOWN = 60.0  # the Figure C-13 plot shows the first minute: convergence takes steps
 
 Progress = Callable[[Iterable, int, str], Iterator]
 
@@ -190,9 +191,9 @@ class BenchSettings:
 
     @classmethod
     def quick(cls, **changes) -> BenchSettings:
-        """Settings for ``--quick`` (under a minute): 3 trials of 12 s; closed loop: the LQR, 3
+        """Settings for ``--quick`` (under a minute): 3 trials of 12 s; closed loop: the LQR, 2
         trials of 5 s."""
-        base = cls(trials=3, seconds=12.0, closed_loop_trials=3, closed_loop_seconds=5.0,
+        base = cls(trials=3, seconds=12.0, closed_loop_trials=2, closed_loop_seconds=5.0,
                    closed_loop_controllers=("lqr",))
         return replace(base, **changes)
 
@@ -644,20 +645,22 @@ def _legacy_figures(first_trial: dict, names: list[str]) -> tuple[dict, dict]:
     calibrating = registry.create(LEGACY, replace(context, options=options)).run_variables(data.frames)
     cv, ce = calibrating.variables, calibrating.estimates
     nominal_gain = v["GyroGainInner"][0], v["GyroGainOuter"][0]
-    k = _every(len(t_s))
+    shown = int(np.searchsorted(t_s, C13_SECONDS_SHOWN, side="right"))
+    k = slice(0, shown, _every(shown).step)
     gain = {"inner": cv["GyroGainInner"][k] / nominal_gain[0], "outer": cv["GyroGainOuter"][k] / nominal_gain[1]}
     offset = {
         "inner": (cv["OffsetGyroInner"][k] - cv["OffsetGyroInner"][0]) * abs(nominal_gain[0]),
         "outer": (cv["OffsetGyroOuter"][k] - cv["OffsetGyroOuter"][0]) * abs(nominal_gain[1]),
     }
     reset = ce["reset_applied"].astype(bool)
+    ticks = np.flatnonzero(reset)
+    ticks = ticks[ticks > 0]
     agreement = {}
-    for leg in ("Inner", "Outer"):
-        # the reset's correction, sign flipped: integrated minus kinematic, for the struck leg only
-        ticks = np.flatnonzero(reset)
-        ticks = ticks[ticks > 0]
+    for leg, stance_code in (("Inner", 1), ("Outer", 0)):
+        # The struck foot's leg becomes the stance leg and only its gyro angle is reset (C-2.2.2);
+        # integrated minus kinematic is the reset's correction with the sign flipped.
         c = -metrics.reset_corrections(t_s, cv[f"AngleGyro{leg}"], cv[f"AngleRateGyro{leg}"], reset)
-        struck = np.abs(c) > 1e-9
+        struck = (cv["StanceLeg"][ticks] == stance_code) & (ticks < shown)
         agreement[f"AngleGyro{leg}"] = (t_s[ticks][struck], c[struck])
     fig = figures.gyro_calibration(
         t_s[k], gain, offset,
