@@ -1,0 +1,72 @@
+"""Sensor models of the Cornell Ranger and the suite that turns truth into raw frames.
+
+One module per sensor (:mod:`.gyro`, :mod:`.accelerometer`, :mod:`.encoder`, :mod:`.contact`),
+each with its forward model and the nominal conversion an estimator uses; the firmware filters
+(:mod:`.filters`); the parameters, split into nominal constants and true imperfections
+(:mod:`.parameters`); the suite (:mod:`.suite`); and the paper's drift and noise study at rest
+(:mod:`.noise_study`, Tables 2-4). Looks at no estimate.
+"""
+
+from .accelerometer import accel_codes_to_specific_force, small_tilt_sensitivity, specific_force
+from .encoder import counts_to_rad, rate_counts_to_rad_s, unwrap_counts
+from .gyro import gyro_codes_to_rate_rad_s
+from .parameters import (
+    AccelerometerImperfections,
+    AccelerometerNominal,
+    AdcNominal,
+    ContactImperfections,
+    ContactNominal,
+    EncoderImperfections,
+    EncoderNominal,
+    FirmwareFilterNominal,
+    GyroImperfections,
+    GyroNominal,
+    HardwareImperfections,
+    HipDriveNominal,
+    NominalConstants,
+    OutOfPlaneMotion,
+    SensorSuiteParameters,
+)
+from .suite import (
+    COMMAND_DTYPE,
+    TRUTH_FIELDS_READ,
+    SensorRealization,
+    SensorRun,
+    SensorStream,
+    SensorSuite,
+    commands_from_truth,
+    hip_pwm_from_torque,
+)
+
+__all__ = [
+    "COMMAND_DTYPE",
+    "TRUTH_FIELDS_READ",
+    "AccelerometerImperfections",
+    "AccelerometerNominal",
+    "AdcNominal",
+    "ContactImperfections",
+    "ContactNominal",
+    "EncoderImperfections",
+    "EncoderNominal",
+    "FirmwareFilterNominal",
+    "GyroImperfections",
+    "GyroNominal",
+    "HardwareImperfections",
+    "HipDriveNominal",
+    "NominalConstants",
+    "OutOfPlaneMotion",
+    "SensorRealization",
+    "SensorRun",
+    "SensorStream",
+    "SensorSuite",
+    "SensorSuiteParameters",
+    "accel_codes_to_specific_force",
+    "commands_from_truth",
+    "counts_to_rad",
+    "gyro_codes_to_rate_rad_s",
+    "hip_pwm_from_torque",
+    "rate_counts_to_rad_s",
+    "small_tilt_sensitivity",
+    "specific_force",
+    "unwrap_counts",
+]

@@ -1,0 +1,402 @@
+"""The per-tick sensor model of the whole suite, written once, run interpreted or compiled.
+
+:func:`tick` advances every sensor by one loop tick: it reads one truth record (and one command
+record), one row of standard normals, the packed constants of a realization and the mutable
+state, and writes one frame record. It is a plain Python function registered with
+:func:`numba.extending.register_jitable`, so
+
+* called from Python it is the *plain reference* (every model function interpreted), the peer
+  of the benchmark and the oracle of the equality tests;
+* :func:`run_batch` (compiled) loops it over a whole trajectory (the batch mode) or over a single
+  record (the streaming mode).
+
+All three give the same bytes (tested). Packing of parameters into arrays is in
+:func:`pack_constants`; column names of the packed arrays are the module constants below.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+
+from .accelerometer import accel_code, misaligned, specific_force
+from .adc import clip, round_half_up
+from .contact import contact_bit, contact_raw
+from .encoder import (
+    edge_count,
+    edge_stamp,
+    engage_sign,
+    held_rate,
+    play_step,
+    ticks_per_loop,
+    wrap_counter,
+)
+from .filters import DigitalFilter, df2t_prime, df2t_step, pack_filters
+from .gyro import gyro_code
+from .random_stream import CHANNEL
+
+# Layout of the packed float constants ``kf`` (offsets of blocks + columns within a block).
+# Gyro blocks (outer at GYRO_OUTER, inner at GYRO_INNER) and accelerometer-axis blocks (Z at
+# ACCEL_Z, X at ACCEL_X) share the columns below; EXTRA is the cross-axis sensitivity of a gyro
+# and the enabled flag (1.0 / 0.0) of an accelerometer axis.
+ZERO_V, VOLTS_PER_UNIT, RANGE, LSB_V, MAX_CODE, WHITE_STD, BIAS_STEP, GAIN_ERROR, EXTRA = range(9)
+GYRO_OUTER, GYRO_INNER, ACCEL_Z, ACCEL_X = 0, 9, 18, 27
+GEOMETRY = 36  # + BELOW_HIP, GRAVITY, COS_MIS, SIN_MIS
+BELOW_HIP, GRAVITY, COS_MIS, SIN_MIS = range(4)
+MISC = 40  # + OOP_ALPHA, OOP_DRIVE, PWM_PER_NM, PWM_LIMIT, CONTACT_THRESHOLD
+OOP_ALPHA, OOP_DRIVE, PWM_PER_NM, PWM_LIMIT, CONTACT_THRESHOLD = range(5)
+CONTACT_OUTER, CONTACT_INNER = 45, 50  # + UNLOADED .. RAW_MAX
+UNLOADED, PER_NEWTON, HEEL_GAIN, CONTACT_NOISE, RAW_MAX = range(5)
+JOINT = 55  # + 8 j + COMPLIANCE .. TIMEOUT_S, for joint j = 0 hip, 1 outer ankle, 2 inner ankle
+COMPLIANCE, ENGAGE, HALF_BACKLASH, BACKLASH_START, COUNTS_PER_RAD, PHASE, TIMER_S, TIMEOUT_S = range(8)
+JOINT_STRIDE = 8
+EDGES = 79  # + 4 j + edge index: edge-position errors, counts
+N_FLOAT_CONSTANTS = 91
+# Packed int constants ``ki``: 4 per joint.
+INITIAL_COUNTS, COUNTER_BITS, COUNT_AT_ZERO, TICKS_PER_LOOP = range(4)
+JOINT_INT_STRIDE = 4
+N_INT_CONSTANTS = 12
+# Filter kinds (first index of the packed coefficients) and channels (rows of the filter state)
+F_GYRO, F_ACCEL, F_CONTACT = range(3)
+CH_GYRO_OUTER, CH_GYRO_INNER, CH_ACCEL_Z, CH_ACCEL_X, CH_CONTACT_OUTER, CH_CONTACT_INNER = range(6)
+N_FILTER_CHANNELS = 6
+# Real state ``sf``
+S_BIAS_GYRO_OUTER, S_BIAS_GYRO_INNER, S_BIAS_ACCEL_Z, S_BIAS_ACCEL_X, S_OOP = range(5)
+S_MOTOR = 5  # + joint
+S_C_PREV = 8  # + joint
+S_RATE = 11  # + joint
+N_REAL_STATE = 14
+# Integer state ``si``
+I_TICK = 0
+I_CNT_PREV = 1  # + joint
+I_STAMP = 4  # + joint
+I_HAS_STAMP = 7  # + joint
+I_CNT_AT = 10  # + joint
+N_INT_STATE = 13
+# Columns of the hidden-truth rows written each tick
+HIDDEN_NAMES = (
+    "gyro_outer_bias_rad_s",
+    "gyro_inner_bias_rad_s",
+    "out_of_plane_rate_rad_s",
+    "accel_z_bias_m_s2",
+    "accel_x_bias_m_s2",
+    "hip_motor_rad",
+    "ankle_outer_motor_rad",
+    "ankle_inner_motor_rad",
+)
+H_GYRO_OUTER, H_GYRO_INNER, H_OOP, H_ACCEL_Z, H_ACCEL_X, H_MOTOR = 0, 1, 2, 3, 4, 5
+
+#: Frame fields written by :func:`tick` (any other field of FRAME_DTYPE stays NaN).
+WRITTEN_FRAME_FIELDS = (
+    "t_ms", "gyro_outer_adc", "gyro_inner_adc", "gyro_outer_filtered", "gyro_inner_filtered",
+    "accel_z_adc", "accel_z_filtered", "accel_x_adc", "accel_x_filtered", "hip_counts",
+    "ankle_outer_counts", "ankle_inner_counts", "hip_rate_counts_s", "ankle_outer_rate_counts_s",
+    "ankle_inner_rate_counts_s", "contact_outer_raw", "contact_inner_raw", "contact_outer",
+    "contact_inner", "hip_pwm", "hip_torque_cmd_nm", "ankle_outer_torque_cmd_nm",
+    "ankle_inner_torque_cmd_nm", "robot_mode",
+)
+
+# Columns of the per-tick noise rows.
+Z_OOP = CHANNEL["out_of_plane_drive"]
+Z_GYRO_WHITE_OUTER, Z_GYRO_WHITE_INNER = CHANNEL["gyro_outer_white"], CHANNEL["gyro_inner_white"]
+Z_GYRO_STEP_OUTER, Z_GYRO_STEP_INNER = CHANNEL["gyro_outer_bias_step"], CHANNEL["gyro_inner_bias_step"]
+Z_ACCEL_WHITE_Z, Z_ACCEL_WHITE_X = CHANNEL["accel_z_white"], CHANNEL["accel_x_white"]
+Z_ACCEL_STEP_Z, Z_ACCEL_STEP_X = CHANNEL["accel_z_bias_step"], CHANNEL["accel_x_bias_step"]
+Z_CONTACT_OUTER, Z_CONTACT_INNER = CHANNEL["contact_outer_white"], CHANNEL["contact_inner_white"]
+
+
+class Constants(NamedTuple):
+    """Packed per-run constants: floats ``kf``, ints ``ki``, filter coefficients (kind, row, i)."""
+
+    kf: np.ndarray
+    ki: np.ndarray
+    filters: np.ndarray
+
+
+class State(NamedTuple):
+    """Mutable per-run state: reals ``sf``, ints ``si``, filter delays (channel, i)."""
+
+    sf: np.ndarray
+    si: np.ndarray
+    fz: np.ndarray
+
+
+def pack_constants(params, realization) -> Constants:
+    """Pack a :class:`SensorSuiteParameters` and a :class:`SensorRealization` into arrays."""
+    nom, hw, real = params.nominal, params.hardware, realization
+    fs, dt = nom.loop_rate_hz, nom.dt_s
+    half_band = math.sqrt(fs / 2.0)
+    kf = np.zeros(N_FLOAT_CONSTANTS)
+    g_nom, a_nom = nom.gyro, nom.accelerometer
+    for base, imp, gain in ((GYRO_OUTER, hw.gyro_outer, real.gyro_outer_gain_error),
+                            (GYRO_INNER, hw.gyro_inner, real.gyro_inner_gain_error)):
+        kf[base: base + 9] = (
+            g_nom.zero_v, g_nom.mounting_sign * g_nom.sensitivity_v_per_rad_s, g_nom.range_rad_s,
+            g_nom.adc.lsb_v, float(g_nom.adc.max_code), imp.noise_density_rad_s_rthz * half_band,
+            imp.bias_random_walk_rad_s_rts * math.sqrt(dt), gain, imp.cross_axis_sensitivity)
+    acc = hw.accelerometer
+    for base, gain, enabled in ((ACCEL_Z, real.accel_z_gain_error, True),
+                                (ACCEL_X, real.accel_x_gain_error, a_nom.x_axis_enabled)):
+        kf[base: base + 9] = (
+            a_nom.zero_v, a_nom.sensitivity_v_per_m_s2, a_nom.range_m_s2, a_nom.adc.lsb_v,
+            float(a_nom.adc.max_code), acc.noise_density_m_s2_rthz * half_band,
+            acc.bias_random_walk_m_s2_rts * math.sqrt(dt), gain, 1.0 if enabled else 0.0)
+    kf[GEOMETRY: GEOMETRY + 4] = (a_nom.leg_length_m - a_nom.distance_from_foot_m, a_nom.gravity_m_s2,
+                                  math.cos(acc.misalignment_rad), math.sin(acc.misalignment_rad))
+    alpha = math.exp(-dt / hw.out_of_plane.correlation_time_s)
+    kf[MISC: MISC + 5] = (alpha, hw.out_of_plane.rate_std_rad_s * math.sqrt(1.0 - alpha * alpha),
+                          nom.hip_drive.pwm_per_nm, float(nom.hip_drive.pwm_limit),
+                          nom.contact.threshold_raw)
+    for base, c in ((CONTACT_OUTER, hw.contact_outer), (CONTACT_INNER, hw.contact_inner)):
+        kf[base: base + 5] = (c.unloaded_raw, (c.loaded_raw - c.unloaded_raw) / c.reference_load_n,
+                              c.heel_corner_gain, c.noise_std_raw, c.raw_max)
+    joints = ((nom.hip_encoder, hw.hip_encoder), (nom.ankle_encoder, hw.ankle_outer_encoder),
+              (nom.ankle_encoder, hw.ankle_inner_encoder))
+    ki = np.zeros(N_INT_CONSTANTS, dtype=np.int64)
+    for j, (enc, imp) in enumerate(joints):
+        kf[EDGES + 4 * j: EDGES + 4 * j + 4] = real.encoder_edges_counts[j]
+        phase = float(real.encoder_phase_counts[j])
+        kf[JOINT + JOINT_STRIDE * j: JOINT + JOINT_STRIDE * (j + 1)] = (
+            imp.compliance_rad_per_nm, imp.engage_torque_nm, 0.5 * imp.backlash_rad,
+            real.backlash_start_rad[j], enc.count_sign * enc.counts_per_rad, phase,
+            enc.timer_resolution_s, enc.rate_timeout_s)
+        ki[JOINT_INT_STRIDE * j: JOINT_INT_STRIDE * (j + 1)] = (
+            enc.initial_counts, enc.counter_bits, edge_count(phase, kf, EDGES + 4 * j),
+            ticks_per_loop(enc, fs))
+    f = nom.filters
+    filters = pack_filters([DigitalFilter.butterworth(f.order, cut, fs)
+                            for cut in (f.gyro_cutoff_hz, f.accelerometer_cutoff_hz, f.contact_cutoff_hz)])
+    return Constants(kf, ki, filters)
+
+
+def initial_state(params, realization) -> State:
+    """The state before tick 0: biases at their turn-on offsets, nothing else started."""
+    sf = np.zeros(N_REAL_STATE)
+    sf[S_BIAS_GYRO_OUTER] = realization.gyro_outer_offset_rad_s
+    sf[S_BIAS_GYRO_INNER] = realization.gyro_inner_offset_rad_s
+    sf[S_BIAS_ACCEL_Z] = realization.accel_z_offset_m_s2
+    sf[S_BIAS_ACCEL_X] = realization.accel_x_offset_m_s2
+    return State(sf, np.zeros(N_INT_STATE, dtype=np.int64),
+                 np.zeros((N_FILTER_CHANNELS, params.nominal.filters.order)))
+
+
+@register_jitable
+def _filtered(k, fc, fz, kind, channel, x):
+    """Firmware filter of one channel: primed with the first sample, then one DF2T step."""
+    if k == 0:
+        df2t_prime(fc, kind, fz, channel, x)
+    return df2t_step(fc, kind, fz, channel, x)
+
+
+@register_jitable
+def _encoder_rate(k, j, c, cnt, kf, ki, sf, si):
+    """The firmware rate (counts/s) of joint j this tick; records new edges in the state."""
+    if k == 0:
+        return 0.0
+    b = JOINT + JOINT_STRIDE * j
+    bi = JOINT_INT_STRIDE * j
+    if cnt == si[I_CNT_PREV + j]:
+        if si[I_HAS_STAMP + j] == 0:
+            return 0.0
+        since = k * ki[bi + TICKS_PER_LOOP] - si[I_STAMP + j]
+        return held_rate(sf[S_RATE + j], since, kf[b + TIMER_S], kf[b + TIMEOUT_S])
+    stamp = edge_stamp(k, sf[S_C_PREV + j], c, cnt, cnt > si[I_CNT_PREV + j], kf, EDGES + 4 * j,
+                       ki[bi + TICKS_PER_LOOP])
+    sf[S_RATE + j] = 0.0
+    if si[I_HAS_STAMP + j] == 1:
+        interval = float(stamp - si[I_STAMP + j]) * kf[b + TIMER_S]
+        sf[S_RATE + j] = float(cnt - si[I_CNT_AT + j]) / interval
+    si[I_STAMP + j] = stamp
+    si[I_HAS_STAMP + j] = 1
+    si[I_CNT_AT + j] = cnt
+    return sf[S_RATE + j]
+
+
+@register_jitable
+def _encoder(k, j, q, torque, torque_cmd, kf, ki, sf, si):
+    """One joint's encoder this tick: (wrapped counter value, rate in counts/s, motor angle)."""
+    b = JOINT + JOINT_STRIDE * j
+    bi = JOINT_INT_STRIDE * j
+    p = q + kf[b + COMPLIANCE] * torque
+    if k == 0:
+        sf[S_MOTOR + j] = p + kf[b + BACKLASH_START]
+    m = play_step(sf[S_MOTOR + j], p, engage_sign(torque_cmd, kf[b + ENGAGE]), kf[b + HALF_BACKLASH])
+    sf[S_MOTOR + j] = m
+    c = kf[b + COUNTS_PER_RAD] * m + kf[b + PHASE]
+    cnt = edge_count(c, kf, EDGES + 4 * j)
+    counter = wrap_counter(ki[bi + INITIAL_COUNTS] + (cnt - ki[bi + COUNT_AT_ZERO]), ki[bi + COUNTER_BITS])
+    rate = _encoder_rate(k, j, c, cnt, kf, ki, sf, si)
+    sf[S_C_PREV + j] = c
+    si[I_CNT_PREV + j] = cnt
+    return float(counter), rate, m
+
+
+@register_jitable
+def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hidden, kh,
+         kf, ki, fc, sf, si, fz):
+    """Advance every sensor by one loop tick and write frame ``frames[ko]``.
+
+    Parameters
+    ----------
+    truth : structured array of TRUTH_DTYPE; kt : int
+        The truth record of this tick is ``truth[kt]``.
+    commands : structured array of COMMAND_DTYPE; kc : int
+        The command record ``commands[kc]``, read only if ``commands_from_truth`` is 0.
+    commands_from_truth : int
+        1: commands are the truth's applied torques, hip PWM by the nominal drive mapping, robot
+        mode unknown (NaN).
+    noise : (m, N_CHANNELS) array; kz : int
+        This tick's standard normals are ``noise[kz]``.
+    frames : structured array of FRAME_DTYPE; ko : int
+        Output record.
+    hidden : (m, 8) array; kh : int
+        Output row of hidden truth (:data:`HIDDEN_NAMES`).
+    kf, ki, fc : arrays
+        :class:`Constants` (packed floats, ints, filter coefficients).
+    sf, si, fz : arrays
+        :class:`State`, updated in place; ``si[I_TICK]`` counts ticks.
+    """
+    k = si[I_TICK]
+    tr = truth[kt]
+    fr = frames[ko]
+    fr["t_ms"] = int(round_half_up(tr["t_s"] * 1000.0))
+
+    # Commands (copied into the frame; they set the backlash side).
+    if commands_from_truth == 1:
+        hip_cmd = tr["hip_torque_nm"]
+        ankle_outer_cmd = tr["ankle_outer_torque_nm"]
+        ankle_inner_cmd = tr["ankle_inner_torque_nm"]
+        limit = kf[MISC + PWM_LIMIT]
+        hip_pwm = clip(round_half_up(hip_cmd * kf[MISC + PWM_PER_NM]), -limit, limit)
+        robot_mode = np.nan
+    else:
+        cm = commands[kc]
+        hip_cmd = cm["hip_torque_cmd_nm"]
+        ankle_outer_cmd = cm["ankle_outer_torque_cmd_nm"]
+        ankle_inner_cmd = cm["ankle_inner_torque_cmd_nm"]
+        hip_pwm = cm["hip_pwm"]
+        robot_mode = cm["robot_mode"]
+
+    # Gyros (C-1.1.2): random-walk bias, white noise, cross-axis pick-up of out-of-plane rate.
+    oop = kf[MISC + OOP_ALPHA] * sf[S_OOP] + kf[MISC + OOP_DRIVE] * noise[kz, Z_OOP]
+    sf[S_OOP] = oop
+    hidden[kh, H_OOP] = oop
+    g = GYRO_OUTER
+    bias = sf[S_BIAS_GYRO_OUTER] + kf[g + BIAS_STEP] * noise[kz, Z_GYRO_STEP_OUTER]
+    sf[S_BIAS_GYRO_OUTER] = bias
+    hidden[kh, H_GYRO_OUTER] = bias
+    code = gyro_code(tr["theta_outer_dot"], bias, kf[g + WHITE_STD] * noise[kz, Z_GYRO_WHITE_OUTER],
+                     kf[g + EXTRA] * oop, kf[g + GAIN_ERROR], kf[g + ZERO_V], kf[g + VOLTS_PER_UNIT],
+                     kf[g + RANGE], kf[g + LSB_V], kf[g + MAX_CODE])
+    fr["gyro_outer_adc"] = code
+    fr["gyro_outer_filtered"] = _filtered(k, fc, fz, F_GYRO, CH_GYRO_OUTER, code)
+    g = GYRO_INNER
+    bias = sf[S_BIAS_GYRO_INNER] + kf[g + BIAS_STEP] * noise[kz, Z_GYRO_STEP_INNER]
+    sf[S_BIAS_GYRO_INNER] = bias
+    hidden[kh, H_GYRO_INNER] = bias
+    code = gyro_code(tr["theta_inner_dot"], bias, kf[g + WHITE_STD] * noise[kz, Z_GYRO_WHITE_INNER],
+                     kf[g + EXTRA] * oop, kf[g + GAIN_ERROR], kf[g + ZERO_V], kf[g + VOLTS_PER_UNIT],
+                     kf[g + RANGE], kf[g + LSB_V], kf[g + MAX_CODE])
+    fr["gyro_inner_adc"] = code
+    fr["gyro_inner_filtered"] = _filtered(k, fc, fz, F_GYRO, CH_GYRO_INNER, code)
+
+    # Accelerometer (C-1.1.1): specific force at the mounting point on misaligned axes.
+    f_z, f_x = specific_force(tr["theta_outer"], tr["theta_outer_dot"], tr["theta_outer_ddot"],
+                              tr["hip_x_ddot"], tr["hip_y_ddot"], kf[GEOMETRY + BELOW_HIP],
+                              kf[GEOMETRY + GRAVITY])
+    f_zm, f_xm = misaligned(f_z, f_x, kf[GEOMETRY + COS_MIS], kf[GEOMETRY + SIN_MIS])
+    a = ACCEL_Z
+    bias = sf[S_BIAS_ACCEL_Z] + kf[a + BIAS_STEP] * noise[kz, Z_ACCEL_STEP_Z]
+    sf[S_BIAS_ACCEL_Z] = bias
+    hidden[kh, H_ACCEL_Z] = bias
+    code = accel_code(f_zm, bias, kf[a + WHITE_STD] * noise[kz, Z_ACCEL_WHITE_Z], kf[a + GAIN_ERROR],
+                      kf[a + ZERO_V], kf[a + VOLTS_PER_UNIT], kf[a + RANGE], kf[a + LSB_V], kf[a + MAX_CODE])
+    fr["accel_z_adc"] = code
+    fr["accel_z_filtered"] = _filtered(k, fc, fz, F_ACCEL, CH_ACCEL_Z, code)
+    a = ACCEL_X
+    bias = sf[S_BIAS_ACCEL_X] + kf[a + BIAS_STEP] * noise[kz, Z_ACCEL_STEP_X]
+    sf[S_BIAS_ACCEL_X] = bias
+    hidden[kh, H_ACCEL_X] = bias
+    if kf[a + EXTRA] == 1.0:
+        code = accel_code(f_xm, bias, kf[a + WHITE_STD] * noise[kz, Z_ACCEL_WHITE_X], kf[a + GAIN_ERROR],
+                          kf[a + ZERO_V], kf[a + VOLTS_PER_UNIT], kf[a + RANGE], kf[a + LSB_V],
+                          kf[a + MAX_CODE])
+        fr["accel_x_adc"] = code
+        fr["accel_x_filtered"] = _filtered(k, fc, fz, F_ACCEL, CH_ACCEL_X, code)
+    else:
+        fr["accel_x_adc"] = np.nan
+        fr["accel_x_filtered"] = np.nan
+
+    # Encoders (C-1.1.3): cable stretch, backlash, edges, 16-bit counter, edge-timed rate.
+    counter, rate, m = _encoder(k, 0, tr["theta_inner"] - tr["theta_outer"], tr["hip_torque_nm"],
+                                hip_cmd, kf, ki, sf, si)
+    fr["hip_counts"] = counter
+    fr["hip_rate_counts_s"] = rate
+    hidden[kh, H_MOTOR] = m
+    counter, rate, m = _encoder(k, 1, tr["psi_outer"], tr["ankle_outer_torque_nm"], ankle_outer_cmd,
+                                kf, ki, sf, si)
+    fr["ankle_outer_counts"] = counter
+    fr["ankle_outer_rate_counts_s"] = rate
+    hidden[kh, H_MOTOR + 1] = m
+    counter, rate, m = _encoder(k, 2, tr["psi_inner"], tr["ankle_inner_torque_nm"], ankle_inner_cmd,
+                                kf, ki, sf, si)
+    fr["ankle_inner_counts"] = counter
+    fr["ankle_inner_rate_counts_s"] = rate
+    hidden[kh, H_MOTOR + 2] = m
+
+    # Foot contacts (C-1.1.4): pair-sum deflection, filter, threshold.
+    c = CONTACT_OUTER
+    raw = contact_raw(tr["load_outer_n"], tr["heel_contact_outer"] != 0,
+                      kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_OUTER], kf[c + UNLOADED],
+                      kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
+    fr["contact_outer_raw"] = raw
+    fr["contact_outer"] = contact_bit(_filtered(k, fc, fz, F_CONTACT, CH_CONTACT_OUTER, raw),
+                                      kf[MISC + CONTACT_THRESHOLD])
+    c = CONTACT_INNER
+    raw = contact_raw(tr["load_inner_n"], tr["heel_contact_inner"] != 0,
+                      kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_INNER], kf[c + UNLOADED],
+                      kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
+    fr["contact_inner_raw"] = raw
+    fr["contact_inner"] = contact_bit(_filtered(k, fc, fz, F_CONTACT, CH_CONTACT_INNER, raw),
+                                      kf[MISC + CONTACT_THRESHOLD])
+
+    fr["hip_pwm"] = hip_pwm
+    fr["hip_torque_cmd_nm"] = hip_cmd
+    fr["ankle_outer_torque_cmd_nm"] = ankle_outer_cmd
+    fr["ankle_inner_torque_cmd_nm"] = ankle_inner_cmd
+    fr["robot_mode"] = robot_mode
+    si[I_TICK] = k + 1
+
+
+# The compiled batch loop. It runs without numba's reference counting (NRT): the kernel allocates
+# nothing, and counting references to the argument arrays at every helper call would otherwise
+# take most of the time. numba's on-disk cache notices edits to this file only, not to the model
+# functions it calls, so the cache is used only while MODEL_SOURCES_SHA256 matches their sources
+# (``tests/test_sensors_suite.py`` checks it; after editing a model module, update the digest).
+MODEL_MODULES = ("adc.py", "gyro.py", "accelerometer.py", "contact.py", "encoder.py", "filters.py")
+MODEL_SOURCES_SHA256 = "b4f102429950fcfe193fcf43a0711dac73ea3771ad875583bb73b9887f150290"
+
+
+def model_sources_digest() -> str:
+    """SHA-256 over the sources of the per-tick model modules (in :data:`MODEL_MODULES` order)."""
+    digest = hashlib.sha256()
+    for name in MODEL_MODULES:
+        digest.update((Path(__file__).parent / name).read_bytes())
+    return digest.hexdigest()
+
+
+@numba.njit(cache=model_sources_digest() == MODEL_SOURCES_SHA256, _nrt=False)
+def run_batch(truth, commands, commands_from_truth, noise, frames, hidden, kf, ki, fc, sf, si, fz):  # pragma: no cover
+    """Compiled :func:`tick` over every record of ``truth`` (both the batch and streaming modes).
+
+    ``commands``, ``noise``, ``frames`` and ``hidden`` are indexed like ``truth`` (``commands``
+    only when ``commands_from_truth`` is 0).
+    """
+    for k in range(truth.shape[0]):
+        tick(truth, k, commands, k, commands_from_truth, noise, k, frames, k, hidden, k, kf, ki, fc, sf, si, fz)

@@ -1,0 +1,123 @@
+"""The sensor suite: batch, compiled streaming and plain-Python streaming give the same bytes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ranger_est.records import FRAME_DTYPE, TRUTH_DTYPE, empty_truth
+from ranger_est.sensors import (
+    COMMAND_DTYPE,
+    TRUTH_FIELDS_READ,
+    SensorSuite,
+    SensorSuiteParameters,
+    commands_from_truth,
+    kernel,
+)
+from ranger_est.sim.rest import rest_truth
+
+
+def moving_truth(n: int = 3000, dt: float = 0.001) -> np.ndarray:
+    """A truth trajectory that exercises every sensor: swinging legs, ankles, torques, loads."""
+    t = np.arange(n) * dt
+    truth = empty_truth(n)
+    truth["t_s"] = t
+    w = 2 * np.pi * 1.3
+    truth["theta_outer"] = 0.2 * np.sin(w * t)
+    truth["theta_outer_dot"] = 0.2 * w * np.cos(w * t)
+    truth["theta_outer_ddot"] = -0.2 * w * w * np.sin(w * t)
+    truth["theta_inner"] = -0.3 * np.sin(0.7 * w * t)
+    truth["theta_inner_dot"] = -0.3 * 0.7 * w * np.cos(0.7 * w * t)
+    truth["psi_outer"] = 0.5 + 0.5 * np.sin(0.5 * w * t)
+    truth["psi_inner"] = 0.02 * t
+    truth["hip_x_ddot"] = 0.5 * np.cos(w * t)
+    truth["hip_y_ddot"] = -0.3 * np.sin(w * t)
+    truth["load_outer_n"] = 27.0 + 27.0 * np.sin(w * t)
+    truth["load_inner_n"] = 54.0 - truth["load_outer_n"]
+    truth["heel_contact_outer"] = (np.sin(w * t) > 0.5).astype(np.uint8)
+    truth["hip_torque_nm"] = 2.0 * np.sign(np.sin(3 * w * t)) * (np.abs(np.sin(3 * w * t)) > 0.2)
+    truth["ankle_outer_torque_nm"] = 0.8 * np.sin(2 * w * t)
+    truth["ankle_inner_torque_nm"] = -0.4
+    return truth
+
+
+def all_options() -> SensorSuiteParameters:
+    """Defaults plus the optional X axis and out-of-plane pick-up, so every path runs."""
+    from dataclasses import replace
+
+    p = SensorSuiteParameters().with_x_axis()
+    hw = p.hardware
+    hw = replace(
+        hw,
+        out_of_plane=replace(hw.out_of_plane, rate_std_rad_s=0.05),
+        gyro_outer=replace(hw.gyro_outer, cross_axis_sensitivity=0.02),
+    )
+    return replace(p, hardware=hw)
+
+
+@pytest.mark.parametrize("params", [SensorSuiteParameters(), all_options()], ids=["default", "options"])
+def test_batch_equals_streaming_compiled_and_plain(params):
+    truth = moving_truth()
+    suite = SensorSuite(params)
+    frames = suite.frames(truth, np.random.default_rng(11))
+    stream = suite.stream(np.random.default_rng(11))
+    streamed = np.array([stream.step(r) for r in truth], dtype=FRAME_DTYPE)
+    assert streamed.tobytes() == frames.tobytes()
+    plain = suite.stream(np.random.default_rng(11), compiled=False)
+    head = np.array([plain.step(r) for r in truth[:1200]], dtype=FRAME_DTYPE)
+    assert head.tobytes() == frames[:1200].tobytes()
+    # the trajectory really exercised the encoders and the contacts
+    assert np.count_nonzero(frames["hip_rate_counts_s"]) > 100
+    assert set(np.unique(frames["contact_outer"])) == {0.0, 1.0}
+
+
+def test_batch_equals_streaming_with_commands():
+    truth = moving_truth(2000)
+    commands = commands_from_truth(truth, robot_mode=4.0)
+    commands["hip_torque_cmd_nm"] = -commands["hip_torque_cmd_nm"]  # the command differs from truth
+    suite = SensorSuite()
+    frames = suite.frames(truth, 5, commands)
+    stream = suite.stream(5)
+    streamed = np.array([stream.step(r, c) for r, c in zip(truth, commands, strict=True)], dtype=FRAME_DTYPE)
+    assert streamed.tobytes() == frames.tobytes()
+    np.testing.assert_array_equal(frames["robot_mode"], 4.0)
+    np.testing.assert_array_equal(frames["hip_torque_cmd_nm"], commands["hip_torque_cmd_nm"])
+
+
+def test_default_commands_equal_commands_from_truth():
+    truth = moving_truth(1500)
+    suite = SensorSuite()
+    implicit = suite.frames(truth, 3)
+    explicit = suite.frames(truth, 3, commands_from_truth(truth))
+    assert implicit.tobytes() == explicit.tobytes()
+
+
+def test_same_seed_same_bytes_and_different_seed_differs():
+    truth = rest_truth(1.0)
+    suite = SensorSuite()
+    a = suite.frames(truth, np.random.default_rng(1))
+    b = suite.frames(truth, np.random.default_rng(1))
+    c = suite.frames(truth, np.random.default_rng(2))
+    assert a.tobytes() == b.tobytes()
+    assert a.tobytes() != c.tobytes()
+
+
+def test_truth_checks_name_the_problem():
+    suite = SensorSuite()
+    truth = rest_truth(0.1, dt_s=0.002)
+    with pytest.raises(ValueError, match="loop runs every 0.001 s"):
+        suite.frames(truth, 0)
+    bad = np.zeros(3, dtype=[("t_s", "f8")])
+    with pytest.raises(ValueError, match="lack the field"):
+        suite.frames(bad, 0)
+    with pytest.raises(ValueError, match="3 truth records but commands"):
+        suite.frames(rest_truth(0.003), 0, np.zeros(2, dtype=COMMAND_DTYPE))
+
+
+def test_truth_fields_read_exist_in_the_contract():
+    assert set(TRUTH_FIELDS_READ) <= set(TRUTH_DTYPE.names)
+
+
+def test_numba_cache_digest_is_current():
+    """Edit a model module -> update kernel.MODEL_SOURCES_SHA256 (so numba's cache is not stale)."""
+    assert kernel.model_sources_digest() == kernel.MODEL_SOURCES_SHA256
