@@ -21,6 +21,7 @@ from ranger_est.records import model_state
 from ranger_est.sensors.parameters import SensorSuiteParameters
 
 SEEN: list = []
+N = 15500  # ticks of the shared log
 
 
 class Constant(Estimator):
@@ -55,7 +56,7 @@ for _cls in (Constant, Exploding):
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
-    data = make_dataset(31000, seed=5)  # 62 s at 2 ms
+    data = make_dataset(N, dt_ms=4, seed=5)  # 62 s at 4 ms
     path = tmp_path_factory.mktemp("replay") / "log.mcap"
     write_dataset(path, data)
     return path, data
@@ -66,7 +67,7 @@ def test_truth_replay_writes_exact_estimates_and_zero_errors(log, tmp_path):
     out = tmp_path / "out.mcap"
     result = replay(path, ["truth"], out)
     doc = result.as_json()
-    assert doc["ticks"] == 31000 and list(doc["estimators"]["truth"]) == list(SCORE_NAMES)
+    assert doc["ticks"] == N and list(doc["estimators"]["truth"]) == list(SCORE_NAMES)
     assert all(v == 0.0 for v in doc["estimators"]["truth"].values())
     reader = LogReader(out)
     est = reader.read_topic("/ranger/estimate/truth")
@@ -76,7 +77,7 @@ def test_truth_replay_writes_exact_estimates_and_zero_errors(log, tmp_path):
     )
     np.testing.assert_array_equal(est["t_ms"], data.frames["t_ms"])
     err = reader.read_topic("/ranger/error/truth")
-    assert len(err) == 31000 and not err["theta_rad"].any()
+    assert len(err) == N and not err["theta_rad"].any()
     assert reader.metadata.source == "replay" and reader.metadata.seed == 5
 
 
@@ -93,7 +94,7 @@ def test_block_run_of_a_stateless_estimator_equals_the_step_loop(log, tmp_path, 
 def test_scores_match_an_independent_computation(log, tmp_path):
     path, data = log
     result = replay(path, ["test_constant", "truth"], tmp_path / "out.mcap")
-    assert len(SEEN) == 31000  # step called once per frame, streaming
+    assert len(SEEN) == N  # step called once per frame, streaming
     x = model_state(data.truth)
     e = np.array([0.01, 0.0, 0.0, 0.0]) - x
     s = result.scores["test_constant"]
@@ -170,7 +171,7 @@ def test_replay_of_a_truncated_log_needs_salvage(log, tmp_path):
         replay(cut, ["truth"], tmp_path / "out.mcap")
     assert not (tmp_path / "out.mcap").exists()
     result = replay(cut, ["truth"], tmp_path / "out.mcap", salvage=True)
-    assert 9000 < result.ticks < 11000 and result.salvage["truncated"]
+    assert N / 3 - 600 < result.ticks < N / 3 + 600 and result.salvage["truncated"]
     assert result.scores["truth"]["rmse_theta_rad"] == 0.0
 
 
@@ -180,7 +181,7 @@ def test_cli_json_is_exactly_the_documented_document(log, tmp_path, capsys):
     assert main(["replay", str(path), "--estimators", "truth,test_constant", "--out", str(out), "--json"]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
-    assert set(doc) == {"ticks", "estimators"} and doc["ticks"] == 31000
+    assert set(doc) == {"ticks", "estimators"} and doc["ticks"] == N
     assert list(doc["estimators"]) == ["truth", "test_constant"]
     assert list(doc["estimators"]["test_constant"]) == list(SCORE_NAMES)
     assert captured.err == ""  # no progress bar when stderr is not a terminal

@@ -426,6 +426,13 @@ class LogReader:
         """Whether the log has a ``/ranger/truth`` channel."""
         return TRUTH_TOPIC in self.topics
 
+    def expected_messages(self, topic: str) -> int | None:
+        """Messages of ``topic`` according to the file's statistics record (None without one)."""
+        if self._statistics is None:
+            return None
+        ids = [cid for cid, c in self.channels.items() if c.topic == topic]
+        return sum(self._statistics.channel_message_counts.get(cid, 0) for cid in ids)
+
     def require(self, *topics: str) -> None:
         """Raise :class:`LogError` naming the topics the log lacks."""
         missing = [t for t in topics if t not in self.topics]

@@ -227,7 +227,13 @@ def replay(
         in_meta,
         source="replay",
         library_version=__version__,
-        notes={"input_log": os.fspath(log), "estimators": list(estimators), "gap_ms": (policy or InputPolicy()).gap_ms},
+        notes={
+            **in_meta.notes,
+            "input_log": os.fspath(log),
+            "original_source": in_meta.source,
+            "estimators": list(estimators),
+            "gap_ms": (policy or InputPolicy()).gap_ms,
+        },
     )
     monitor = InputMonitor(policy)
     scores = {name: ErrorScore() for name in estimators}
@@ -271,11 +277,8 @@ def replay(
 
 
 def _expected_blocks(reader: LogReader, block_size: int) -> int:
-    stats = reader._statistics
-    if stats is None:
-        return 0
-    frame_ids = [cid for cid, c in reader.channels.items() if c.topic == FRAMES_TOPIC]
-    n = sum(stats.channel_message_counts.get(cid, 0) for cid in frame_ids)
+    """Blocks the progress bar expects (0 when the log has no statistics record)."""
+    n = reader.expected_messages(FRAMES_TOPIC) or 0
     return -(-n // block_size)
 
 
