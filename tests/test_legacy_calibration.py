@@ -22,7 +22,7 @@ from ranger_est.fusion.legacy import LegacyEstimator, LegacyParameters
 from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
 from ranger_est.sensors.gyro import gyro_codes_to_rate_rad_s
-from ranger_est.sensors.suite import COMMAND_DTYPE
+from ranger_est.sensors.suite import COMMAND_DTYPE, commands_from_truth
 from ranger_est.sim.encoder_calibration import encoder_calibration_truth
 from ranger_est.sim.gait import walking_truth
 from ranger_est.sim.rest import rest_truth
@@ -240,3 +240,51 @@ def test_auto_calibration_is_off_by_default():
     miss = v["AngleGyroInner"][outer_resets] - v["AngleSwingLeg"][outer_resets]
     step_angle = np.abs(v["CorrectedAngleEncoderHip"][outer_resets])
     np.testing.assert_allclose(np.abs(miss), 0.5 * step_angle, rtol=0.1)
+
+
+# --------------------------------------------------------------------------------------------
+# The whole sequence with default sensors: encoder calibration, gyro calibration, walk
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def calibrated_walk():
+    cal = encoder_calibration_truth()
+    rest = rest_truth(CAL_TICKS / 1000)
+    walk = walking_truth(12.0, 3)
+    n0 = len(cal.truth)
+    rest["t_s"] += n0 / 1000
+    walk["t_s"] += (n0 + len(rest)) / 1000
+    tail = np.concatenate([rest, walk])
+    modes = np.full(len(tail), float(ROBOT_MODES["walk"]))
+    modes[:CAL_TICKS] = ROBOT_MODES["cal_gyros"]
+    modes[CAL_TICKS:CAL_TICKS + STANDBY_TICKS] = ROBOT_MODES["standby"]
+    commands = np.concatenate([cal.commands, commands_from_truth(tail, PARAMS.nominal, robot_mode=modes)])
+    truth = np.concatenate([cal.truth, tail])
+    frames = SensorSuite(PARAMS).frames(truth, np.random.default_rng(3), commands)
+    return truth, frames
+
+
+def test_calibrated_walk_backlash_and_stretch_corrections(calibrated_walk):
+    """Faithful defaults: AngleHip from the uncorrected encoder is off by half the backlash, and
+    Eq. C-2 fed the uncorrected ankle angles (C-2.2.3) is biased by the stance cable's stretch;
+    the corrections the calibration measured remove both."""
+    truth, frames = calibrated_walk
+    phi = truth["theta_inner"] - truth["theta_outer"]
+    swing = -np.where(truth["stance"] == 1, truth["theta_outer"], truth["theta_inner"])
+    faithful = LegacyEstimator(PARAMS.nominal).run_variables(frames)
+    improved = LegacyEstimator(PARAMS.nominal, LegacyParameters(hip_angle_source="corrected",
+                                                                reset_uses_corrected_ankles=True)).run_variables(frames)
+    half_backlash = 0.5 * PARAMS.hardware.hip_encoder.backlash_rad
+    results = {}
+    for name, run in (("faithful", faithful), ("improved", improved)):
+        v, est = run.variables, run.estimates
+        resets = np.flatnonzero(v["GyroReset"] == 1)[1:]
+        walking = slice(resets[0], None)
+        phi_rms = np.sqrt(np.mean((est["phi"][walking] - phi[walking]) ** 2))
+        reset_err = v["AngleSwingLeg"][resets] - swing[resets]
+        results[name] = (phi_rms, reset_err)
+    assert results["faithful"][0] == pytest.approx(half_backlash, rel=0.05)
+    assert results["improved"][0] < 0.05 * half_backlash
+    assert abs(np.mean(results["faithful"][1])) > 0.005
+    assert np.sqrt(np.mean(results["improved"][1] ** 2)) < 0.002

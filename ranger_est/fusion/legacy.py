@@ -59,6 +59,7 @@ __all__ = [
 
 _CONTEXT_MODES = {"walking": lk.MODE_WALK, "balance": lk.MODE_BALANCE}
 _OUTPUT_BLOCK = 4096  # estimate records allocated at a time by step()
+_HIP_SOURCES = {"encoder": lk.HIP_FROM_ENCODER, "corrected": lk.HIP_FROM_CORRECTED, "gyro": lk.HIP_FROM_GYRO}
 
 
 @dataclass(frozen=True)
@@ -85,8 +86,9 @@ class LegacyParameters:
         A gain update needs at least this integrated rotation since the leg's reset, rad
         (assumption: 0.1 rad; the legs turn about 0.35 rad per step).
     hip_angle_source : str
-        ``"encoder"``: AngleHip from AngleEncoderHip (C-2.2.1); ``"gyro"``: from AngleGyroHip
-        (the paper's "if desired").
+        ``"encoder"``: AngleHip from AngleEncoderHip (C-2.2.1, the default); ``"corrected"``:
+        from CorrectedAngleEncoderHip (an option: removes the half-backlash error while the hip
+        is driven); ``"gyro"``: from AngleGyroHip (the paper's "if desired").
     reset_uses_corrected_ankles : bool
         False: Eq. C-2 takes AngleSwingFoot/AngleStanceFoot, which C-2.2.3 sets from the
         uncorrected AngleEncoder*; True: from the cable-corrected ones (an option).
@@ -132,9 +134,10 @@ class LegacyParameters:
             raise ParameterError(
                 f"LegacyParameters.min_gain_rotation_rad must be > 0, got {self.min_gain_rotation_rad!r}"
             )
-        if self.hip_angle_source not in ("encoder", "gyro"):
+        if self.hip_angle_source not in _HIP_SOURCES:
             raise ParameterError(
-                f"LegacyParameters.hip_angle_source must be 'encoder' or 'gyro', got {self.hip_angle_source!r}"
+                "LegacyParameters.hip_angle_source must be 'encoder', 'corrected' or 'gyro', got "
+                f"{self.hip_angle_source!r}"
             )
         if not np.isfinite(self.balance_reference_theta_rad):
             raise ParameterError("LegacyParameters.balance_reference_theta_rad must be finite")
@@ -198,7 +201,7 @@ def pack_parameters(nominal: NominalConstants, params: LegacyParameters, default
     P[lk.P_OFFSET_FRACTION] = params.offset_fraction
     P[lk.P_GAIN_FRACTION] = params.gain_fraction
     P[lk.P_MIN_GAIN_ROTATION] = params.min_gain_rotation_rad
-    P[lk.P_HIP_FROM_GYRO] = 1.0 if params.hip_angle_source == "gyro" else 0.0
+    P[lk.P_HIP_SOURCE] = _HIP_SOURCES[params.hip_angle_source]
     P[lk.P_CORRECTED_ANKLES] = 1.0 if params.reset_uses_corrected_ankles else 0.0
     P[lk.P_BALANCE_REF] = -params.balance_reference_theta_rad  # legacy: + from vertical to back
     P[lk.P_DEFAULT_MODE] = default_mode

@@ -56,6 +56,7 @@ MODE_BALANCE = ROBOT_MODES["balance"]
 N_MODES = len(ROBOT_MODES)
 
 STANCE_OUTER, STANCE_INNER = 0, 1
+HIP_FROM_ENCODER, HIP_FROM_CORRECTED, HIP_FROM_GYRO = 0, 1, 2
 
 #: The legacy measurement variables (C-2.2) kept per tick: name, unit, meaning and legacy sign.
 #: Every field is float64, so a trace is a plain ``(n, len(LEGACY_FIELDS))`` float array viewed
@@ -190,7 +191,7 @@ P_AUTO_CAL = 15  # 1.0: automatic gyro calibration (C-3.3) on
 P_OFFSET_FRACTION = 16
 P_GAIN_FRACTION = 17
 P_MIN_GAIN_ROTATION = 18  # smallest integrated rotation for a gain update, rad
-P_HIP_FROM_GYRO = 19  # 1.0: AngleHip from AngleGyroHip instead of AngleEncoderHip
+P_HIP_SOURCE = 19  # AngleHip from: HIP_FROM_ENCODER, HIP_FROM_CORRECTED or HIP_FROM_GYRO
 P_CORRECTED_ANKLES = 20  # 1.0: Eq. C-2 with the cable-corrected ankle angles
 P_BALANCE_REF = 21  # AngleGyroOuter set on entering balance mode, legacy sign, rad
 P_DEFAULT_MODE = 22  # robot mode used where the frame's robot_mode is NaN or unknown
@@ -564,7 +565,13 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
 
     # Derived variables.
     V[V_GYRO_HIP] = V[V_GYRO_OUTER] - V[V_GYRO_INNER]
-    hip_source = V[V_GYRO_HIP] if P[P_HIP_FROM_GYRO] == 1.0 else V[V_ENC_HIP]
+    source = P[P_HIP_SOURCE]
+    if source == HIP_FROM_GYRO:
+        hip_source = V[V_GYRO_HIP]
+    elif source == HIP_FROM_CORRECTED:
+        hip_source = V[V_CORR_HIP]
+    else:
+        hip_source = V[V_ENC_HIP]
     V[V_HIP] = hip_source if V[V_STANCE_LEG] == STANCE_INNER else -hip_source
     V[V_RATE_HIP] = V[V_RATE_SWING] - V[V_RATE_STANCE]
     V[V_DISTANCE] = distance_to_heel_strike_as_printed(V[V_STANCE], V[V_SWING])
