@@ -306,3 +306,18 @@ def test_closed_loop_section_scores_each_estimator_and_reports_failures():
     assert "| `truth` | lqr | 1 | — |" in md
     skipped = rp.bench(replace(settings, closed_loop_controllers=())).results["closed_loop"]
     assert skipped["status"] == "skipped"
+
+
+def test_readme_python_example_runs(capsys):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("## Python example", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    assert len(code.strip().splitlines()) <= 11
+    exec(compile(code, "README.md", "exec"), {})
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("estimator")
+    for line, name in zip(lines[1:], ("legacy", "ekf"), strict=True):
+        label, dtheta, dphi = line.split()
+        assert label == name and 0.0 <= float(dtheta) < 1.0 and 0.0 <= float(dphi) < 1.0
