@@ -41,8 +41,12 @@ control tick with RK4 sub-steps, the mode fixed within a sub-step and switched b
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -50,6 +54,42 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.parameters import RobotParameters
 from .batch import _JIT, _plant_accel, _sincos, plant_coefficients
+
+
+def invalidate_stale_cache(module_file: str, dependencies: Sequence[str | os.PathLike]) -> None:
+    """Drop numba's on-disk cache of ``module_file``'s functions when a dependency changed.
+
+    numba keys its cache on the source file of the cached function only; compiled code that
+    inlines functions from other modules (the plant equations of ``batch``, the sensor kernel)
+    would otherwise be reused after those change. A SHA-256 over the dependencies' sources is
+    kept beside the cache; on a mismatch the module's cache entries are deleted (numba then
+    compiles and caches afresh) and the new digest is written.
+    """
+    digest = hashlib.sha256()
+    for dep in (module_file, *dependencies):
+        digest.update(Path(dep).read_bytes())
+    stem = Path(module_file).stem
+    cache_root = numba.config.CACHE_DIR
+    folder = Path(cache_root) if cache_root else Path(module_file).parent / "__pycache__"
+    stamp = folder / f"{stem}.dependencies.sha256"
+    current = digest.hexdigest()
+    try:
+        if stamp.read_text() == current:
+            return
+    except OSError:
+        pass
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for entry in list(folder.glob(f"{stem}.*.nbi")) + list(folder.glob(f"{stem}.*.nbc")):
+            entry.unlink(missing_ok=True)
+        tmp = stamp.with_suffix(f".{os.getpid()}.part")
+        tmp.write_text(current)
+        os.replace(tmp, stamp)
+    except OSError:
+        pass  # an unwritable cache folder: numba will not cache there either
+
+
+invalidate_stale_cache(__file__, [Path(__file__).parent / "batch.py"])
 
 #: Hip gear ratio, motor turns per joint turn (hardware facts).
 HIP_GEAR_RATIO = 66.0

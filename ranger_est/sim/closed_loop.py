@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -61,6 +62,13 @@ from ..sensors.suite import COMMAND_DTYPE, SensorSuite, hip_pwm_from_torque
 from . import actuator as act
 from .actuator import ActuatorParameters
 from .batch import DEFAULT_CRITERION
+
+# The fused tick inlines the sensor kernel and the actuator: drop its cache when they change.
+act.invalidate_stale_cache(__file__, [
+    Path(sensor_kernel.__file__),
+    *(Path(sensor_kernel.__file__).parent / name for name in sensor_kernel.MODEL_MODULES),
+    Path(act.__file__), Path(act.__file__).parent / "batch.py",
+])
 
 #: Names accepted by ``engine=``.
 ENGINES = ("fused", "plain")
@@ -520,8 +528,8 @@ def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted
     cm["hip_pwm"] = min(max(np.floor(a_k * pwm_per_nm + 0.5), -pwm_limit), pwm_limit)
     cm["robot_mode"] = modes[k]
     cm["hip_backlash_rad"] = X[act.GAP]
-    sensor_kernel.tick_compiled(truth, k, commands, k, 0, noise, k, frames, k, hidden, 0,
-                                *kernel_arrays)
+    kf, ki, fc, sf, si, fz = kernel_arrays
+    sensor_kernel.tick(truth, k, commands, k, 0, noise, k, frames, k, hidden, 0, kf, ki, fc, sf, si, fz)
 
 
 def _nominal_context(config: ClosedLoopConfig) -> EstimatorContext:
