@@ -60,13 +60,16 @@ class EKFParameters:
         context's mode is ``"balance"``, kinematic otherwise.
     backend : str
         ``"compiled"`` (numba) or ``"filterpy"`` (the reference path).
-    force_density_nm2_s : float
-        Spectral density of the unknown generalized force on theta, (N m)^2 s (assumption: the
-        low-frequency density 2 sigma^2 tau_c of the balance scenario's disturbance torque,
-        0.03 N m with a 1 Hz corner, ``sim.BalanceDisturbance``: 2 x 0.03^2 / (2 pi) = 2.9e-4).
+    disturbance_torque_std_nm : float
+        Stationary spread of the unknown generalized force on theta (a first-order Gauss-Markov
+        state), N m (assumption: the balance scenario's disturbance torque,
+        ``sim.BalanceDisturbance``: 0.03 N m).
+    disturbance_torque_bandwidth_hz : float
+        Its corner frequency, Hz; correlation time 1 / (2 pi f) (assumption: the same, 1 Hz).
     accel_model_density : float
         White acceleration on both angles for unmodelled dynamics (hip friction, parameter
-        error), (rad/s^2)^2 s (assumption: 1e-4, a 0.01 rad/s^2 rms error over a 1 Hz band).
+        error), (rad/s^2)^2 s (assumption: 1e-5, a 3 mrad/s^2 rms error over a 1 Hz band; with
+        it the balance NEES sits in its 95 % band, docs/fusion.md).
     walk_theta_density, walk_phi_density : float
         Kinematic model: densities of theta_ddot and phi_ddot while walking, (rad/s^2)^2 s
         (assumption: 20 and 60; a 0.6 s step swings the legs by about 0.4 rad with accelerations
@@ -95,8 +98,10 @@ class EKFParameters:
     use_accel_z, use_accel_x : bool
         Whether to use each axis (X only where the hardware has it).
     hip_encoder_noise_counts : float
-        Hip encoder noise, counts: quantization 1/sqrt(12) and a 0.1 count edge error
-        (assumption, as the sensor model's default), combined.
+        Hip encoder noise, counts (assumption: 1 count. Quantization alone is 1/sqrt(12); the
+        counter's unknown phase within a count at zeroing and the quadrature edge errors,
+        about 0.1 count, add errors that are constant over a power-on, which white noise of a
+        full count covers; with less the NEES of phi is too large, docs/fusion.md).
     half_backlash_rad, half_backlash_std_rad : float
         Prior of half the hip gearbox backlash, rad (assumption: 1 deg full backlash of a small
         planetary gearhead, 0.5 deg +- 0.5 deg).
@@ -123,8 +128,9 @@ class EKFParameters:
 
     process_model: str = "auto"
     backend: str = "compiled"
-    force_density_nm2_s: float = 2.0 * 0.03**2 / (2.0 * math.pi)
-    accel_model_density: float = 1e-4
+    disturbance_torque_std_nm: float = 0.03
+    disturbance_torque_bandwidth_hz: float = 1.0
+    accel_model_density: float = 1e-5
     walk_theta_density: float = 20.0
     walk_phi_density: float = 60.0
     gyro_noise_outer_rad_s_rthz: float = 7.12e-4
@@ -138,7 +144,7 @@ class EKFParameters:
     accel_walk_std_m_s2: float = 0.5
     use_accel_z: bool = True
     use_accel_x: bool = True
-    hip_encoder_noise_counts: float = math.sqrt(1.0 / 12.0 + 0.1**2)
+    hip_encoder_noise_counts: float = 1.0
     half_backlash_rad: float = math.radians(0.5)
     half_backlash_std_rad: float = math.radians(0.5)
     backlash_walk_rad_rts: float = 1e-6
@@ -160,8 +166,9 @@ class EKFParameters:
             value = getattr(self, f.name)
             if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
-        if not self.gate_threshold > 0.0:
-            raise ValueError(f"EKFParameters.gate_threshold must be > 0, got {self.gate_threshold!r}")
+        for name in ("gate_threshold", "disturbance_torque_bandwidth_hz"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
 
     @classmethod
     def from_options(cls, options: dict) -> EKFParameters:
@@ -209,7 +216,8 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
 def pack_process_noise(params: EKFParameters) -> np.ndarray:
     """The process-noise densities vector (``ekf_models.Q_*``)."""
     N = np.zeros(models.N_PROCESS)
-    N[models.Q_FORCE] = params.force_density_nm2_s
+    N[models.Q_TORQUE_VAR] = params.disturbance_torque_std_nm**2
+    N[models.Q_TORQUE_TIME] = 1.0 / (2.0 * math.pi * params.disturbance_torque_bandwidth_hz)
     N[models.Q_ACCEL] = params.accel_model_density
     N[models.Q_WALK_THETA] = params.walk_theta_density
     N[models.Q_WALK_PHI] = params.walk_phi_density
@@ -238,16 +246,21 @@ class ModelEKF(ExtendedKalmanFilter):
     posterior and ``x`` to the prior; filterpy then forms ``P = F P F^T + Q``. State is 1-D.
     """
 
-    def __init__(self, kind: int, robot_constants: np.ndarray) -> None:
+    def __init__(self, kind: int, robot_constants: np.ndarray, process_noise: np.ndarray) -> None:
         super().__init__(dim_x=models.N_STATE, dim_z=models.N_ROWS)
         self.x = np.zeros(models.N_STATE)
         self._kind = kind
         self._robot = robot_constants
+        self._noise = process_noise
+        self._work_k = np.empty((5, 4))
+        self._work_J = np.empty((4, 4, models.N_DYNAMIC))
+        self._work_A = np.empty((4, models.N_DYNAMIC))
 
     def predict_x(self, u=0):
         torque_nm, dt_s = u
         x_next = np.empty(models.N_STATE)
-        _transition(self.x, torque_nm, dt_s, self._kind, self._robot, x_next, self.F)
+        _transition(self.x, torque_nm, dt_s, self._kind, self._robot, self._noise, x_next, self.F,
+                    self._work_k, self._work_J, self._work_A)
         self.x = x_next
 
 
@@ -287,6 +300,7 @@ class ExtendedKalmanEstimator(Estimator):
         self._z = np.empty(fe.N_MEASUREMENTS)
         self._out = np.empty(kern.N_OUT)
         self._cov = np.empty((4, 4))
+        self._work = kern.make_workspace()
         self._filterpy: ModelEKF | None = None
         self.reset()
 
@@ -305,7 +319,7 @@ class ExtendedKalmanEstimator(Estimator):
         self.scalars[kern.S_TORQUE_PREV] = math.nan
         self.ds_ticks[:] = 0.0
         if self.params.backend == "filterpy":
-            self._filterpy = ModelEKF(self.kind, self.robot_constants)
+            self._filterpy = ModelEKF(self.kind, self.robot_constants, self.noise)
 
     # ---------------------------------------------------------------------------------------
     def double_stance_measurement(self, z: np.ndarray) -> tuple[float, float]:
@@ -332,7 +346,7 @@ class ExtendedKalmanEstimator(Estimator):
     def _tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
         if self._filterpy is None:
             kern.run_one(z, t_ms, ds_z, ds_slope, self.x, self.P, self.scalars, self.calibration.state,
-                         self.settings, self.robot_constants, self.noise, out, cov)
+                         self.settings, self.robot_constants, self.noise, out, cov, self._work)
         else:
             self._filterpy_tick(z, t_ms, ds_z, ds_slope, out, cov)
 
@@ -343,20 +357,23 @@ class ExtendedKalmanEstimator(Estimator):
         _update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
         action, dt, torque_prev = _tick_begin(z, G, S, K)
         if action == kern.HOLD:
-            _initialize(z, G, K, kf.x, kf.P)
+            _initialize(z, G, K, self.noise, kf.x, kf.P)
+            self.x[:] = kf.x
+            self.P[:] = kf.P
             _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, 0, False, False)
             return
         if action == kern.INITIALIZE:
-            _initialize(z, G, K, kf.x, kf.P)
+            _initialize(z, G, K, self.noise, kf.x, kf.P)
         else:
-            _process_noise(kf.x, dt, self.kind, self.robot_constants, self.noise, kf.Q)
+            _process_noise(dt, self.kind, self.noise, kf.Q)
             kf.predict(u=(torque_prev, dt))
         y = np.empty(models.N_ROWS)
         h = np.empty(models.N_ROWS)
         H = np.empty((models.N_ROWS, models.N_STATE))
         r = np.empty(models.N_ROWS)
         active = np.zeros(models.N_ROWS, dtype=np.bool_)
-        missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active)
+        missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
+                                self._work[10])
         n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
         if active.any():
             H_sel, h_sel = H[active], h[active]
@@ -397,7 +414,7 @@ class ExtendedKalmanEstimator(Estimator):
         cov = np.empty((n, 4, 4))
         if self._filterpy is None:
             kern.run_batch(Z, t_ms, ds_z, ds_slope, self.x, self.P, self.scalars, self.calibration.state,
-                           self.settings, self.robot_constants, self.noise, out, cov)
+                           self.settings, self.robot_constants, self.noise, out, cov, self._work)
         else:
             for k in range(n):
                 self._filterpy_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], out[k], cov[k])
@@ -408,12 +425,12 @@ class ExtendedKalmanEstimator(Estimator):
 
     @property
     def state_covariance(self) -> np.ndarray:
-        """The full (9, 9) covariance of the last tick (``ekf_models.STATE_NAMES`` order)."""
+        """The full (10, 10) covariance of the last tick (``ekf_models.STATE_NAMES`` order)."""
         return self.P.copy()
 
     @property
     def state(self) -> np.ndarray:
-        """The full (9,) state of the last tick."""
+        """The full (10,) state of the last tick."""
         return self.x.copy()
 
 

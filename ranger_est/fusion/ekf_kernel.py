@@ -9,7 +9,9 @@ One tick (:func:`filter_tick`) is
 3. :func:`measurements`: the measurement vector, predicted values, Jacobian and noise of the rows
    present this tick (NaN readings skip their row and flag ``input_missing``);
 4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior;
-5. :func:`update`: joint update of the accepted rows, Joseph form;
+5. :func:`update`: the joint update of the accepted rows, Joseph form, evaluated row by row
+   (equal to the joint one for rows linearized at the prior; no allocation: the kernel reuses
+   :func:`make_workspace`);
 6. :func:`write_estimate`.
 
 The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
@@ -29,8 +31,10 @@ from numba.extending import register_jitable
 from . import frontend as fe
 from .ekf_models import (
     KINEMATIC,
+    N_DYNAMIC,
     N_ROWS,
     N_STATE,
+    Q_TORQUE_VAR,
     X_ACCEL_X,
     X_ACCEL_Z,
     X_BACKLASH,
@@ -40,6 +44,7 @@ from .ekf_models import (
     X_PHI_DOT,
     X_THETA,
     X_THETA_DOT,
+    X_TORQUE,
     Y_ACCEL_X,
     Y_ACCEL_Z,
     Y_DOUBLE_STANCE,
@@ -154,11 +159,12 @@ def tick_begin(z, G, S, K):
 
 
 @register_jitable
-def initialize(z, G, K, x, P):
+def initialize(z, G, K, N, x, P):
     """Prior of a fresh start (after calibration or at the first frame), in place.
 
     theta at ``theta0`` (upright); rates zero (the robot starts at rest); phi from the encoder
-    minus the expected backlash side; residual gyro biases zero with the calibration's standard
+    minus the expected backlash side; the disturbance torque at its stationary prior; residual
+    gyro biases zero with the calibration's standard
     error plus the bias wander during the calibration window, or the turn-on spread without one.
     """
     for i in range(N_STATE):
@@ -186,22 +192,39 @@ def initialize(z, G, K, x, P):
     P[X_ACCEL_Z, X_ACCEL_Z] = K[K_SD_ACCEL_OFFSET] ** 2
     P[X_ACCEL_X, X_ACCEL_X] = K[K_SD_ACCEL_OFFSET] ** 2
     P[X_BACKLASH, X_BACKLASH] = K[K_SD_BACKLASH] ** 2
+    P[X_TORQUE, X_TORQUE] = N[Q_TORQUE_VAR]
 
 
 @register_jitable
-def predict(P, F, Q):
-    """Covariance prediction ``P = F P F^T + Q`` (in place), symmetrized."""
-    FP = F @ P
-    Pn = FP @ F.T + Q
-    for i in range(N_STATE):
+def predict(P, F, Q, T):
+    """Covariance prediction ``P = F P F^T + Q`` in place, for the block-diagonal ``F`` of
+    :func:`ekf_models.transition` (dynamic block, identity elsewhere): the products are taken
+    over the dynamic block only. ``T`` (N_STATE, N_STATE) is scratch."""
+    nd = N_DYNAMIC
+    for i in range(nd):
         for j in range(N_STATE):
-            P[i, j] = Pn[i, j]
+            acc = 0.0
+            for m in range(nd):
+                acc += F[i, m] * P[m, j]
+            T[i, j] = acc
+    for i in range(nd, N_STATE):
+        for j in range(N_STATE):
+            T[i, j] = P[i, j]
+    for i in range(N_STATE):
+        for j in range(nd):
+            acc = 0.0
+            for m in range(nd):
+                acc += T[i, m] * F[j, m]
+            P[i, j] = acc + Q[i, j]
+        for j in range(nd, N_STATE):
+            P[i, j] = T[i, j] + Q[i, j]
 
 
 @register_jitable
-def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active):
+def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
     """Measurement vector ``y``, prediction ``h``, Jacobian ``H``, noise variances ``r`` and the
     rows present (``active``) this tick, in place. Returns True when a used reading is NaN.
+    ``work_A`` (4, N_DYNAMIC) is scratch.
 
     Gyro readings are corrected by the calibration offsets (rad/s). The hip row uses the
     commanded torque's sign as the backlash side; with no torque the play adds its variance.
@@ -214,7 +237,7 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active):
     if math.isnan(torque):
         torque = 0.0
     kind = int(K[K_KIND])
-    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, Rb, h, H)
+    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, Rb, h, H, work_A)
     for i in range(N_ROWS):
         active[i] = False
     missing = False
@@ -232,21 +255,22 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active):
     r[Y_ACCEL_Z] = K[K_R_ACCEL]
     r[Y_ACCEL_X] = K[K_R_ACCEL]
     r[Y_DOUBLE_STANCE] = K[K_R_DOUBLE_STANCE]
-    use = np.zeros(N_ROWS, dtype=np.bool_)
-    use[Y_GYRO_OUTER] = True
-    use[Y_GYRO_INNER] = True
-    use[Y_HIP] = True
-    use[Y_ACCEL_Z] = K[K_USE_ACCEL_Z] > 0.0
-    use[Y_ACCEL_X] = K[K_USE_ACCEL_X] > 0.0
+    use_accel_z = K[K_USE_ACCEL_Z] > 0.0
+    use_accel_x = K[K_USE_ACCEL_X] > 0.0
     if kind == KINEMATIC:
         single_outer = z[fe.M_CONTACT_OUTER] > 0.5 and not z[fe.M_CONTACT_INNER] > 0.5
         if not single_outer:
-            use[Y_ACCEL_Z] = False
-            use[Y_ACCEL_X] = False
+            use_accel_z = False
+            use_accel_x = False
         r[Y_ACCEL_Z] += K[K_R_ACCEL_WALK]
         r[Y_ACCEL_X] += K[K_R_ACCEL_WALK]
     for i in range(Y_DOUBLE_STANCE):
-        if use[i]:
+        used = True
+        if i == Y_ACCEL_Z:
+            used = use_accel_z
+        elif i == Y_ACCEL_X:
+            used = use_accel_x
+        if used:
             if math.isnan(y[i]):
                 missing = True
             else:
@@ -282,46 +306,82 @@ def gate(P, H, r, y, h, active, threshold):
 
 
 @register_jitable
-def selected(y, h, H, r, active):
-    """The accepted rows: (y_sel - h_sel, H_sel, diag(r_sel)) as dense arrays."""
-    m = 0
-    for i in range(N_ROWS):
-        if active[i]:
-            m += 1
-    nu = np.empty(m)
-    Hs = np.empty((m, N_STATE))
-    Rs = np.zeros((m, m))
-    k = 0
-    for i in range(N_ROWS):
-        if active[i]:
-            nu[k] = y[i] - h[i]
-            Hs[k, :] = H[i, :]
-            Rs[k, k] = r[i]
-            k += 1
-    return nu, Hs, Rs
+def update(x, P, y, h, H, r, active, W):
+    """Joint update with the accepted rows, in place, processed one row at a time.
 
-
-@register_jitable
-def update(x, P, nu, Hs, Rs):
-    """Joint update with the accepted rows; Joseph form ``(I-KH) P (I-KH)^T + K R K^T`` keeps P
-    symmetric positive semi-definite for any gain. ``K = P H^T S^-1`` by a Cholesky solve."""
-    m = nu.shape[0]
-    if m == 0:
-        return
-    PHt = P @ Hs.T
-    Sm = Hs @ PHt + Rs
-    L = np.linalg.cholesky(Sm)
-    # K^T = S^-1 (P H^T)^T, two triangular solves.
-    Kt = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T))
-    Kg = Kt.T
-    dx = Kg @ nu
-    for i in range(N_STATE):
-        x[i] += dx[i]
-    IKH = np.eye(N_STATE) - Kg @ Hs
-    Pn = IKH @ P @ IKH.T + Kg @ Rs @ Kg.T
-    for i in range(N_STATE):
+    All rows are linearized at the prior ``x0`` (``h`` and ``H``), so the update is that of a
+    linear model, and with independent rows (diagonal R) processing them in turn, each with the
+    innovation ``y_i - h_i - H_i (x - x0)``, gives exactly the joint update
+    ``K = P H^T (H P H^T + R)^-1`` (filterpy's) up to rounding. Each row uses the Joseph form
+    ``P = (I - k h^T) P (I - k h^T)^T + r k k^T``, evaluated as ``T = P - k (P h)^T`` then
+    ``T - (T h) k^T + r k k^T``: the same product, so P stays symmetric positive semi-definite
+    for any gain; it is symmetrized against rounding at the end. ``W`` is :func:`make_workspace`.
+    """
+    T = W[11]
+    vec = W[12]
+    x0, v, w, k = vec[0], vec[1], vec[2], vec[3]
+    any_row = False
+    for j in range(N_STATE):
+        x0[j] = x[j]
+    for i in range(N_ROWS):
+        if not active[i]:
+            continue
+        any_row = True
+        nu = y[i] - h[i]
         for j in range(N_STATE):
-            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+            if H[i, j] != 0.0:
+                nu -= H[i, j] * (x[j] - x0[j])
+        for a in range(N_STATE):
+            acc = 0.0
+            for j in range(N_STATE):
+                if H[i, j] != 0.0:
+                    acc += P[a, j] * H[i, j]
+            v[a] = acc
+        s = r[i]
+        for j in range(N_STATE):
+            if H[i, j] != 0.0:
+                s += H[i, j] * v[j]
+        for a in range(N_STATE):
+            k[a] = v[a] / s
+            x[a] += k[a] * nu
+        for a in range(N_STATE):
+            for b in range(N_STATE):
+                T[a, b] = P[a, b] - k[a] * v[b]
+        for a in range(N_STATE):
+            acc = 0.0
+            for j in range(N_STATE):
+                if H[i, j] != 0.0:
+                    acc += T[a, j] * H[i, j]
+            w[a] = acc
+        for a in range(N_STATE):
+            for b in range(N_STATE):
+                P[a, b] = T[a, b] - w[a] * k[b] + r[i] * k[a] * k[b]
+    if any_row:
+        for a in range(N_STATE):
+            for b in range(a + 1, N_STATE):
+                sym = 0.5 * (P[a, b] + P[b, a])
+                P[a, b] = sym
+                P[b, a] = sym
+
+
+def make_workspace():
+    """Scratch arrays of one filter (allocated once, reused every tick)."""
+    n, m = N_STATE, N_ROWS
+    return (
+        np.empty((n, n)),  # 0 F
+        np.empty((n, n)),  # 1 Q
+        np.empty(n),  # 2 prior state
+        np.empty(m),  # 3 y
+        np.empty(m),  # 4 h
+        np.empty((m, n)),  # 5 H
+        np.empty(m),  # 6 r
+        np.zeros(m, dtype=np.bool_),  # 7 active rows
+        np.empty((5, 4)),  # 8 RK4 stage derivatives and point
+        np.empty((4, 4, N_DYNAMIC)),  # 9 RK4 stage sensitivities
+        np.empty((4, N_DYNAMIC)),  # 10 continuous Jacobian
+        np.empty((n, n)),  # 11 matrix scratch
+        np.empty((4, n)),  # 12 vector scratch
+    )
 
 
 @register_jitable
@@ -351,35 +411,29 @@ def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
 
 
 @register_jitable
-def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov):
+def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
     """One EKF tick on a measurement vector ``z`` (module docstring), compiled path."""
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
     action, dt, torque_prev = tick_begin(z, G, S, K)
     if action == HOLD:
         # Held in cal_gyros: report the prior a fresh start would have.
-        initialize(z, G, K, x, P)
+        initialize(z, G, K, N, x, P)
         write_estimate(out, t_ms, x, P, cov, S, G, 0, False, False)
         return
+    F, Q, xn = W[0], W[1], W[2]
     if action == INITIALIZE:
-        initialize(z, G, K, x, P)
+        initialize(z, G, K, N, x, P)
     else:
-        F = np.empty((N_STATE, N_STATE))
-        Q = np.empty((N_STATE, N_STATE))
-        xn = np.empty(N_STATE)
         kind = int(K[K_KIND])
-        process_noise(x, dt, kind, Rb, N, Q)
-        transition(x, torque_prev, dt, kind, Rb, xn, F)
-        x[:] = xn
-        predict(P, F, Q)
-    y = np.empty(N_ROWS)
-    h = np.empty(N_ROWS)
-    H = np.empty((N_ROWS, N_STATE))
-    r = np.empty(N_ROWS)
-    active = np.zeros(N_ROWS, dtype=np.bool_)
-    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active)
+        process_noise(dt, kind, N, Q)
+        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W[8], W[9], W[10])
+        for i in range(N_STATE):
+            x[i] = xn[i]
+        predict(P, F, Q, W[11])
+    y, h, H, r, active = W[3], W[4], W[5], W[6], W[7]
+    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[10])
     n_gated = gate(P, H, r, y, h, active, K[K_GATE])
-    nu, Hs, Rs = selected(y, h, H, r, active)
-    update(x, P, nu, Hs, Rs)
+    update(x, P, y, h, H, r, active, W)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
 
 
@@ -401,13 +455,13 @@ def front_one(frames, C, U, D, settle_ticks, z):
 
 
 @numba.njit(cache=True)
-def run_batch(Z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov):
+def run_batch(Z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
     """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS)."""
     for k in range(Z.shape[0]):
-        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k])
+        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], W)
 
 
 @numba.njit(cache=True)
-def run_one(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov):
+def run_one(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
     """The compiled filter for one measurement vector (streaming)."""
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov)
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W)

@@ -3,34 +3,41 @@
 Every function here is a plain Python function registered with
 :func:`numba.extending.register_jitable`: the compiled kernel (:mod:`.ekf_kernel`) inlines it,
 and the filterpy reference path (:mod:`.ekf`) calls the same code compiled one function at a time.
-Arrays are 1-D state vectors and small dense matrices; nothing allocates inside a tick except the
-temporaries numba keeps on the stack.
+Arrays are 1-D state vectors and small dense matrices; scratch arrays are passed in, so nothing
+allocates inside a tick.
 
-State (:data:`STATE_NAMES`, n = 9)
-----------------------------------
-``x = [theta, theta_dot, phi, phi_dot, b_outer, b_inner, c_z, c_x, beta]``: the model-convention
-angles and rates (paper, Section 2), the residual biases of the two gyros after the at-rest
-calibration (rad/s), the offsets of the accelerometer's Z and X axes (m/s^2; they absorb the
-0 g offset, the gain error on the +g that Z reads upright and, on X, the mounting misalignment
-times g), and half the hip gearbox backlash (rad).
+State (:data:`STATE_NAMES`, n = 10)
+-----------------------------------
+``x = [theta, theta_dot, phi, phi_dot, tau, b_outer, b_inner, c_z, c_x, beta]``: the
+model-convention angles and rates (paper, Section 2); the unknown generalized force on theta
+``tau`` (N m: ground and ankle compliance, a tug, pushes); the residual biases of the two gyros
+after the at-rest calibration (rad/s); the offsets of the accelerometer's Z and X axes (m/s^2;
+they absorb the 0 g offset, the gain error on the +g that Z reads upright and, on X, the mounting
+misalignment times g); and half the hip gearbox backlash (rad). The first five are the
+*dynamic block* (:data:`N_DYNAMIC`): the process model couples them; the rest are constants
+driven by random walks.
 
 Process models
 --------------
 * **dynamic** (balance): the nonlinear double pendulum of Eqs. 1-2,
-  ``M(phi) q_ddot = [Q, T] - c(q, q_dot) - G(q)`` with the commanded hip torque T held over the
-  tick and an unknown generalized force Q on theta (ground and ankle compliance, pushes), white
-  with spectral density ``q_force``. One step is classical RK4 over the tick (the truth
-  generator's own integrator), and its Jacobian is the exact derivative of that RK4 map,
-  propagated through the four stages with the analytic Jacobian of Eqs. 1-2
-  (:func:`dynamics_jacobian`; tested against finite differences and Eq. 5).
-* **kinematic** (walking): ``theta_ddot`` and ``phi_ddot`` white (the rates are random walks).
+  ``M(phi) q_ddot = [tau, T] - c(q, q_dot) - G(q)``, with the commanded hip torque T and tau
+  held over the tick (the truth generator's zero-order hold). One step is classical RK4 over the
+  tick (the truth generator's own integrator); its Jacobian is the exact derivative of that RK4
+  map, propagated through the four stages with the analytic Jacobian of Eqs. 1-2
+  (:func:`dynamics_jacobian`; tested against finite differences and Eq. 5). ``tau`` is a
+  first-order Gauss-Markov process (an Ornstein-Uhlenbeck torque): after the step it decays by
+  ``a = exp(-dt / T_c)`` and gains variance ``sigma^2 (1 - a^2)``. Modelling it as a state
+  rather than as white noise matters for the accelerometer's X axis, whose tangential term
+  ``d theta_ddot`` carries it at low frequency, where it would otherwise read as tilt.
+* **kinematic** (walking): ``theta_ddot`` and ``phi_ddot`` white (the rates are random walks);
+  tau takes no part (it keeps its stationary prior).
 
 Process noise: the acceleration noise covariance ``Qa`` (2 x 2 over theta_ddot, phi_ddot) is
-``q_force g g^T + q_accel I`` (dynamic; ``g = M^-1 e_1``, the direction Q drives) or
-``diag(q_walk_theta, q_walk_phi)`` (kinematic), discretized for each (angle, rate) pair as the
-integrated white acceleration ``[[dt^3/3, dt^2/2], [dt^2/2, dt]] Qa`` (exact for the kinematic
-model; for the dynamic one the neglected terms are of relative order |A| dt ~ 0.005 at 1 kHz).
-Biases, offsets and backlash are random walks.
+``q_accel I`` (dynamic; model error) or ``diag(q_walk_theta, q_walk_phi)`` (kinematic),
+discretized for each (angle, rate) pair as the integrated white acceleration
+``[[dt^3/3, dt^2/2], [dt^2/2, dt]] Qa`` (exact for the kinematic model; for the dynamic one the
+neglected terms are of relative order |A| dt ~ 0.005 at 1 kHz). Biases, offsets and backlash
+are random walks.
 
 Measurements (rows :data:`MEASUREMENT_ROWS`)
 -------------------------------------------
@@ -41,7 +48,8 @@ Measurements (rows :data:`MEASUREMENT_ROWS`)
 * accelerometer: the full specific force of
   :func:`ranger_est.sensors.accelerometer.specific_force` at its mounting point, with the hip
   acceleration of the outer leg pinned at its foot (gravity, centripetal and tangential terms;
-  theta_ddot from Eqs. 1-2 in the dynamic model, zero in the kinematic one), plus the offsets;
+  theta_ddot from Eqs. 1-2 with this tick's torque and tau in the dynamic model, zero in the
+  kinematic one), plus the offsets;
 * double stance: ``theta - slope * phi`` where the general solver gave the outer leg angle
   ``Theta(phi_enc, psi_outer, psi_inner)`` and its slope in phi (see :mod:`.ekf`).
 """
@@ -55,10 +63,13 @@ from numba.extending import register_jitable
 
 from ..sensors.accelerometer import specific_force
 
-STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot", "gyro_bias_outer", "gyro_bias_inner",
-               "accel_offset_z", "accel_offset_x", "hip_half_backlash")
-X_THETA, X_THETA_DOT, X_PHI, X_PHI_DOT, X_BIAS_OUTER, X_BIAS_INNER, X_ACCEL_Z, X_ACCEL_X, X_BACKLASH = range(9)
-N_STATE = 9
+STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot", "disturbance_torque", "gyro_bias_outer",
+               "gyro_bias_inner", "accel_offset_z", "accel_offset_x", "hip_half_backlash")
+(X_THETA, X_THETA_DOT, X_PHI, X_PHI_DOT, X_TORQUE, X_BIAS_OUTER, X_BIAS_INNER, X_ACCEL_Z,
+ X_ACCEL_X, X_BACKLASH) = range(10)
+N_STATE = 10
+#: Size of the dynamic block [theta, theta_dot, phi, phi_dot, tau].
+N_DYNAMIC = 5
 
 MEASUREMENT_ROWS = ("gyro_outer", "gyro_inner", "hip_encoder", "accel_z", "accel_x", "double_stance")
 Y_GYRO_OUTER, Y_GYRO_INNER, Y_HIP, Y_ACCEL_Z, Y_ACCEL_X, Y_DOUBLE_STANCE = range(6)
@@ -71,10 +82,10 @@ DYNAMIC, KINEMATIC = 0, 1
 R_C0, R_M22, R_LB, R_GA, R_GB, R_LEG, R_BELOW_HIP, R_G = range(8)
 N_ROBOT = 8
 
-# Packed process-noise densities (:func:`pack_process_noise`).
-(Q_FORCE, Q_ACCEL, Q_WALK_THETA, Q_WALK_PHI, Q_BIAS_OUTER, Q_BIAS_INNER, Q_ACCEL_OFFSET,
- Q_BACKLASH) = range(8)
-N_PROCESS = 8
+# Packed process-noise parameters (``ekf.pack_process_noise``).
+(Q_TORQUE_VAR, Q_TORQUE_TIME, Q_ACCEL, Q_WALK_THETA, Q_WALK_PHI, Q_BIAS_OUTER, Q_BIAS_INNER,
+ Q_ACCEL_OFFSET, Q_BACKLASH) = range(9)
+N_PROCESS = 9
 
 
 def pack_robot(robot, accelerometer) -> np.ndarray:
@@ -101,14 +112,12 @@ def pack_robot(robot, accelerometer) -> np.ndarray:
 
 
 @register_jitable
-def dynamics(th, thd, ph, phd, torque, R):
-    """Accelerations (theta_ddot, phi_ddot) of Eqs. 1-2 and the first column of M^-1.
+def dynamics(th, thd, ph, phd, torque, tau, R):
+    """Accelerations (theta_ddot, phi_ddot) of Eqs. 1-2 with hip torque T and force tau on theta.
 
     Returns
     -------
     theta_ddot, phi_ddot : float, rad/s^2
-    g_theta, g_phi : float
-        ``M^-1 e_1``: the accelerations per N m of generalized force on theta, 1/(kg m^2).
     """
     s_ph = math.sin(ph)
     c_ph = math.cos(ph)
@@ -118,28 +127,34 @@ def dynamics(th, thd, ph, phd, torque, R):
     m12 = R[R_M22] - lb * c_ph
     m22 = R[R_M22]
     gb = R[R_GB] * s_thph
-    r1 = -(lb * s_ph * (2.0 * thd * phd + phd * phd)) + R[R_GA] * math.sin(th) - gb
+    r1 = tau - (lb * s_ph * (2.0 * thd * phd + phd * phd)) + R[R_GA] * math.sin(th) - gb
     r2 = torque + lb * s_ph * thd * thd - gb
     det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, m22 / det, -m12 / det
+    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
 @register_jitable
-def dynamics_jacobian(th, thd, ph, phd, torque, R, A):
-    """Continuous Jacobian ``A = d f / d x`` of x_dot = f(x, T) for the 4 mechanical states.
+def dynamics_jacobian(th, thd, ph, phd, torque, tau, R, A):
+    """Jacobian ``A`` (4, 5) of the mechanical derivative [theta_dot, theta_ddot, phi_dot,
+    phi_ddot] with respect to [theta, theta_dot, phi, phi_dot, tau], in place.
 
-    ``q_ddot = M^-1 r`` gives ``d q_ddot = M^-1 (d r - (dM/dphi) q_ddot dphi)``. ``A`` (4, 4)
-    is written in place; returns (theta_ddot, phi_ddot).
+    ``q_ddot = M^-1 r`` gives ``d q_ddot = M^-1 (d r - (dM/dphi) q_ddot dphi)``; the tau column
+    is ``M^-1 e_1``. Returns (theta_ddot, phi_ddot), computed as in :func:`dynamics`.
     """
     s_ph = math.sin(ph)
     c_ph = math.cos(ph)
+    s_thph = math.sin(th + ph)
     c_thph = math.cos(th + ph)
     lb = R[R_LB]
     m11 = R[R_C0] - 2.0 * lb * c_ph
     m12 = R[R_M22] - lb * c_ph
     m22 = R[R_M22]
+    gb = R[R_GB] * s_thph
+    r1 = tau - (lb * s_ph * (2.0 * thd * phd + phd * phd)) + R[R_GA] * math.sin(th) - gb
+    r2 = torque + lb * s_ph * thd * thd - gb
     det = m11 * m22 - m12 * m12
-    tdd, pdd, _, _ = dynamics(th, thd, ph, phd, torque, R)
+    tdd = (m22 * r1 - m12 * r2) / det
+    pdd = (m11 * r2 - m12 * r1) / det
     gbc = R[R_GB] * c_thph
     # d r / d (theta, theta_dot, phi, phi_dot), with the dM/dphi q_ddot term folded into phi.
     r1_th = R[R_GA] * math.cos(th) - gbc
@@ -149,11 +164,10 @@ def dynamics_jacobian(th, thd, ph, phd, torque, R, A):
     r2_th = -gbc
     r2_thd = 2.0 * lb * s_ph * thd
     r2_ph = lb * c_ph * thd * thd - gbc - lb * s_ph * tdd
-    r2_phd = 0.0
     i11 = m22 / det
     i12 = -m12 / det
     i22 = m11 / det
-    for j in range(4):
+    for j in range(5):
         A[0, j] = 0.0
         A[2, j] = 0.0
     A[0, 1] = 1.0
@@ -161,27 +175,37 @@ def dynamics_jacobian(th, thd, ph, phd, torque, R, A):
     A[1, 0] = i11 * r1_th + i12 * r2_th
     A[1, 1] = i11 * r1_thd + i12 * r2_thd
     A[1, 2] = i11 * r1_ph + i12 * r2_ph
-    A[1, 3] = i11 * r1_phd + i12 * r2_phd
+    A[1, 3] = i11 * r1_phd
+    A[1, 4] = i11
     A[3, 0] = i12 * r1_th + i22 * r2_th
     A[3, 1] = i12 * r1_thd + i22 * r2_thd
     A[3, 2] = i12 * r1_ph + i22 * r2_ph
-    A[3, 3] = i12 * r1_phd + i22 * r2_phd
+    A[3, 3] = i12 * r1_phd
+    A[3, 4] = i12
     return tdd, pdd
 
 
 @register_jitable
-def _stage(x0, k, h, J_prev, use_prev, torque, R, xs, A, J):
-    """One RK4 stage: xs = x0 + h k, derivative at xs, and its sensitivity J = A(xs)(I + h J_prev)."""
+def _stage(x0, k_prev, h, J_prev, use_prev, torque, R, xs, A, k, J):
+    """One RK4 stage of the mechanical ODE (tau held): xs = x0 + h k_prev, its derivative k (4,),
+    and the sensitivity J (4, 5) of k to [x0, tau], J = A(xs) (I + h J_prev) with the tau row of
+    (I + h J_prev) the unit row (tau does not move within the tick). Rows 0 and 2 of A are unit
+    rows (theta_dot, phi_dot), so those rows of J are rows 1 and 3 of (I + h J_prev)."""
     for i in range(4):
-        xs[i] = x0[i] + h * k[i]
-    tdd, pdd = dynamics_jacobian(xs[0], xs[1], xs[2], xs[3], torque, R, A)
-    for i in range(4):
-        for j in range(4):
-            acc = A[i, j]
-            if use_prev:
+        xs[i] = x0[i] + h * k_prev[i]
+    tdd, pdd = dynamics_jacobian(xs[0], xs[1], xs[2], xs[3], torque, x0[X_TORQUE], R, A)
+    for j in range(5):
+        if use_prev:
+            J[0, j] = (1.0 if j == 1 else 0.0) + h * J_prev[1, j]
+            J[2, j] = (1.0 if j == 3 else 0.0) + h * J_prev[3, j]
+            for i in (1, 3):
+                acc = A[i, j]
                 for m in range(4):
                     acc += A[i, m] * h * J_prev[m, j]
-            J[i, j] = acc
+                J[i, j] = acc
+        else:
+            for i in range(4):
+                J[i, j] = A[i, j]
     k[0] = xs[1]
     k[1] = tdd
     k[2] = xs[3]
@@ -189,8 +213,16 @@ def _stage(x0, k, h, J_prev, use_prev, torque, R, xs, A, J):
 
 
 @register_jitable
-def transition(x, torque, dt, kind, R, x_next, F):
+def torque_decay(dt, N):
+    """OU decay factor ``a = exp(-dt / T_c)`` of the disturbance torque over a tick."""
+    return math.exp(-dt / N[Q_TORQUE_TIME])
+
+
+@register_jitable
+def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_J, work_A):
     """Discrete process model: the prior ``x_next`` (N_STATE,) and its Jacobian ``F`` (in place).
+
+    ``F`` is block diagonal: the dynamic block (N_DYNAMIC x N_DYNAMIC), identity elsewhere.
 
     Parameters
     ----------
@@ -204,67 +236,64 @@ def transition(x, torque, dt, kind, R, x_next, F):
         :data:`DYNAMIC` or :data:`KINEMATIC`.
     R : (N_ROBOT,) array
         :func:`pack_robot`.
+    N : (N_PROCESS,) array
+        Process-noise parameters (the disturbance torque's correlation time).
+    work_k : (5, 4) array
+        Scratch: the stage derivatives k1..k4 and the stage point.
+    work_J : (4, 4, 5) array
+        Scratch: the stage sensitivities J1..J4.
+    work_A : (4, 5) array
+        Scratch: the continuous Jacobian at a stage point.
     """
     for i in range(N_STATE):
         x_next[i] = x[i]
         for j in range(N_STATE):
             F[i, j] = 1.0 if i == j else 0.0
+    a = torque_decay(dt, N)
+    x_next[X_TORQUE] = a * x[X_TORQUE]
+    F[X_TORQUE, X_TORQUE] = a
     if kind == KINEMATIC:
         x_next[X_THETA] = x[X_THETA] + dt * x[X_THETA_DOT]
         x_next[X_PHI] = x[X_PHI] + dt * x[X_PHI_DOT]
         F[X_THETA, X_THETA_DOT] = dt
         F[X_PHI, X_PHI_DOT] = dt
         return
-    x0 = x[:4].copy()
-    xs = np.empty(4)
-    A = np.empty((4, 4))
-    k1 = x0.copy()
-    J1 = np.empty((4, 4))
-    _stage(x0, k1, 0.0, J1, False, torque, R, xs, A, J1)
-    k2 = k1.copy()
-    J2 = np.empty((4, 4))
-    _stage(x0, k2, 0.5 * dt, J1, True, torque, R, xs, A, J2)
-    k3 = k2.copy()
-    J3 = np.empty((4, 4))
-    _stage(x0, k3, 0.5 * dt, J2, True, torque, R, xs, A, J3)
-    k4 = k3.copy()
-    J4 = np.empty((4, 4))
-    _stage(x0, k4, dt, J3, True, torque, R, xs, A, J4)
+    xs = work_k[4]
+    _stage(x, x, 0.0, work_J[0], False, torque, R, xs, work_A, work_k[0], work_J[0])
+    _stage(x, work_k[0], 0.5 * dt, work_J[0], True, torque, R, xs, work_A, work_k[1], work_J[1])
+    _stage(x, work_k[1], 0.5 * dt, work_J[1], True, torque, R, xs, work_A, work_k[2], work_J[2])
+    _stage(x, work_k[2], dt, work_J[2], True, torque, R, xs, work_A, work_k[3], work_J[3])
     for i in range(4):
-        x_next[i] = x0[i] + dt * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) / 6.0
-        for j in range(4):
-            F[i, j] += dt * (J1[i, j] + 2.0 * J2[i, j] + 2.0 * J3[i, j] + J4[i, j]) / 6.0
+        x_next[i] = x[i] + dt * (work_k[0, i] + 2.0 * work_k[1, i] + 2.0 * work_k[2, i] + work_k[3, i]) / 6.0
+        for j in range(N_DYNAMIC):
+            F[i, j] += dt * (work_J[0, i, j] + 2.0 * work_J[1, i, j] + 2.0 * work_J[2, i, j]
+                             + work_J[3, i, j]) / 6.0
 
 
 @register_jitable
-def process_noise(x, dt, kind, R, N, Q):
-    """Discrete process-noise covariance ``Q`` (N_STATE, N_STATE), in place (module docstring).
-
-    ``N`` is :func:`pack_process_noise`'s vector of densities.
-    """
+def process_noise(dt, kind, N, Q):
+    """Discrete process-noise covariance ``Q`` (N_STATE, N_STATE), in place (module docstring)."""
     for i in range(N_STATE):
         for j in range(N_STATE):
             Q[i, j] = 0.0
     if kind == DYNAMIC:
-        _, _, g_th, g_ph = dynamics(x[0], x[1], x[2], x[3], 0.0, R)
-        qa00 = N[Q_FORCE] * g_th * g_th + N[Q_ACCEL]
-        qa01 = N[Q_FORCE] * g_th * g_ph
-        qa11 = N[Q_FORCE] * g_ph * g_ph + N[Q_ACCEL]
+        qa_theta = N[Q_ACCEL]
+        qa_phi = N[Q_ACCEL]
     else:
-        qa00 = N[Q_WALK_THETA]
-        qa01 = 0.0
-        qa11 = N[Q_WALK_PHI]
+        qa_theta = N[Q_WALK_THETA]
+        qa_phi = N[Q_WALK_PHI]
     c_pp = dt * dt * dt / 3.0
     c_pv = dt * dt / 2.0
-    pos = (X_THETA, X_PHI)
-    vel = (X_THETA_DOT, X_PHI_DOT)
-    qa = ((qa00, qa01), (qa01, qa11))
-    for a in range(2):
-        for b in range(2):
-            Q[pos[a], pos[b]] = c_pp * qa[a][b]
-            Q[pos[a], vel[b]] = c_pv * qa[a][b]
-            Q[vel[a], pos[b]] = c_pv * qa[a][b]
-            Q[vel[a], vel[b]] = dt * qa[a][b]
+    Q[X_THETA, X_THETA] = c_pp * qa_theta
+    Q[X_THETA, X_THETA_DOT] = c_pv * qa_theta
+    Q[X_THETA_DOT, X_THETA] = c_pv * qa_theta
+    Q[X_THETA_DOT, X_THETA_DOT] = dt * qa_theta
+    Q[X_PHI, X_PHI] = c_pp * qa_phi
+    Q[X_PHI, X_PHI_DOT] = c_pv * qa_phi
+    Q[X_PHI_DOT, X_PHI] = c_pv * qa_phi
+    Q[X_PHI_DOT, X_PHI_DOT] = dt * qa_phi
+    a = torque_decay(dt, N)
+    Q[X_TORQUE, X_TORQUE] = N[Q_TORQUE_VAR] * (1.0 - a * a)
     Q[X_BIAS_OUTER, X_BIAS_OUTER] = N[Q_BIAS_OUTER] * dt
     Q[X_BIAS_INNER, X_BIAS_INNER] = N[Q_BIAS_INNER] * dt
     Q[X_ACCEL_Z, X_ACCEL_Z] = N[Q_ACCEL_OFFSET] * dt
@@ -273,7 +302,7 @@ def process_noise(x, dt, kind, R, N, Q):
 
 
 @register_jitable
-def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H):
+def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H, work_A):
     """Predicted measurements ``h`` (N_ROWS,) and Jacobian ``H`` (N_ROWS, N_STATE), in place.
 
     Parameters
@@ -290,6 +319,8 @@ def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H):
     kind : int
         DYNAMIC or KINEMATIC.
     R : (N_ROBOT,) array
+    work_A : (4, 5) array
+        Scratch for the dynamics Jacobian.
     """
     for i in range(N_ROWS):
         for j in range(N_STATE):
@@ -315,11 +346,14 @@ def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H):
     d = leg - R[R_BELOW_HIP]
     s = math.sin(th)
     c = math.cos(th)
-    A = np.zeros((4, 4))
+    A = work_A
     if kind == DYNAMIC:
-        tdd, _ = dynamics_jacobian(th, thd, x[X_PHI], x[X_PHI_DOT], torque, R, A)
+        tdd, _ = dynamics_jacobian(th, thd, x[X_PHI], x[X_PHI_DOT], torque, x[X_TORQUE], R, A)
     else:
         tdd = 0.0
+        for i in range(4):
+            for j in range(N_DYNAMIC):
+                A[i, j] = 0.0
     hip_x_ddot = -leg * (c * tdd - s * thd * thd)
     hip_y_ddot = -leg * (s * tdd + c * thd * thd)
     f_z, f_x = specific_force(th, thd, tdd, hip_x_ddot, hip_y_ddot, R[R_BELOW_HIP], g)
@@ -328,7 +362,7 @@ def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H):
     H[Y_ACCEL_Z, X_THETA_DOT] = -2.0 * d * thd
     H[Y_ACCEL_Z, X_ACCEL_Z] = 1.0
     h[Y_ACCEL_X] = f_x + x[X_ACCEL_X]
-    for j in range(4):
+    for j in range(N_DYNAMIC):
         H[Y_ACCEL_X, j] = -d * A[1, j]
     H[Y_ACCEL_X, X_THETA] += g * c
     H[Y_ACCEL_X, X_ACCEL_X] = 1.0
