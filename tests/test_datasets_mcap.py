@@ -25,6 +25,7 @@ from ranger_est.datasets.mcap_log import (
 from ranger_est.datasets.metadata import LogMetadata
 from ranger_est.datasets.salvage import salvage_log
 from ranger_est.errors import LogError
+from ranger_est.fusion.base import Estimate, empty_estimates
 
 
 @pytest.fixture(scope="module")
@@ -211,3 +212,26 @@ def test_salvage_names_channels_from_the_metadata_when_the_first_chunk_is_lost(l
     assert len(reader.salvage_report.damaged) == 2 and reader.salvage_report.truncated
     first = np.searchsorted(data.frames["t_ms"], frames["t_ms"][0])
     assert frames.tobytes() == data.frames[first : first + len(frames)].tobytes()
+
+
+def test_estimates_and_extra_readings_round_trip(tmp_path):
+    path = tmp_path / "est.mcap"
+    rec = empty_estimates(2)
+    rec["t_ms"] = [10, 12]
+    rec["theta"] = [0.1, -0.2]
+    rec["gated"] = [0, 3]
+    cov = np.arange(16.0).reshape(4, 4)
+    cov = cov + cov.T
+    with LogWriter(path, LogMetadata(source="replay"), frames=False, estimators=["ekf"],
+                   extra_channels=["UI_ROLL"]) as w:
+        w.write_estimate("ekf", Estimate(rec[0], cov))
+        w.write_estimate("ekf", Estimate(rec[1]))
+        w.write_extra("UI_ROLL", 11, -0.5)
+    reader = LogReader(path)
+    est = reader.read_topic("/ranger/estimate/ekf")
+    assert est["t_ms"].tolist() == [10, 12] and est["theta"].tolist() == [0.1, -0.2]
+    assert est["gated"].tolist() == [0, 3] and np.isnan(est["gyro_bias_outer_rad_s"]).all()
+    assert est["cov_theta_phi"][0] == cov[0, 2] and est["cov_phi_dot_phi_dot"][0] == cov[3, 3]
+    assert np.isnan(est["cov_theta_theta"][1])
+    extra = reader.read_topic("/ranger/extra/UI_ROLL")
+    assert extra.tolist() == [(11, -0.5)]
