@@ -56,6 +56,8 @@ def _replay(args: argparse.Namespace) -> int:
         f"out-of-order timestamps dropped, {bad['gaps']} gaps, "
         f"{bad['ticks_flagged_input_missing']} ticks flagged input_missing"
     )
+    if bad["empty_fields"]:
+        print(f"frame fields never present in the log: {', '.join(bad['empty_fields'])}")
     print(f"{'estimator':<14}" + "".join(f"{label:>13}" for label in _LABELS))
     for name, scores in result.scores.items():
         cells = "".join(f"{'-' if scores[k] is None else f'{scores[k]:.3g}':>13}" for k in SCORE_NAMES)
