@@ -466,8 +466,6 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
         if 0 <= candidate < N_MODES and float(candidate) == mode_f:
             mode = candidate
     entry = mode != I[I_PREV_MODE]
-    ci = I[I_CAL:I_CAL + N_CAL_INT]
-    cf = W[W_CAL:W_CAL + N_CAL_FLOAT]
 
     # ReadSensors(): counters, encoder angles (backlash and cable corrections), contacts.
     bits = np.int64(P[P_COUNTER_BITS])
@@ -479,7 +477,7 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     V[V_CNT_OUTER] = outer_counter
     hip_gain = P[P_HIP_RAD_PER_COUNT]
     V[V_ENC_HIP] = (hip_counter - P[P_HIP_INITIAL]) * hip_gain
-    backlash = ci[C_HIP_BACKLASH]
+    backlash = I[I_CAL + C_HIP_BACKLASH]
     corrected = hip_counter
     if pwm > 0.0:
         corrected = hip_counter - backlash
@@ -490,8 +488,8 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     ankle_gain = P[P_ANKLE_RAD_PER_COUNT]
     V[V_ENC_INNER] = (inner_counter - P[P_ANKLE_INITIAL]) * ankle_gain
     V[V_ENC_OUTER] = (outer_counter - P[P_ANKLE_INITIAL]) * ankle_gain
-    V[V_CORR_INNER] = V[V_ENC_INNER] - cf[CF_STIFFNESS_INNER] * torque_inner
-    V[V_CORR_OUTER] = V[V_ENC_OUTER] - cf[CF_STIFFNESS_OUTER] * torque_outer
+    V[V_CORR_INNER] = V[V_ENC_INNER] - W[W_CAL + CF_STIFFNESS_INNER] * torque_inner
+    V[V_CORR_OUTER] = V[V_ENC_OUTER] - W[W_CAL + CF_STIFFNESS_OUTER] * torque_outer
     V[V_RATE_ENC_INNER] = rate_inner * P[P_ANKLE_RATE_PER_COUNT_S]
     V[V_RATE_ENC_OUTER] = rate_outer * P[P_ANKLE_RATE_PER_COUNT_S]
     V[V_CONTACT_INNER] = contact_inner
@@ -508,6 +506,8 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     heel = 0
     reset = 0
     if mode == MODE_CAL_ENCODERS:
+        ci = I[I_CAL:I_CAL + N_CAL_INT]
+        cf = W[W_CAL:W_CAL + N_CAL_FLOAT]
         if entry:
             calibration_restart(ci, cf)
             _forget_steps(I)
@@ -575,10 +575,10 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     V[V_HIP] = hip_source if V[V_STANCE_LEG] == STANCE_INNER else -hip_source
     V[V_RATE_HIP] = V[V_RATE_SWING] - V[V_RATE_STANCE]
     V[V_DISTANCE] = distance_to_heel_strike_as_printed(V[V_STANCE], V[V_SWING])
-    V[V_BACKLASH] = ci[C_HIP_BACKLASH]
-    V[V_STIFF_INNER] = cf[CF_STIFFNESS_INNER]
-    V[V_STIFF_OUTER] = cf[CF_STIFFNESS_OUTER]
-    V[V_CALIBRATED] = ci[C_CALIBRATED]
+    V[V_BACKLASH] = I[I_CAL + C_HIP_BACKLASH]
+    V[V_STIFF_INNER] = W[W_CAL + CF_STIFFNESS_INNER]
+    V[V_STIFF_OUTER] = W[W_CAL + CF_STIFFNESS_OUTER]
+    V[V_CALIBRATED] = I[I_CAL + C_CALIBRATED]
     V[V_HEEL_STRIKE] = heel
     V[V_GYRO_RESET] = reset
     V[V_MISSING] = missing
