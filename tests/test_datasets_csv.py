@@ -1,9 +1,12 @@
 """CSV export and import: lossless for frame and truth fields; bad files named precisely."""
 
+import json
+
 import numpy as np
 import pytest
 from synthetic_logs import make_dataset
 
+from ranger_est.cli.main import main
 from ranger_est.datasets.csv_log import export_csv, import_csv
 from ranger_est.datasets.dataset import read_dataset, write_dataset
 from ranger_est.errors import LogError
@@ -92,3 +95,26 @@ def test_export_refuses_to_overwrite(log, tmp_path):
     with pytest.raises(ValueError, match="already exists"):
         export_csv(path, out)
     assert out.read_text() == "keep"
+
+
+def test_cli_export_import_and_salvage(log, tmp_path, capsys):
+    path, data = log
+    csv_path = tmp_path / "cli.csv"
+    assert main(["dataset", "export", str(path), "--format", "csv", "--out", str(csv_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ticks"] == 700
+    back = tmp_path / "cli.mcap"
+    assert main(["dataset", "import", str(csv_path), "--format", "csv", "--out", str(back)]) == 0
+    assert "700 ticks with truth" in capsys.readouterr().out
+    assert read_dataset(back).frames.tobytes() == data.frames.tobytes()
+    assert main(["dataset", "import", str(csv_path), "--format", "ranger-daq", "--out", str(back), "--force"]) == 2
+    assert "needs --channel-table" in capsys.readouterr().err
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    assert main(["dataset", "export", str(cut), "--format", "csv", "--out", str(tmp_path / "c.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "truncated" in err
+    fixed = tmp_path / "fixed.mcap"
+    assert main(["dataset", "import", str(cut), "--format", "mcap", "--salvage", "--out", str(fixed), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["truncated"] and report["messages_recovered"] > 0 and not report["lost_exact"]
+    assert len(read_dataset(fixed)) == report["ticks_written"]
