@@ -235,3 +235,21 @@ def test_estimates_and_extra_readings_round_trip(tmp_path):
     assert np.isnan(est["cov_theta_theta"][1])
     extra = reader.read_topic("/ranger/extra/UI_ROLL")
     assert extra.tolist() == [(11, -0.5)]
+
+
+def test_a_corrupt_record_length_is_resynchronized_at_the_next_intact_chunk(log, tmp_path):
+    path, _ = log
+    chunks = _chunks(path)
+    raw = bytearray(path.read_bytes())
+    raw[chunks[2].chunk_start_offset + 1 + 5] ^= 0x40  # a high byte of chunk 2's length
+    bad = tmp_path / "len.mcap"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(LogError, match=f"corrupt: the chunk record at byte {chunks[2].chunk_start_offset} declares"):
+        read_dataset(bad)
+    reader = LogReader(bad, salvage=True)
+    n = sum(len(b.frames) for b in reader.ticks())
+    report = reader.salvage_report
+    assert report.damaged[0].offset == chunks[2].chunk_start_offset
+    assert report.damaged[0].length == chunks[3].chunk_start_offset - chunks[2].chunk_start_offset
+    assert report.lost_exact and report.messages_lost == _messages_in(path, chunks[2])
+    assert report.messages_recovered == 6000 - report.messages_lost and n > 2900
