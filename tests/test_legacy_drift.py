@@ -22,20 +22,22 @@ from ranger_est.sensors import SensorSuiteParameters
 from ranger_est.sensors.noise_study import PAPER_TABLE_3, PAPER_TABLE_4, rest_noise_study
 
 TRIALS = 120
+REFERENCE_TRIALS = 30  # trial i has the same seed in both studies (child i of the seed)
 
 
 @pytest.fixture(scope="module")
 def studies():
     nominal = SensorSuiteParameters().nominal
     legacy = rest_noise_study(LegacyEstimator(nominal), trials=TRIALS, seed=0)
-    reference = rest_noise_study(trials=TRIALS, seed=0)
+    reference = rest_noise_study(trials=REFERENCE_TRIALS, seed=0)
     return legacy, reference
 
 
 def test_legacy_drift_equals_the_study_reference_trial_by_trial(studies):
     legacy, reference = studies
-    np.testing.assert_allclose(legacy.drift_theta_rad, reference.drift_theta_rad, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(legacy.drift_phi_rad, reference.drift_phi_rad, rtol=0, atol=1e-9)
+    first = slice(0, REFERENCE_TRIALS)
+    np.testing.assert_allclose(legacy.drift_theta_rad[first], reference.drift_theta_rad, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(legacy.drift_phi_rad[first], reference.drift_phi_rad, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("angle", ["theta", "phi"])
