@@ -86,24 +86,27 @@ def pack_filters(designs) -> np.ndarray:
     return out
 
 
-@register_jitable
-def df2t_prime(coefficients, kind, z, channel, x):
-    """Set the state ``z[channel]`` to the steady state of a constant input ``x``."""
-    for i in range(z.shape[1]):
-        z[channel, i] = coefficients[kind, ROW_ZI, i] * x
+@register_jitable(inline="always")
+def df2t_channels(coefficients, ki, kind_base, active_base, z, buf, x_base, y_base, prime):
+    """One sample of every filter channel (transposed direct form II), in place.
 
+    Channel c (a row of ``z``) is active if ``ki[active_base + c]`` is 1; it runs filter kind
+    ``ki[kind_base + c]`` (``coefficients[kind]`` holds b, a, zi) on input ``buf[x_base + c]``
+    and writes its output to ``buf[y_base + c]``. With ``prime`` the state is first set to the
+    steady state of the input. Per channel, in the operation order of scipy's ``lfilter``:
 
-@register_jitable
-def df2t_step(coefficients, kind, z, channel, x):
-    """One sample of the transposed direct form II; updates ``z[channel]``, returns y.
-
-    y = z0 + b0 x;  z_i = z_{i+1} + x b_{i+1} - y a_{i+1};  z_last = x b_n - y a_n
-    (the operation order of scipy's ``lfilter``). ``coefficients[kind]`` holds b, a, zi.
+        y = z0 + b0 x;  z_i = z_{i+1} + x b_{i+1} - y a_{i+1};  z_last = x b_n - y a_n
     """
     n = z.shape[1]
-    y = z[channel, 0] + coefficients[kind, ROW_B, 0] * x
-    for i in range(n - 1):
-        z[channel, i] = (z[channel, i + 1] + x * coefficients[kind, ROW_B, i + 1]
-                         - y * coefficients[kind, ROW_A, i + 1])
-    z[channel, n - 1] = x * coefficients[kind, ROW_B, n] - y * coefficients[kind, ROW_A, n]
-    return y
+    for c in range(z.shape[0]):
+        if ki[active_base + c] == 1:
+            kind = ki[kind_base + c]
+            x = buf[x_base + c]
+            if prime:
+                for i in range(n):
+                    z[c, i] = coefficients[kind, ROW_ZI, i] * x
+            y = z[c, 0] + coefficients[kind, ROW_B, 0] * x
+            for i in range(n - 1):
+                z[c, i] = z[c, i + 1] + x * coefficients[kind, ROW_B, i + 1] - y * coefficients[kind, ROW_A, i + 1]
+            z[c, n - 1] = x * coefficients[kind, ROW_B, n] - y * coefficients[kind, ROW_A, n]
+            buf[y_base + c] = y

@@ -37,7 +37,7 @@ from .encoder import (
     ticks_per_loop,
     wrap_counter,
 )
-from .filters import DigitalFilter, df2t_prime, df2t_step, pack_filters
+from .filters import DigitalFilter, df2t_channels, pack_filters
 from .gyro import gyro_code
 from .random_stream import CHANNEL
 
@@ -58,20 +58,31 @@ COMPLIANCE, ENGAGE, HALF_BACKLASH, BACKLASH_START, COUNTS_PER_RAD, PHASE, TIMER_
 JOINT_STRIDE = 8
 EDGES = 79  # + 4 j + edge index: edge-position errors, counts
 N_FLOAT_CONSTANTS = 91
-# Packed int constants ``ki``: 4 per joint.
+# Packed int constants ``ki``: 4 per joint, then the filter kind and the active flag per channel.
 INITIAL_COUNTS, COUNTER_BITS, COUNT_AT_ZERO, TICKS_PER_LOOP = range(4)
 JOINT_INT_STRIDE = 4
-N_INT_CONSTANTS = 12
+CHANNEL_KIND = 12  # + channel
+CHANNEL_ACTIVE = 18  # + channel
+N_INT_CONSTANTS = 24
 # Filter kinds (first index of the packed coefficients) and channels (rows of the filter state)
 F_GYRO, F_ACCEL, F_CONTACT = range(3)
 CH_GYRO_OUTER, CH_GYRO_INNER, CH_ACCEL_Z, CH_ACCEL_X, CH_CONTACT_OUTER, CH_CONTACT_INNER = range(6)
 N_FILTER_CHANNELS = 6
-# Real state ``sf``
+CHANNEL_KINDS = (F_GYRO, F_GYRO, F_ACCEL, F_ACCEL, F_CONTACT, F_CONTACT)
+# Real state ``sf``: sensor state, then per-tick scratch (filter inputs/outputs, joint inputs and
+# outputs) through which the tick hands values to the per-channel and per-joint loops.
 S_BIAS_GYRO_OUTER, S_BIAS_GYRO_INNER, S_BIAS_ACCEL_Z, S_BIAS_ACCEL_X, S_OOP = range(5)
 S_MOTOR = 5  # + joint
 S_C_PREV = 8  # + joint
 S_RATE = 11  # + joint
-N_REAL_STATE = 14
+S_FILTER_IN = 14  # + channel
+S_FILTER_OUT = 20  # + channel
+S_JOINT_ANGLE = 26  # + joint
+S_JOINT_TORQUE = 29  # + joint
+S_JOINT_COMMAND = 32  # + joint
+S_COUNTER = 35  # + joint
+S_COUNTER_RATE = 38  # + joint
+N_REAL_STATE = 41
 # Integer state ``si``
 I_TICK = 0
 I_CNT_PREV = 1  # + joint
@@ -169,6 +180,9 @@ def pack_constants(params, realization) -> Constants:
         ki[JOINT_INT_STRIDE * j: JOINT_INT_STRIDE * (j + 1)] = (
             enc.initial_counts, enc.counter_bits, edge_count(phase, kf, EDGES + 4 * j),
             ticks_per_loop(enc, fs))
+    ki[CHANNEL_KIND: CHANNEL_KIND + N_FILTER_CHANNELS] = CHANNEL_KINDS
+    ki[CHANNEL_ACTIVE: CHANNEL_ACTIVE + N_FILTER_CHANNELS] = 1
+    ki[CHANNEL_ACTIVE + CH_ACCEL_X] = 1 if a_nom.x_axis_enabled else 0
     f = nom.filters
     filters = pack_filters([DigitalFilter.butterworth(f.order, cut, fs)
                             for cut in (f.gyro_cutoff_hz, f.accelerometer_cutoff_hz, f.contact_cutoff_hz)])
@@ -186,16 +200,8 @@ def initial_state(params, realization) -> State:
                  np.zeros((N_FILTER_CHANNELS, params.nominal.filters.order)))
 
 
-@register_jitable
-def _filtered(k, fc, fz, kind, channel, x):
-    """Firmware filter of one channel: primed with the first sample, then one DF2T step."""
-    if k == 0:
-        df2t_prime(fc, kind, fz, channel, x)
-    return df2t_step(fc, kind, fz, channel, x)
-
-
-@register_jitable
-def _encoder_rate(k, j, c, cnt, kf, ki, sf, si):
+@register_jitable(inline="always")
+def _joint_rate(k, j, c, cnt, kf, ki, sf, si):
     """The firmware rate (counts/s) of joint j this tick; records new edges in the state."""
     if k == 0:
         return 0.0
@@ -218,23 +224,30 @@ def _encoder_rate(k, j, c, cnt, kf, ki, sf, si):
     return sf[S_RATE + j]
 
 
-@register_jitable
-def _encoder(k, j, q, torque, torque_cmd, kf, ki, sf, si):
-    """One joint's encoder this tick: (wrapped counter value, rate in counts/s, motor angle)."""
-    b = JOINT + JOINT_STRIDE * j
-    bi = JOINT_INT_STRIDE * j
-    p = q + kf[b + COMPLIANCE] * torque
-    if k == 0:
-        sf[S_MOTOR + j] = p + kf[b + BACKLASH_START]
-    m = play_step(sf[S_MOTOR + j], p, engage_sign(torque_cmd, kf[b + ENGAGE]), kf[b + HALF_BACKLASH])
-    sf[S_MOTOR + j] = m
-    c = kf[b + COUNTS_PER_RAD] * m + kf[b + PHASE]
-    cnt = edge_count(c, kf, EDGES + 4 * j)
-    counter = wrap_counter(ki[bi + INITIAL_COUNTS] + (cnt - ki[bi + COUNT_AT_ZERO]), ki[bi + COUNTER_BITS])
-    rate = _encoder_rate(k, j, c, cnt, kf, ki, sf, si)
-    sf[S_C_PREV + j] = c
-    si[I_CNT_PREV + j] = cnt
-    return float(counter), rate, m
+@register_jitable(inline="always")
+def _encoders(k, kf, ki, sf, si):
+    """All three encoders this tick: joint angle, torque and command in, counter and rate out.
+
+    Reads ``sf[S_JOINT_ANGLE/S_JOINT_TORQUE/S_JOINT_COMMAND + j]``; writes the wrapped counter
+    to ``sf[S_COUNTER + j]``, the rate to ``sf[S_COUNTER_RATE + j]`` and the motor-side angle to
+    ``sf[S_MOTOR + j]``.
+    """
+    for j in range(3):
+        b = JOINT + JOINT_STRIDE * j
+        bi = JOINT_INT_STRIDE * j
+        p = sf[S_JOINT_ANGLE + j] + kf[b + COMPLIANCE] * sf[S_JOINT_TORQUE + j]
+        if k == 0:
+            sf[S_MOTOR + j] = p + kf[b + BACKLASH_START]
+        engage = engage_sign(sf[S_JOINT_COMMAND + j], kf[b + ENGAGE])
+        m = play_step(sf[S_MOTOR + j], p, engage, kf[b + HALF_BACKLASH])
+        sf[S_MOTOR + j] = m
+        c = kf[b + COUNTS_PER_RAD] * m + kf[b + PHASE]
+        cnt = edge_count(c, kf, EDGES + 4 * j)
+        counter = wrap_counter(ki[bi + INITIAL_COUNTS] + (cnt - ki[bi + COUNT_AT_ZERO]), ki[bi + COUNTER_BITS])
+        sf[S_COUNTER + j] = float(counter)
+        sf[S_COUNTER_RATE + j] = _joint_rate(k, j, c, cnt, kf, ki, sf, si)
+        sf[S_C_PREV + j] = c
+        si[I_CNT_PREV + j] = cnt
 
 
 @register_jitable
@@ -291,20 +304,16 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
     bias = sf[S_BIAS_GYRO_OUTER] + kf[g + BIAS_STEP] * noise[kz, Z_GYRO_STEP_OUTER]
     sf[S_BIAS_GYRO_OUTER] = bias
     hidden[kh, H_GYRO_OUTER] = bias
-    code = gyro_code(tr["theta_outer_dot"], bias, kf[g + WHITE_STD] * noise[kz, Z_GYRO_WHITE_OUTER],
-                     kf[g + EXTRA] * oop, kf[g + GAIN_ERROR], kf[g + ZERO_V], kf[g + VOLTS_PER_UNIT],
-                     kf[g + RANGE], kf[g + LSB_V], kf[g + MAX_CODE])
-    fr["gyro_outer_adc"] = code
-    fr["gyro_outer_filtered"] = _filtered(k, fc, fz, F_GYRO, CH_GYRO_OUTER, code)
+    sf[S_FILTER_IN + CH_GYRO_OUTER] = gyro_code(
+        tr["theta_outer_dot"], bias, kf[g + WHITE_STD] * noise[kz, Z_GYRO_WHITE_OUTER], kf[g + EXTRA] * oop,
+        kf[g + GAIN_ERROR], kf[g + ZERO_V], kf[g + VOLTS_PER_UNIT], kf[g + RANGE], kf[g + LSB_V], kf[g + MAX_CODE])
     g = GYRO_INNER
     bias = sf[S_BIAS_GYRO_INNER] + kf[g + BIAS_STEP] * noise[kz, Z_GYRO_STEP_INNER]
     sf[S_BIAS_GYRO_INNER] = bias
     hidden[kh, H_GYRO_INNER] = bias
-    code = gyro_code(tr["theta_inner_dot"], bias, kf[g + WHITE_STD] * noise[kz, Z_GYRO_WHITE_INNER],
-                     kf[g + EXTRA] * oop, kf[g + GAIN_ERROR], kf[g + ZERO_V], kf[g + VOLTS_PER_UNIT],
-                     kf[g + RANGE], kf[g + LSB_V], kf[g + MAX_CODE])
-    fr["gyro_inner_adc"] = code
-    fr["gyro_inner_filtered"] = _filtered(k, fc, fz, F_GYRO, CH_GYRO_INNER, code)
+    sf[S_FILTER_IN + CH_GYRO_INNER] = gyro_code(
+        tr["theta_inner_dot"], bias, kf[g + WHITE_STD] * noise[kz, Z_GYRO_WHITE_INNER], kf[g + EXTRA] * oop,
+        kf[g + GAIN_ERROR], kf[g + ZERO_V], kf[g + VOLTS_PER_UNIT], kf[g + RANGE], kf[g + LSB_V], kf[g + MAX_CODE])
 
     # Accelerometer (C-1.1.1): specific force at the mounting point on misaligned axes.
     f_z, f_x = specific_force(tr["theta_outer"], tr["theta_outer_dot"], tr["theta_outer_ddot"],
@@ -315,57 +324,67 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
     bias = sf[S_BIAS_ACCEL_Z] + kf[a + BIAS_STEP] * noise[kz, Z_ACCEL_STEP_Z]
     sf[S_BIAS_ACCEL_Z] = bias
     hidden[kh, H_ACCEL_Z] = bias
-    code = accel_code(f_zm, bias, kf[a + WHITE_STD] * noise[kz, Z_ACCEL_WHITE_Z], kf[a + GAIN_ERROR],
-                      kf[a + ZERO_V], kf[a + VOLTS_PER_UNIT], kf[a + RANGE], kf[a + LSB_V], kf[a + MAX_CODE])
-    fr["accel_z_adc"] = code
-    fr["accel_z_filtered"] = _filtered(k, fc, fz, F_ACCEL, CH_ACCEL_Z, code)
+    sf[S_FILTER_IN + CH_ACCEL_Z] = accel_code(
+        f_zm, bias, kf[a + WHITE_STD] * noise[kz, Z_ACCEL_WHITE_Z], kf[a + GAIN_ERROR],
+        kf[a + ZERO_V], kf[a + VOLTS_PER_UNIT], kf[a + RANGE], kf[a + LSB_V], kf[a + MAX_CODE])
     a = ACCEL_X
     bias = sf[S_BIAS_ACCEL_X] + kf[a + BIAS_STEP] * noise[kz, Z_ACCEL_STEP_X]
     sf[S_BIAS_ACCEL_X] = bias
     hidden[kh, H_ACCEL_X] = bias
-    if kf[a + EXTRA] == 1.0:
-        code = accel_code(f_xm, bias, kf[a + WHITE_STD] * noise[kz, Z_ACCEL_WHITE_X], kf[a + GAIN_ERROR],
-                          kf[a + ZERO_V], kf[a + VOLTS_PER_UNIT], kf[a + RANGE], kf[a + LSB_V],
-                          kf[a + MAX_CODE])
-        fr["accel_x_adc"] = code
-        fr["accel_x_filtered"] = _filtered(k, fc, fz, F_ACCEL, CH_ACCEL_X, code)
+    sf[S_FILTER_IN + CH_ACCEL_X] = accel_code(
+        f_xm, bias, kf[a + WHITE_STD] * noise[kz, Z_ACCEL_WHITE_X], kf[a + GAIN_ERROR],
+        kf[a + ZERO_V], kf[a + VOLTS_PER_UNIT], kf[a + RANGE], kf[a + LSB_V], kf[a + MAX_CODE])
+
+    # Foot contacts (C-1.1.4): pair-sum deflection (filtered and thresholded below).
+    c = CONTACT_OUTER
+    sf[S_FILTER_IN + CH_CONTACT_OUTER] = contact_raw(
+        tr["load_outer_n"], tr["heel_contact_outer"] != 0, kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_OUTER],
+        kf[c + UNLOADED], kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
+    c = CONTACT_INNER
+    sf[S_FILTER_IN + CH_CONTACT_INNER] = contact_raw(
+        tr["load_inner_n"], tr["heel_contact_inner"] != 0, kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_INNER],
+        kf[c + UNLOADED], kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
+
+    # Firmware filters of all six channels (the X axis only if fitted), primed at tick 0.
+    df2t_channels(fc, ki, CHANNEL_KIND, CHANNEL_ACTIVE, fz, sf, S_FILTER_IN, S_FILTER_OUT, k == 0)
+
+    # Encoders (C-1.1.3): cable stretch, backlash, edges, 16-bit counter, edge-timed rate.
+    sf[S_JOINT_ANGLE] = tr["theta_inner"] - tr["theta_outer"]
+    sf[S_JOINT_ANGLE + 1] = tr["psi_outer"]
+    sf[S_JOINT_ANGLE + 2] = tr["psi_inner"]
+    sf[S_JOINT_TORQUE] = tr["hip_torque_nm"]
+    sf[S_JOINT_TORQUE + 1] = tr["ankle_outer_torque_nm"]
+    sf[S_JOINT_TORQUE + 2] = tr["ankle_inner_torque_nm"]
+    sf[S_JOINT_COMMAND] = hip_cmd
+    sf[S_JOINT_COMMAND + 1] = ankle_outer_cmd
+    sf[S_JOINT_COMMAND + 2] = ankle_inner_cmd
+    _encoders(k, kf, ki, sf, si)
+    for j in range(3):
+        hidden[kh, H_MOTOR + j] = sf[S_MOTOR + j]
+
+    fr["gyro_outer_adc"] = sf[S_FILTER_IN + CH_GYRO_OUTER]
+    fr["gyro_outer_filtered"] = sf[S_FILTER_OUT + CH_GYRO_OUTER]
+    fr["gyro_inner_adc"] = sf[S_FILTER_IN + CH_GYRO_INNER]
+    fr["gyro_inner_filtered"] = sf[S_FILTER_OUT + CH_GYRO_INNER]
+    fr["accel_z_adc"] = sf[S_FILTER_IN + CH_ACCEL_Z]
+    fr["accel_z_filtered"] = sf[S_FILTER_OUT + CH_ACCEL_Z]
+    if ki[CHANNEL_ACTIVE + CH_ACCEL_X] == 1:
+        fr["accel_x_adc"] = sf[S_FILTER_IN + CH_ACCEL_X]
+        fr["accel_x_filtered"] = sf[S_FILTER_OUT + CH_ACCEL_X]
     else:
         fr["accel_x_adc"] = np.nan
         fr["accel_x_filtered"] = np.nan
-
-    # Encoders (C-1.1.3): cable stretch, backlash, edges, 16-bit counter, edge-timed rate.
-    counter, rate, m = _encoder(k, 0, tr["theta_inner"] - tr["theta_outer"], tr["hip_torque_nm"],
-                                hip_cmd, kf, ki, sf, si)
-    fr["hip_counts"] = counter
-    fr["hip_rate_counts_s"] = rate
-    hidden[kh, H_MOTOR] = m
-    counter, rate, m = _encoder(k, 1, tr["psi_outer"], tr["ankle_outer_torque_nm"], ankle_outer_cmd,
-                                kf, ki, sf, si)
-    fr["ankle_outer_counts"] = counter
-    fr["ankle_outer_rate_counts_s"] = rate
-    hidden[kh, H_MOTOR + 1] = m
-    counter, rate, m = _encoder(k, 2, tr["psi_inner"], tr["ankle_inner_torque_nm"], ankle_inner_cmd,
-                                kf, ki, sf, si)
-    fr["ankle_inner_counts"] = counter
-    fr["ankle_inner_rate_counts_s"] = rate
-    hidden[kh, H_MOTOR + 2] = m
-
-    # Foot contacts (C-1.1.4): pair-sum deflection, filter, threshold.
-    c = CONTACT_OUTER
-    raw = contact_raw(tr["load_outer_n"], tr["heel_contact_outer"] != 0,
-                      kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_OUTER], kf[c + UNLOADED],
-                      kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
-    fr["contact_outer_raw"] = raw
-    fr["contact_outer"] = contact_bit(_filtered(k, fc, fz, F_CONTACT, CH_CONTACT_OUTER, raw),
-                                      kf[MISC + CONTACT_THRESHOLD])
-    c = CONTACT_INNER
-    raw = contact_raw(tr["load_inner_n"], tr["heel_contact_inner"] != 0,
-                      kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_INNER], kf[c + UNLOADED],
-                      kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
-    fr["contact_inner_raw"] = raw
-    fr["contact_inner"] = contact_bit(_filtered(k, fc, fz, F_CONTACT, CH_CONTACT_INNER, raw),
-                                      kf[MISC + CONTACT_THRESHOLD])
-
+    fr["hip_counts"] = sf[S_COUNTER]
+    fr["ankle_outer_counts"] = sf[S_COUNTER + 1]
+    fr["ankle_inner_counts"] = sf[S_COUNTER + 2]
+    fr["hip_rate_counts_s"] = sf[S_COUNTER_RATE]
+    fr["ankle_outer_rate_counts_s"] = sf[S_COUNTER_RATE + 1]
+    fr["ankle_inner_rate_counts_s"] = sf[S_COUNTER_RATE + 2]
+    threshold = kf[MISC + CONTACT_THRESHOLD]
+    fr["contact_outer_raw"] = sf[S_FILTER_IN + CH_CONTACT_OUTER]
+    fr["contact_outer"] = contact_bit(sf[S_FILTER_OUT + CH_CONTACT_OUTER], threshold)
+    fr["contact_inner_raw"] = sf[S_FILTER_IN + CH_CONTACT_INNER]
+    fr["contact_inner"] = contact_bit(sf[S_FILTER_OUT + CH_CONTACT_INNER], threshold)
     fr["hip_pwm"] = hip_pwm
     fr["hip_torque_cmd_nm"] = hip_cmd
     fr["ankle_outer_torque_cmd_nm"] = ankle_outer_cmd
@@ -380,7 +399,7 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
 # functions it calls, so the cache is used only while MODEL_SOURCES_SHA256 matches their sources
 # (``tests/test_sensors_suite.py`` checks it; after editing a model module, update the digest).
 MODEL_MODULES = ("adc.py", "gyro.py", "accelerometer.py", "contact.py", "encoder.py", "filters.py")
-MODEL_SOURCES_SHA256 = "b4f102429950fcfe193fcf43a0711dac73ea3771ad875583bb73b9887f150290"
+MODEL_SOURCES_SHA256 = "2b53e7675c2325c26d2bb6254ee2e5678fb66f80e604f7e0ddc49ea1662033ed"
 
 
 def model_sources_digest() -> str:
