@@ -15,6 +15,11 @@ boundary, :func:`legacy_to_model`. It is registered with
 numbers (tested). The state is three arrays: ``V`` (the legacy variables, one slot per field of
 :data:`LEGACY_FIELDS`; a trace row is a copy of it), ``W`` (private floats) and ``I`` (private
 integers); the constants are one float array ``P``. Slot names are the module constants below.
+
+Numba's on-disk cache is keyed on this file only: after editing a function it compiles in from
+another module (:mod:`.encoder_calibration`, ``sensors.encoder.wrap_counter``,
+``model.double_stance.eq_c2``), touch this file (or clear ``__pycache__``) so that the kernels
+are recompiled.
 """
 
 from __future__ import annotations
