@@ -201,11 +201,12 @@ def test_files_are_written_atomically_self_contained_and_never_overwritten(repor
 
 
 def test_same_settings_give_the_same_bytes(tmp_path):
-    settings = rp.BenchSettings(datasets=("walking",), estimators=("test_drift", "truth"), trials=1, seconds=11.0,
-                                drift_marks_s=(10.0,), closed_loop_trials=1, closed_loop_seconds=1.0,
-                                closed_loop_controllers=("lqr",))
+    names = ("test_drift", "legacy") if "legacy" in registry.available() else ("test_drift",)
+    settings = rp.BenchSettings(datasets=("walking",), estimators=names, trials=1, seconds=11.0,
+                                drift_marks_s=(10.0,), closed_loop_controllers=())
     a = rp.write_report(rp.bench(settings), tmp_path / "a")
     b = rp.write_report(rp.bench(settings), tmp_path / "b")
+    assert len(a) == len(b) and {p.name for p in a} >= {"error_walking.png", "rate_noise_walking.png"}
     for pa, pb in zip(a, b, strict=True):
         assert pa.read_bytes() == pb.read_bytes(), pa.name
 
@@ -225,6 +226,8 @@ def test_cli_quick_twice_gives_identical_files_and_refuses_to_overwrite(tmp_path
     assert "already exists" in capsys.readouterr().err
     assert main(["bench", "--quick", "--datasets", "nowhere", "--out", str(tmp_path / "c")]) == 2
     assert "unknown dataset" in capsys.readouterr().err
+    assert main(["bench", "--quick", "--controllers", "pid", "--out", str(tmp_path / "c")]) == 2
+    assert "unknown controller(s) pid" in capsys.readouterr().err
 
 
 def test_log_with_truth_gives_the_errors(tmp_path):
@@ -299,11 +302,13 @@ def test_closed_loop_section_scores_each_estimator_and_reports_failures():
     truth, drift = closed["results"]
     assert (truth["estimator"], truth["controller"], truth["status"]) == ("truth", "lqr", "ok")
     assert truth["trials"] == 2 and truth["balanced_fraction"] == 1.0 and truth["median_time_to_fall_s"] is None
-    assert truth["median_theta_error_rms_rad"] == 0.0
+    assert truth["theta_error_rms_rad"] == 0.0 and truth["falls"] == 0 and truth["fall_times_s"] == []
+    lo, hi = truth["balanced_ci95"]
+    assert hi == 1.0 and lo == pytest.approx(2 / (2 + 1.959964**2))  # Wilson interval, 2 of 2
     assert drift["status"] == "failed" and "NotImplementedError" in drift["message"]
     assert "closed_loop.png" in rep.pngs
     md = rp.render_markdown(rep.blocks)
-    assert "| `truth` | lqr | 1 | — |" in md
+    assert "| `truth` | lqr | 1 | 0.34 – 1 | — | — |" in md
     skipped = rp.bench(replace(settings, closed_loop_controllers=())).results["closed_loop"]
     assert skipped["status"] == "skipped"
 

@@ -35,6 +35,9 @@ def register(subparsers) -> None:
     p.add_argument("--log", default=None, help="report on this .mcap log instead of the datasets")
     p.add_argument("--quick", action="store_true", help="3 trials of 12 s, closed loop 2 trials of 5 s (< 1 min)")
     p.add_argument("--trials", type=int, default=None, help="trials per dataset (default 10; quick 3)")
+    p.add_argument("--controllers", default=None,
+                   help="closed-loop controllers, comma-separated, or 'none' (default lqr,robust; quick lqr)")
+    p.add_argument("--workers", type=int, default=1, help="processes for the closed-loop trials (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first trial (default 0)")
     p.add_argument("--timing", action="store_true", help="measure estimator throughput (not reproducible)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report in DIR")
@@ -44,9 +47,11 @@ def register(subparsers) -> None:
 
 def _bench(args: argparse.Namespace) -> int:
     changes = {"estimators": _names(args.estimators), "datasets": _names(args.datasets),
-               "seed": args.seed, "timing": args.timing}
+               "seed": args.seed, "timing": args.timing, "workers": args.workers}
     if args.trials is not None:
         changes["trials"] = args.trials
+    if args.controllers is not None:
+        changes["closed_loop_controllers"] = () if args.controllers == "none" else _names(args.controllers)
     settings = BenchSettings.quick(**changes) if args.quick else BenchSettings(**changes)
     if args.log is not None and args.datasets is not None:
         raise ValueError("--log and --datasets exclude each other: a log report uses the log only")

@@ -26,11 +26,11 @@ from matplotlib.figure import Figure
 #: Resolution of every report PNG, dots per inch.
 DPI = 100
 _PNG_METADATA = {"Software": None}  # no version string or date: reproducible bytes
-_STATE_LABELS = (
-    (r"$\delta\theta$ (rad)", 0),
-    (r"$\delta\phi$ (rad)", 2),
-    (r"$\delta\dot\theta$ (rad/s)", 1),
-    (r"$\delta\dot\phi$ (rad/s)", 3),
+_STATE_LABELS = (  # panel order: angles on top, rates below; (symbol, unit, state index)
+    (r"\theta", "rad", 0),
+    (r"\phi", "rad", 2),
+    (r"\dot\theta", "rad/s", 1),
+    (r"\dot\phi", "rad/s", 3),
 )
 
 
@@ -47,7 +47,8 @@ def _finish(ax, xlabel: str, ylabel: str) -> None:
     ax.grid(True, alpha=0.3)
 
 
-def error_vs_time(t_s: np.ndarray, errors: Mapping[str, np.ndarray], title: str) -> Figure:
+def error_vs_time(t_s: np.ndarray, errors: Mapping[str, np.ndarray], title: str, *,
+                  quantity: str = "error") -> Figure:
     """Estimate error vs time, one line per estimator, one panel per state.
 
     Parameters
@@ -57,13 +58,18 @@ def error_vs_time(t_s: np.ndarray, errors: Mapping[str, np.ndarray], title: str)
     errors : mapping name -> (n, 4) array
         Estimate minus truth, state order [theta, theta_dot, phi, phi_dot] (rad, rad/s).
     title : str
+    quantity : {"error", "estimate"}
+        ``"estimate"`` labels the panels with the states themselves (a log without truth).
     """
+    if quantity not in ("error", "estimate"):
+        raise ValueError(f"quantity must be 'error' or 'estimate', got {quantity!r}")
+    prefix = r"\delta" if quantity == "error" else ""
     fig = Figure(figsize=(10, 7), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True).ravel()
-    for i, (ax, (label, k)) in enumerate(zip(axes, _STATE_LABELS, strict=True)):
+    for i, (ax, (symbol, unit, k)) in enumerate(zip(axes, _STATE_LABELS, strict=True)):
         for name, err in errors.items():
             ax.plot(t_s, err[:, k], lw=0.8, label=name)
-        _finish(ax, "time t (s)" if i >= 2 else "", label)
+        _finish(ax, "time t (s)" if i >= 2 else "", f"${prefix}{symbol}$ ({unit})")
     axes[0].legend(loc="best", fontsize="small")
     fig.suptitle(title)
     return fig

@@ -30,10 +30,12 @@ import base64
 import html
 import json
 import math
+import multiprocessing
 import os
 import platform
 import time
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -154,6 +156,9 @@ class BenchSettings:
     closed_loop_controllers : tuple of str
         Controllers of the comparison (:func:`ranger_est.control.designs.available`): the
         paper's final LQR and the robust design by default; empty skips the closed loop.
+    workers : int
+        Processes for the closed-loop trials (1: in this process). The numbers do not depend on
+        it (trials are seeded and put back in order).
     timing : bool
         Measure estimator throughput (wall clock: the only machine-dependent numbers).
     """
@@ -170,11 +175,14 @@ class BenchSettings:
     closed_loop_trials: int = 10
     closed_loop_seconds: float = 60.0
     closed_loop_controllers: tuple[str, ...] = ("lqr", "robust")
+    workers: int = 1
     timing: bool = False
 
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ValueError(f"BenchSettings.trials must be at least 1, got {self.trials}")
+        if self.workers < 1:
+            raise ValueError(f"BenchSettings.workers must be at least 1, got {self.workers}")
         if self.seed < 0:
             raise ValueError(f"BenchSettings.seed must be non-negative, got {self.seed}")
         if self.seconds is not None and not (0.0 < self.seconds < math.inf):
@@ -263,6 +271,19 @@ def resolve_datasets(names: Iterable[str] = ()) -> list[str]:
     if unknown:
         raise ValueError(f"unknown dataset(s) {', '.join(unknown)}; registered: {', '.join(known)}")
     return names
+
+
+def _check_controllers(names: Iterable[str]) -> None:
+    """Refuse unknown closed-loop controllers before any work starts."""
+    names = list(names)
+    if not names:
+        return
+    from ..control.designs import available
+
+    known = available()
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"unknown controller(s) {', '.join(unknown)}; registered: {', '.join(known)}")
 
 
 def run_estimator(name: str, dataset: Dataset) -> Estimates:
@@ -421,55 +442,60 @@ def bench(settings: BenchSettings = BenchSettings(), progress: Progress | None =
     """
     names, absent = resolve_estimators(settings.estimators)
     datasets = resolve_datasets(settings.datasets)
+    _check_controllers(settings.closed_loop_controllers)
     seeds = [settings.seed + i for i in range(settings.trials)]
     results = _header(settings, names, absent)
     results["datasets"] = {}
-    first_trial: dict[str, tuple] = {}
+    walking_first: Dataset | None = None
     pngs: dict[str, bytes] = {}
     throughput: dict[str, dict] = {}
     jobs = [(d, seed) for d in datasets for seed in seeds]
-    scores = {d: {n: _Scores(settings) for n in names} for d in datasets}
-    provenance = {}
-    items = progress(jobs, len(jobs), "bench") if progress is not None else jobs
-    for dataset_name, seed in items:
-        data = generate_dataset(dataset_name, seed, settings.trial_seconds)
-        provenance.setdefault(dataset_name, _dataset_provenance(data))
-        t_s = _t_s(data.frames)
-        kept = {}
-        for name in names:
-            sc = scores[dataset_name][name]
-            if sc.failure is not None:
-                continue
-            try:
-                started = time.perf_counter()
-                est = run_estimator(name, data)
-                elapsed = time.perf_counter() - started
-            except Exception as exc:  # an estimator that cannot run here is reported, not fatal
-                sc.failure = f"{type(exc).__name__}: {exc}"
-                continue
-            err = state_errors(est, data.truth)
-            sc.add_trial(t_s, data.frames["robot_mode"], est, err)
-            if seed == seeds[0]:
-                kept[name] = (est, err)
-                if settings.timing:
-                    throughput.setdefault(name, {})[dataset_name] = {
-                        "ticks": len(data.frames),
-                        "seconds": elapsed,
-                        "ticks_per_s": len(data.frames) / elapsed if elapsed > 0 else None,
-                    }
-        if seed == seeds[0]:
-            first_trial[dataset_name] = (t_s, data, kept)
+    items = iter(progress(jobs, len(jobs), "bench") if progress is not None else jobs)
     for dataset_name in datasets:
+        # One dataset at a time: its scores are summarized and freed before the next.
+        scores = {n: _Scores(settings) for n in names}
+        plotted: dict[str, np.ndarray] = {}
+        for _ in seeds:
+            _, seed = next(items)
+            data = generate_dataset(dataset_name, seed, settings.trial_seconds)
+            t_s = _t_s(data.frames)
+            first = seed == seeds[0]
+            if first:
+                provenance = _dataset_provenance(data)
+                shown = _every(len(t_s))
+                plotted_t = t_s[shown]
+                if dataset_name == "walking":
+                    walking_first = data
+            for name in names:
+                sc = scores[name]
+                if sc.failure is not None:
+                    continue
+                try:
+                    started = time.perf_counter()
+                    est = run_estimator(name, data)
+                    elapsed = time.perf_counter() - started
+                except Exception as exc:  # an estimator that cannot run here is reported, not fatal
+                    sc.failure = f"{type(exc).__name__}: {exc}"
+                    continue
+                err = state_errors(est, data.truth)
+                sc.add_trial(t_s, data.frames["robot_mode"], est, err)
+                if first:
+                    plotted[name] = err[shown, :4]
+                    if settings.timing:
+                        throughput.setdefault(name, {})[dataset_name] = {
+                            "ticks": len(data.frames),
+                            "seconds": elapsed,
+                            "ticks_per_s": len(data.frames) / elapsed if elapsed > 0 else None,
+                        }
         results["datasets"][dataset_name] = {
             "summary": available_datasets()[dataset_name],
             "seeds": seeds,
             "seconds": settings.trial_seconds,
-            "provenance": provenance[dataset_name],
-            "estimators": {n: scores[dataset_name][n].summary() for n in names},
+            "provenance": provenance,
+            "estimators": {n: scores[n].summary() for n in names},
         }
-        t_s, data, kept = first_trial[dataset_name]
-        pngs.update(_dataset_figures(dataset_name, t_s, kept, scores[dataset_name], settings))
-    results["legacy_figures"], legacy_pngs = _legacy_figures(first_trial, names)
+        pngs.update(_dataset_figures(dataset_name, plotted_t, plotted, scores, settings))
+    results["legacy_figures"], legacy_pngs = _legacy_figures(walking_first, names)
     pngs.update(legacy_pngs)
     results["closed_loop"], closed_pngs = _closed_loop(settings, names, progress)
     pngs.update(closed_pngs)
@@ -516,16 +542,17 @@ def _every(n: int) -> slice:
     return slice(None, None, max(1, -(-n // _PLOT_POINTS)))
 
 
-def _dataset_figures(dataset_name: str, t_s, kept: dict, scores: dict, settings: BenchSettings) -> dict:
+def _dataset_figures(dataset_name: str, t_s, errors: dict, scores: dict, settings: BenchSettings,
+                     title: str | None = None) -> dict:
+    """Error vs time (``errors``: name -> (n, 4) at the times ``t_s``) and rate-noise histograms."""
     pngs = {}
-    if not kept:
+    if not errors:
         return pngs
-    k = _every(len(t_s))
-    errors = {name: err[k, :4] for name, (_, err) in kept.items()}
-    fig = figures.error_vs_time(t_s[k], errors, f"{dataset_name}: estimate error vs time (seed {settings.seed})")
+    title = title or f"{dataset_name}: estimate error vs time (seed {settings.seed})"
+    fig = figures.error_vs_time(t_s, errors, title)
     pngs[f"error_{dataset_name}.png"] = figures.png_bytes(fig)
     rate_errors, bounds = {}, {}
-    for name in kept:
+    for name in errors:
         sc = scores[name]
         pooled = [np.concatenate(sc.rate_errors[r]) for r in _RATES]
         rate_errors[name] = tuple(pooled)
@@ -541,53 +568,56 @@ def _dataset_figures(dataset_name: str, t_s, kept: dict, scores: dict, settings:
 
 
 def _closed_loop(settings: BenchSettings, names: list[str], progress: Progress | None) -> tuple[dict, dict]:
-    """Closed-loop balance per estimator and controller (``ranger_est.sim.closed_loop``).
+    """Closed-loop balance per estimator and controller (``ranger_est.sim.monte_carlo``).
 
     Every estimator x controller pair runs the same seeded trials (trial i of seed
-    :attr:`BenchSettings.seed`: common hold pose and sensor realization); the traces figure shows
-    trial 0 with the first controller.
+    :attr:`BenchSettings.seed`: common hold pose and sensor realization), summarized by
+    ``monte_carlo.summarize`` as ``ranger-est balance`` does; the traces figure re-runs trial 0
+    of each estimator with the first controller, recorded.
     """
     if not settings.closed_loop_controllers:
         return {"status": "skipped", "reason": "no controller was asked for"}, {}
     try:
         from ..sim.closed_loop import ClosedLoopConfig, run_trial
+        from ..sim.monte_carlo import run_study, summarize
     except ImportError as exc:
         return {"status": "absent", "reason": f"the closed loop is not in this library ({exc})"}, {}
     config = replace(ClosedLoopConfig(), balance_s=settings.closed_loop_seconds)
     pairs = [(e, c) for e in names for c in settings.closed_loop_controllers]
-    jobs = [(e, c, i) for e, c in pairs for i in range(settings.closed_loop_trials)]
-    outcomes: dict[tuple[str, str], list] = {p: [] for p in pairs}
-    failures: dict[tuple[str, str], str] = {}
+    rows, failures = [], {}
+    pool = None
+    if settings.workers > 1:
+        pool = ProcessPoolExecutor(max_workers=settings.workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        items = progress(pairs, len(pairs), "closed loop") if progress is not None else pairs
+        for pair in items:
+            row = {"estimator": pair[0], "controller": pair[1]}
+            try:
+                trials = run_study(config, [pair], settings.seed, settings.closed_loop_trials,
+                                   executor=pool, workers=1)[pair]
+            except Exception as exc:  # a pair that cannot run in the loop is reported, not fatal
+                failures[pair] = f"{type(exc).__name__}: {exc}"
+                row.update(status="failed", message=failures[pair])
+                rows.append(row)
+                continue
+            fall = np.array([r.fall_time_s for r in trials], dtype=float)
+            falls = metrics.time_to_fall_summary(fall, config.balance_s)
+            row.update(status="ok", **summarize(trials).as_json(), falls=falls["falls"],
+                       p10_time_to_fall_s=falls["p10_time_to_fall_s"],
+                       p90_time_to_fall_s=falls["p90_time_to_fall_s"],
+                       min_time_to_fall_s=falls["min_time_to_fall_s"])
+            rows.append(row)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     traces = {}
-    items = progress(jobs, len(jobs), "closed loop") if progress is not None else jobs
-    for estimator, controller, trial in items:
-        if (estimator, controller) in failures:
+    first = settings.closed_loop_controllers[0]
+    for estimator in names:
+        if (estimator, first) in failures:
             continue
-        record = trial == 0 and controller == settings.closed_loop_controllers[0]
-        try:
-            result = run_trial(config, estimator, controller, settings.seed, trial, record=record)
-        except Exception as exc:  # an estimator that cannot run in the loop is reported, not fatal
-            failures[(estimator, controller)] = f"{type(exc).__name__}: {exc}"
-            continue
-        outcomes[(estimator, controller)].append(result)
-        if record:
-            series = result.series
-            t = (np.arange(len(series.applied_nm)) - series.release_tick) * config.dt_s
-            traces[estimator] = (t, series.truth["theta_outer"], series.applied_nm)
-    rows = []
-    for estimator, controller in pairs:
-        row = {"estimator": estimator, "controller": controller}
-        if (estimator, controller) in failures:
-            row.update(status="failed", message=failures[(estimator, controller)])
-        else:
-            res = outcomes[(estimator, controller)]
-            fall = np.array([r.fall_time_s for r in res], dtype=float)
-            row.update(status="ok", **metrics.time_to_fall_summary(fall, config.balance_s))
-            for key in ("torque_rms_nm", "torque_peak_hz", "theta_error_rms_rad", "saturated_fraction"):
-                values = np.array([getattr(r, key) for r in res], dtype=float)
-                values = values[np.isfinite(values)]
-                row[f"median_{key}"] = float(np.median(values)) if values.size else None
-        rows.append(row)
+        series = run_trial(config, estimator, first, settings.seed, 0, record=True).series
+        t = (np.arange(len(series.applied_nm)) - series.release_tick) * config.dt_s
+        traces[estimator] = (t, series.truth["theta_outer"], series.applied_nm)
     closed = {
         "status": "ok",
         "trials": settings.closed_loop_trials,
@@ -600,20 +630,20 @@ def _closed_loop(settings: BenchSettings, names: list[str], progress: Progress |
     pngs = {}
     if traces:
         fig = figures.closed_loop_traces(
-            traces, f"closed loop, controller {settings.closed_loop_controllers[0]}, trial 0 "
-            "(t = 0 at the release)", saturation_nm=config.actuator.saturation_nm,
+            traces, f"closed loop, controller {first}, trial 0 (t = 0 at the release)",
+            saturation_nm=config.actuator.saturation_nm,
         )
         pngs["closed_loop.png"] = figures.png_bytes(fig)
     return closed, pngs
 
 
-def _legacy_figures(first_trial: dict, names: list[str]) -> tuple[dict, dict]:
-    """Figures C-12 and C-13 from the legacy estimator's own variables on the walking dataset."""
+def _legacy_figures(data: Dataset | None, names: list[str]) -> tuple[dict, dict]:
+    """Figures C-12 and C-13 from the legacy estimator's own variables on the first walking trial."""
     if LEGACY not in names:
         return {"status": "absent", "reason": "the legacy estimator is not in this report"}, {}
-    if "walking" not in first_trial:
+    if data is None:
         return {"status": "absent", "reason": "the walking dataset is not in this report"}, {}
-    t_s, data, _ = first_trial["walking"]
+    t_s = _t_s(data.frames)
     context = estimator_context(data.metadata)
     model = registry.create(LEGACY, context)
     if not hasattr(model, "run_variables"):
@@ -735,14 +765,15 @@ def bench_log(
             per_estimator[name] = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}
     pngs = {}
     if has_truth:
-        kept, scores = {}, {}
+        plotted, scores = {}, {}
+        shown = _every(len(t_s))
         for name, est in runs.items():
             scores[name] = _Scores(settings)
             err = state_errors(est, truth)
             scores[name].add_trial(t_s, frames["robot_mode"], est, err)
             per_estimator[name] = scores[name].summary()
-            kept[name] = (est, err)
-        pngs.update(_dataset_figures("log", t_s, kept, scores, replace(settings, seed=0)))
+            plotted[name] = err[shown, :4]
+        pngs.update(_dataset_figures("log", t_s[shown], plotted, scores, settings, "log: estimate error vs time"))
     else:
         tick_s = float(np.median(np.diff(t_s)))
         window = max(3, int(round(highpass_window_s / tick_s)) | 1)
@@ -753,6 +784,7 @@ def bench_log(
             k = _every(len(t_s))
             fig = figures.error_vs_time(
                 t_s[k], {n: est.states[k] for n, est in runs.items()}, "log: estimates vs time",
+                quantity="estimate",
             )
             pngs["estimates_log.png"] = figures.png_bytes(fig)
         results["log"]["highpass_window_ticks"] = window
@@ -966,20 +998,23 @@ def _closed_loop_blocks(closed: dict | None) -> list:
         f"{closed['trials']} seeded trials per estimator and controller (seed {closed['seed']}, common "
         "hold poses and sensor realizations): gyro calibration held near balance, then balance mode "
         f"and full release (paper, Section 5). Balanced: still up {closed['balance_s']:g} s after the "
-        "release. Times to fall are over the trials that fell; torque and θ error are medians over "
-        "trials (RMS over balance mode). All numbers from ranger_est.sim.closed_loop."
+        "release; Wilson 95 % interval. Times to fall are over the trials that fell; torque and θ "
+        "error RMS pooled over the balance-mode ticks of all trials, torque peak the median "
+        "dominant frequency (ranger_est.sim.monte_carlo.summarize, as ranger-est balance)."
     )))
     rows, failed = [], []
     for r in closed["results"]:
         if r["status"] != "ok":
             failed.append([f"`{r['estimator']}`", r["controller"], r["message"]])
             continue
+        lo, hi = r["balanced_ci95"]
         rows.append([f"`{r['estimator']}`", r["controller"], _fmt(r["balanced_fraction"]),
-                     _fmt(r["median_time_to_fall_s"]), _fmt(r["min_time_to_fall_s"]),
-                     _fmt(r["median_torque_rms_nm"]), _fmt(r["median_torque_peak_hz"]),
-                     _fmt(r["median_theta_error_rms_rad"])])
-    b.append(("table", ["estimator", "controller", "balanced fraction", "median time to fall (s)",
-                        "first fall (s)", "torque RMS (N m)", "torque peak (Hz)", "θ error RMS (rad)"], rows))
+                     f"{_fmt(lo, 2)} – {_fmt(hi, 2)}", _fmt(r["median_time_to_fall_s"]),
+                     _fmt(r["min_time_to_fall_s"]), _fmt(r["torque_rms_nm"]), _fmt(r["torque_peak_hz"]),
+                     _fmt(r["theta_error_rms_rad"]), _fmt(r["saturated_fraction"])])
+    b.append(("table", ["estimator", "controller", "balanced fraction", "95 % interval",
+                        "median time to fall (s)", "first fall (s)", "torque RMS (N m)",
+                        "torque peak (Hz)", "θ error RMS (rad)", "saturated fraction"], rows))
     if failed:
         b.append(("p", "Pairs that could not run in the loop:"))
         b.append(("table", ["estimator", "controller", "error"], failed))
