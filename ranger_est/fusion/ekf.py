@@ -107,9 +107,16 @@ class EKFParameters:
         planetary gearhead, 0.5 deg +- 0.5 deg).
     backlash_walk_rad_rts : float
         Random walk of the half backlash, rad/sqrt(s) (assumption: 1e-6; wear is slow).
+    ankle_compliance_rad_per_nm : float
+        Ankle cable stretch removed from the ankle angles before the double-stance solve, as
+        C-2.2.3 does (``Corrected = Encoder - stiffness * torque``, commanded ankle torque),
+        rad/(N m) (assumption: 0.03, the value the encoder calibration of C-3.1 measures).
+    ankle_half_backlash_rad : float
+        Half the ankle gearbox backlash, removed by the sign of the commanded ankle torque, rad
+        (assumption: 0.5 deg, as the hip).
     double_stance_std_rad : float
-        Noise of the double-stance outer leg angle, rad (assumption: ankle backlash +-0.5 deg and
-        cable stretch of 0.03 rad/(N m), scaled by d theta / d psi ~ l1 / step ~ 0.4: 0.01).
+        Noise of the double-stance outer leg angle, rad (assumption: the residual ankle errors
+        after the corrections, about 0.5 deg per ankle, scaled by d theta / d psi ~ 0.5: 0.005).
     double_stance_settle_s : float
         Both contacts must be set this long before the double-stance measurement is taken, s
         (assumption: 10 ms, past the contact filter's chatter at touchdown).
@@ -148,7 +155,9 @@ class EKFParameters:
     half_backlash_rad: float = math.radians(0.5)
     half_backlash_std_rad: float = math.radians(0.5)
     backlash_walk_rad_rts: float = 1e-6
-    double_stance_std_rad: float = 0.01
+    ankle_compliance_rad_per_nm: float = 0.03
+    ankle_half_backlash_rad: float = math.radians(0.5)
+    double_stance_std_rad: float = 0.005
     double_stance_settle_s: float = 0.01
     gate_threshold: float = 25.0
     theta0_rad: float = 0.0
@@ -253,14 +262,13 @@ class ModelEKF(ExtendedKalmanFilter):
         self._robot = robot_constants
         self._noise = process_noise
         self._work_k = np.empty((5, 4))
-        self._work_J = np.empty((4, 4, models.N_DYNAMIC))
         self._work_A = np.empty((4, models.N_DYNAMIC))
 
     def predict_x(self, u=0):
         torque_nm, dt_s = u
         x_next = np.empty(models.N_STATE)
         _transition(self.x, torque_nm, dt_s, self._kind, self._robot, self._noise, x_next, self.F,
-                    self._work_k, self._work_J, self._work_A)
+                    self._work_k, self._work_A)
         self.x = x_next
 
 
@@ -322,16 +330,20 @@ class ExtendedKalmanEstimator(Estimator):
             self._filterpy = ModelEKF(self.kind, self.robot_constants, self.noise)
 
     # ---------------------------------------------------------------------------------------
-    def double_stance_measurement(self, z: np.ndarray) -> tuple[float, float]:
+    def double_stance_measurement(self, z: np.ndarray, ankle_outer_torque_nm: float,
+                                  ankle_inner_torque_nm: float) -> tuple[float, float]:
         """(z_ds, slope) of the double-stance row, or NaNs when the solver has no clean answer.
 
-        The general solver, each foot resting on its lowest part (arc, heel or toe corner), gives
+        The ankle angles are first corrected for cable stretch and gearbox backlash with the
+        commanded ankle torques (C-2.2.3; unknown torques leave them as read). The general solver, each foot resting on its lowest part (arc, heel or toe corner), gives
         ``Theta(phi, psi_outer, psi_inner)``, the outer leg angle. The encoder's phi carries the
         backlash, which the state knows better; linearized about the encoder's phi
         (``Theta(phi) = Theta(phi_enc) + slope (phi - phi_enc)``, the neglected term is
         ``Theta'' beta^2 / 2 < 1e-5 rad``) the row is ``theta - slope phi = z_ds``.
         """
-        phi, psi_o, psi_i = z[fe.M_HIP], z[fe.M_ANKLE_OUTER], z[fe.M_ANKLE_INNER]
+        phi = z[fe.M_HIP]
+        psi_o = self._corrected_ankle(z[fe.M_ANKLE_OUTER], ankle_outer_torque_nm)
+        psi_i = self._corrected_ankle(z[fe.M_ANKLE_INNER], ankle_inner_torque_nm)
         if not (math.isfinite(phi) and math.isfinite(psi_o) and math.isfinite(psi_i)):
             return math.nan, math.nan
         eps = 1e-5
@@ -342,6 +354,12 @@ class ExtendedKalmanEstimator(Estimator):
         theta = float(sol.theta_outer[1])
         slope = float((sol.theta_outer[2] - sol.theta_outer[0]) / (2.0 * eps))
         return theta - slope * phi, slope
+
+    def _corrected_ankle(self, psi: float, torque_nm: float) -> float:
+        if not math.isfinite(torque_nm):
+            return psi
+        side = float(kern.torque_sign(torque_nm))
+        return psi - self.params.ankle_compliance_rad_per_nm * torque_nm - side * self.params.ankle_half_backlash_rad
 
     def _tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
         if self._filterpy is None:
@@ -390,7 +408,11 @@ class ExtendedKalmanEstimator(Estimator):
         z = self._z
         event = kern.front_one(frames, self.frontend.constants, self.frontend.unwrap_state, self.ds_ticks,
                                self.settle_ticks, z)
-        ds_z, ds_slope = self.double_stance_measurement(z) if event else (math.nan, math.nan)
+        if event:
+            ds_z, ds_slope = self.double_stance_measurement(
+                z, float(frames["ankle_outer_torque_cmd_nm"][0]), float(frames["ankle_inner_torque_cmd_nm"][0]))
+        else:
+            ds_z, ds_slope = math.nan, math.nan
         cov = np.empty((4, 4))
         self._tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, cov)
         record = np.empty(1, dtype=ESTIMATE_DTYPE)
@@ -408,7 +430,8 @@ class ExtendedKalmanEstimator(Estimator):
         ds_z = np.full(n, math.nan)
         ds_slope = np.full(n, math.nan)
         for k in np.flatnonzero(events):
-            ds_z[k], ds_slope[k] = self.double_stance_measurement(Z[k])
+            ds_z[k], ds_slope[k] = self.double_stance_measurement(
+                Z[k], float(frames["ankle_outer_torque_cmd_nm"][k]), float(frames["ankle_inner_torque_cmd_nm"][k]))
         t_ms = frames["t_ms"].astype(float)
         out = np.empty((n, kern.N_OUT))
         cov = np.empty((n, 4, 4))

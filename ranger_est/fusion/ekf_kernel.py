@@ -10,8 +10,8 @@ One tick (:func:`filter_tick`) is
    present this tick (NaN readings skip their row and flag ``input_missing``);
 4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior;
 5. :func:`update`: the joint update of the accepted rows, Joseph form, evaluated row by row
-   (equal to the joint one for rows linearized at the prior; no allocation: the kernel reuses
-   :func:`make_workspace`);
+   (equal to filterpy's joint update for rows linearized at the prior; no allocation: the
+   kernel reuses :func:`make_workspace`);
 6. :func:`write_estimate`.
 
 The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
@@ -237,7 +237,8 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
     if math.isnan(torque):
         torque = 0.0
     kind = int(K[K_KIND])
-    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, Rb, h, H, work_A)
+    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, K[K_USE_ACCEL_X] > 0.0,
+            Rb, h, H, work_A)
     for i in range(N_ROWS):
         active[i] = False
     missing = False
@@ -312,13 +313,17 @@ def update(x, P, y, h, H, r, active, W):
     All rows are linearized at the prior ``x0`` (``h`` and ``H``), so the update is that of a
     linear model, and with independent rows (diagonal R) processing them in turn, each with the
     innovation ``y_i - h_i - H_i (x - x0)``, gives exactly the joint update
-    ``K = P H^T (H P H^T + R)^-1`` (filterpy's) up to rounding. Each row uses the Joseph form
-    ``P = (I - k h^T) P (I - k h^T)^T + r k k^T``, evaluated as ``T = P - k (P h)^T`` then
-    ``T - (T h) k^T + r k k^T``: the same product, so P stays symmetric positive semi-definite
-    for any gain; it is symmetrized against rounding at the end. ``W`` is :func:`make_workspace`.
+    ``K = P H^T (H P H^T + R)^-1`` (filterpy's) up to rounding.
+
+    Each row uses the Joseph form ``P = (I - k h^T) P (I - k h^T)^T + r k k^T`` as a product:
+    ``T = (I - k h^T) P = P - k v^T`` with ``v = P h``, then ``T (I - h k^T) + r k k^T =
+    T - (T h) k^T + r k k^T``, which keeps P symmetric positive semi-definite for any gain; it
+    is symmetrized against rounding at the end. ``h`` is sparse: the products with it run over
+    its nonzero columns. ``W`` is :func:`make_workspace`.
     """
     T = W[11]
     vec = W[12]
+    cols = W[9]
     x0, v, w, k = vec[0], vec[1], vec[2], vec[3]
     any_row = False
     for j in range(N_STATE):
@@ -327,35 +332,44 @@ def update(x, P, y, h, H, r, active, W):
         if not active[i]:
             continue
         any_row = True
-        nu = y[i] - h[i]
+        nnz = 0
         for j in range(N_STATE):
             if H[i, j] != 0.0:
-                nu -= H[i, j] * (x[j] - x0[j])
+                cols[i, nnz] = j
+                nnz += 1
+        nu = y[i] - h[i]
+        for c in range(nnz):
+            j = cols[i, c]
+            nu -= H[i, j] * (x[j] - x0[j])
         for a in range(N_STATE):
             acc = 0.0
-            for j in range(N_STATE):
-                if H[i, j] != 0.0:
-                    acc += P[a, j] * H[i, j]
+            for c in range(nnz):
+                j = cols[i, c]
+                acc += P[a, j] * H[i, j]
             v[a] = acc
         s = r[i]
-        for j in range(N_STATE):
-            if H[i, j] != 0.0:
-                s += H[i, j] * v[j]
+        for c in range(nnz):
+            j = cols[i, c]
+            s += H[i, j] * v[j]
         for a in range(N_STATE):
             k[a] = v[a] / s
             x[a] += k[a] * nu
         for a in range(N_STATE):
+            ka = k[a]
             for b in range(N_STATE):
-                T[a, b] = P[a, b] - k[a] * v[b]
+                T[a, b] = P[a, b] - ka * v[b]
         for a in range(N_STATE):
             acc = 0.0
-            for j in range(N_STATE):
-                if H[i, j] != 0.0:
-                    acc += T[a, j] * H[i, j]
+            for c in range(nnz):
+                j = cols[i, c]
+                acc += T[a, j] * H[i, j]
             w[a] = acc
+        ri = r[i]
         for a in range(N_STATE):
+            wa = w[a]
+            rka = ri * k[a]
             for b in range(N_STATE):
-                P[a, b] = T[a, b] - w[a] * k[b] + r[i] * k[a] * k[b]
+                P[a, b] = T[a, b] - wa * k[b] + rka * k[b]
     if any_row:
         for a in range(N_STATE):
             for b in range(a + 1, N_STATE):
@@ -377,10 +391,10 @@ def make_workspace():
         np.empty(m),  # 6 r
         np.zeros(m, dtype=np.bool_),  # 7 active rows
         np.empty((5, 4)),  # 8 RK4 stage derivatives and point
-        np.empty((4, 4, N_DYNAMIC)),  # 9 RK4 stage sensitivities
+        np.empty((N_ROWS, N_STATE + 1), dtype=np.int64),  # 9 nonzero columns of each H row
         np.empty((4, N_DYNAMIC)),  # 10 continuous Jacobian
         np.empty((n, n)),  # 11 matrix scratch
-        np.empty((4, n)),  # 12 vector scratch
+        np.empty((4, n)),  # 12 vector scratch (update)
     )
 
 
@@ -426,7 +440,7 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
     else:
         kind = int(K[K_KIND])
         process_noise(dt, kind, N, Q)
-        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W[8], W[9], W[10])
+        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W[8], W[10])
         for i in range(N_STATE):
             x[i] = xn[i]
         predict(P, F, Q, W[11])

@@ -22,9 +22,10 @@ Process models
 * **dynamic** (balance): the nonlinear double pendulum of Eqs. 1-2,
   ``M(phi) q_ddot = [tau, T] - c(q, q_dot) - G(q)``, with the commanded hip torque T and tau
   held over the tick (the truth generator's zero-order hold). One step is classical RK4 over the
-  tick (the truth generator's own integrator); its Jacobian is the exact derivative of that RK4
-  map, propagated through the four stages with the analytic Jacobian of Eqs. 1-2
-  (:func:`dynamics_jacobian`; tested against finite differences and Eq. 5). ``tau`` is a
+  tick (the truth generator's own integrator); its Jacobian is the transition matrix
+  ``I + A dt + A^2 dt^2 / 2`` of the analytic Jacobian ``A`` of Eqs. 1-2 at the tick's midpoint
+  (:func:`dynamics_jacobian`; tested against finite differences of the RK4 map and Eq. 5),
+  accurate to O(dt^3). ``tau`` is a
   first-order Gauss-Markov process (an Ornstein-Uhlenbeck torque): after the step it decays by
   ``a = exp(-dt / T_c)`` and gains variance ``sigma^2 (1 - a^2)``. Modelling it as a state
   rather than as white noise matters for the accelerometer's X axis, whose tangential term
@@ -186,42 +187,21 @@ def dynamics_jacobian(th, thd, ph, phd, torque, tau, R, A):
 
 
 @register_jitable
-def _stage(x0, k_prev, h, J_prev, use_prev, torque, R, xs, A, k, J):
-    """One RK4 stage of the mechanical ODE (tau held): xs = x0 + h k_prev, its derivative k (4,),
-    and the sensitivity J (4, 5) of k to [x0, tau], J = A(xs) (I + h J_prev) with the tau row of
-    (I + h J_prev) the unit row (tau does not move within the tick). Rows 0 and 2 of A are unit
-    rows (theta_dot, phi_dot), so those rows of J are rows 1 and 3 of (I + h J_prev)."""
-    for i in range(4):
-        xs[i] = x0[i] + h * k_prev[i]
-    tdd, pdd = dynamics_jacobian(xs[0], xs[1], xs[2], xs[3], torque, x0[X_TORQUE], R, A)
-    for j in range(5):
-        if use_prev:
-            J[0, j] = (1.0 if j == 1 else 0.0) + h * J_prev[1, j]
-            J[2, j] = (1.0 if j == 3 else 0.0) + h * J_prev[3, j]
-            for i in (1, 3):
-                acc = A[i, j]
-                for m in range(4):
-                    acc += A[i, m] * h * J_prev[m, j]
-                J[i, j] = acc
-        else:
-            for i in range(4):
-                J[i, j] = A[i, j]
-    k[0] = xs[1]
-    k[1] = tdd
-    k[2] = xs[3]
-    k[3] = pdd
-
-
-@register_jitable
 def torque_decay(dt, N):
     """OU decay factor ``a = exp(-dt / T_c)`` of the disturbance torque over a tick."""
     return math.exp(-dt / N[Q_TORQUE_TIME])
 
 
 @register_jitable
-def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_J, work_A):
+def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_A):
     """Discrete process model: the prior ``x_next`` (N_STATE,) and its Jacobian ``F`` (in place).
 
+    Dynamic model: the mechanical state advances by classical RK4 with T and tau held over the
+    tick; ``F`` is the transition matrix ``Phi = I + A dt + A^2 dt^2 / 2`` of the linearization
+    along the step, with A the analytic Jacobian of Eqs. 1-2 and its tau column
+    (:func:`dynamics_jacobian`) taken at the tick's midpoint (RK4's second stage point). Its
+    error against the derivative of the RK4 map is O(dt^3), about 1e-8 at 1 kHz (tested
+    against finite differences).
     ``F`` is block diagonal: the dynamic block (N_DYNAMIC x N_DYNAMIC), identity elsewhere.
 
     Parameters
@@ -239,11 +219,9 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_J, work_A):
     N : (N_PROCESS,) array
         Process-noise parameters (the disturbance torque's correlation time).
     work_k : (5, 4) array
-        Scratch: the stage derivatives k1..k4 and the stage point.
-    work_J : (4, 4, 5) array
-        Scratch: the stage sensitivities J1..J4.
-    work_A : (4, 5) array
-        Scratch: the continuous Jacobian at a stage point.
+        Scratch: the RK4 stage derivatives and the stage point.
+    work_A : (4, N_DYNAMIC) array
+        Scratch: the continuous Jacobian.
     """
     for i in range(N_STATE):
         x_next[i] = x[i]
@@ -258,16 +236,33 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_J, work_A):
         F[X_THETA, X_THETA_DOT] = dt
         F[X_PHI, X_PHI_DOT] = dt
         return
+    tau = x[X_TORQUE]
+    k = work_k
     xs = work_k[4]
-    _stage(x, x, 0.0, work_J[0], False, torque, R, xs, work_A, work_k[0], work_J[0])
-    _stage(x, work_k[0], 0.5 * dt, work_J[0], True, torque, R, xs, work_A, work_k[1], work_J[1])
-    _stage(x, work_k[1], 0.5 * dt, work_J[1], True, torque, R, xs, work_A, work_k[2], work_J[2])
-    _stage(x, work_k[2], dt, work_J[2], True, torque, R, xs, work_A, work_k[3], work_J[3])
+    A = work_A
+    for stage in range(4):
+        h = 0.0 if stage == 0 else (0.5 * dt if stage < 3 else dt)
+        for i in range(4):
+            xs[i] = x[i] + (h * k[stage - 1, i] if stage > 0 else 0.0)
+        if stage == 1:
+            # The second stage point x + dt/2 f(x) is the tick's midpoint to O(dt^2): A there.
+            tdd, pdd = dynamics_jacobian(xs[0], xs[1], xs[2], xs[3], torque, tau, R, A)
+        else:
+            tdd, pdd = dynamics(xs[0], xs[1], xs[2], xs[3], torque, tau, R)
+        k[stage, 0] = xs[1]
+        k[stage, 1] = tdd
+        k[stage, 2] = xs[3]
+        k[stage, 3] = pdd
     for i in range(4):
-        x_next[i] = x[i] + dt * (work_k[0, i] + 2.0 * work_k[1, i] + 2.0 * work_k[2, i] + work_k[3, i]) / 6.0
+        x_next[i] = x[i] + dt * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i]) / 6.0
+    # Phi = I + A dt + (A dt)^2 / 2 over the dynamic block; A's tau row is zero (tau is held).
+    half = 0.5 * dt * dt
+    for i in range(4):
         for j in range(N_DYNAMIC):
-            F[i, j] += dt * (work_J[0, i, j] + 2.0 * work_J[1, i, j] + 2.0 * work_J[2, i, j]
-                             + work_J[3, i, j]) / 6.0
+            acc = 0.0
+            for m in range(4):
+                acc += A[i, m] * A[m, j]
+            F[i, j] += dt * A[i, j] + half * acc
 
 
 @register_jitable
@@ -302,7 +297,7 @@ def process_noise(dt, kind, N, Q):
 
 
 @register_jitable
-def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H, work_A):
+def measure(x, torque, backlash_sign, ds_slope, kind, tangential, R, h, H, work_A):
     """Predicted measurements ``h`` (N_ROWS,) and Jacobian ``H`` (N_ROWS, N_STATE), in place.
 
     Parameters
@@ -318,6 +313,9 @@ def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H, work_A):
         d Theta / d phi of the double-stance solution (0 when there is none this tick).
     kind : int
         DYNAMIC or KINEMATIC.
+    tangential : bool
+        Whether to evaluate theta_ddot for the X row (dynamic model; f_z does not depend on it,
+        so without an X axis it is skipped and the X row is left with theta_ddot = 0).
     R : (N_ROBOT,) array
     work_A : (4, 5) array
         Scratch for the dynamics Jacobian.
@@ -347,7 +345,7 @@ def measure(x, torque, backlash_sign, ds_slope, kind, R, h, H, work_A):
     s = math.sin(th)
     c = math.cos(th)
     A = work_A
-    if kind == DYNAMIC:
+    if kind == DYNAMIC and tangential:
         tdd, _ = dynamics_jacobian(th, thd, x[X_PHI], x[X_PHI_DOT], torque, x[X_TORQUE], R, A)
     else:
         tdd = 0.0
