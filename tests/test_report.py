@@ -173,11 +173,14 @@ def test_tables_hold_the_numbers_and_the_paper_values(report):
 def test_paper_rows_follow_the_legacy_rows():
     ok = {"status": "ok", "drift": {a: {"10s": {"mean_rad": 0.01, "max_rad": 0.03, "trials": 1}} for a in ("theta", "phi")},
           "rate_noise": {r: {"p60_rad_s": 0.001, "p90_rad_s": 0.002} for r in ("theta_dot", "phi_dot")}}
-    table = rp._drift_table({"ekf": ok, "legacy": ok, "truth": ok}, (10.0,), with_paper=True)
+    paper3 = rp._table3_rows("paper, Table 3", rp.PAPER_TABLE3, (10.0, 60.0))
+    assert paper3[1] == ["paper, Table 3", "Max", "0.075", "0.04", "—", "—"]
+    table = rp._drift_table({"ekf": ok, "legacy": ok, "truth": ok}, (10.0,), paper3)
     labels = [row[0] for row in table[2]]
     assert labels == ["`ekf`", "`ekf`", "`legacy`", "`legacy`", "paper, Table 3", "paper, Table 3", "`truth`", "`truth`"]
-    noise = rp._noise_table({"legacy": ok}, with_paper=True)
+    noise = rp._noise_table({"legacy": ok}, rp._table4_rows("paper, Table 4", rp.PAPER_TABLE4))
     assert [row[0] for row in noise[2]] == ["`legacy`", "`legacy`", "paper, Table 4", "paper, Table 4"]
+    assert rp._noise_table({"ekf": ok}, ["ref"])[2][-1] == "ref"  # no legacy: references last
 
 
 def test_files_are_written_atomically_self_contained_and_never_overwritten(report, tmp_path):
@@ -286,10 +289,16 @@ def test_rest_standby_calibrates_then_integrates():
 def test_report_reproduces_the_papers_table_3_with_the_legacy_estimator():
     settings = rp.BenchSettings(datasets=("rest-standby",), estimators=("legacy",), trials=40, seconds=10.0,
                                 drift_marks_s=(10.0,), closed_loop_controllers=())
-    d = rp.bench(settings).results["datasets"]["rest-standby"]["estimators"]["legacy"]["drift"]
+    rep = rp.bench(settings)
+    d = rep.results["datasets"]["rest-standby"]["estimators"]["legacy"]["drift"]
     # issue 3: the means within +-25 % of the paper's 0.02 rad and 0.035 rad
     assert d["theta"]["10s"]["mean_rad"] == pytest.approx(rp.PAPER_TABLE3["theta"]["mean_rad"], rel=0.25)
     assert d["phi"]["10s"]["mean_rad"] == pytest.approx(rp.PAPER_TABLE3["phi"]["mean_rad"], rel=0.25)
+    study = rep.results["noise_study"]
+    assert study["status"] == "ok" and study["trials"] == 40 and study["calibration_s"] == 2.0
+    md = rp.render_markdown(rep.blocks)
+    theta = study["table3"]["theta"]["mean_rad"]
+    assert f"| sensors.noise_study | Average | {theta:.3g} |" in md
 
 
 def test_closed_loop_section_scores_each_estimator_and_reports_failures():

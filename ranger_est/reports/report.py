@@ -317,6 +317,7 @@ class _Scores:
     def __init__(self, settings: BenchSettings) -> None:
         self.settings = settings
         self.drift = {(a, m): [] for a in _ANGLES for m in settings.drift_marks_s}
+        self.change = {(a, m): [] for a in _ANGLES for m in settings.drift_marks_s}
         self.rate_errors: dict[str, list[np.ndarray]] = {r: [] for r in _RATES}
         self.sum_sq = np.zeros(6)
         self.count = np.zeros(6, dtype=np.int64)
@@ -337,8 +338,10 @@ class _Scores:
         self.ticks += len(t_s)
         after = t_s >= start if math.isfinite(start) else np.zeros(len(t_s), bool)
         for mark in s.drift_marks_s:
-            self.drift[("theta", mark)].append(metrics.error_after(t_s, err[:, 0], mark, start_s=start))
-            self.drift[("phi", mark)].append(metrics.error_after(t_s, err[:, 2], mark, start_s=start))
+            for a, k in (("theta", 0), ("phi", 2)):
+                self.drift[(a, mark)].append(metrics.error_after(t_s, err[:, k], mark, start_s=start))
+                self.change[(a, mark)].append(
+                    metrics.error_after(t_s, err[:, k], mark, start_s=start, relative_to_start=True))
         window = after & (t_s < start + s.noise_window_s)
         self.rate_errors["theta_dot"].append(err[window, 1])
         self.rate_errors["phi_dot"].append(err[window, 3])
@@ -367,10 +370,13 @@ class _Scores:
             for mark in s.drift_marks_s:
                 values = np.array(self.drift[(a, mark)], dtype=float)
                 mean, mx = metrics.mean_and_max(values)
+                change_mean, change_max = metrics.mean_and_max(self.change[(a, mark)])
                 drift[a][_mark_key(mark)] = {
                     "mean_rad": mean,
                     "max_rad": mx,
                     "trials": int(np.isfinite(values).sum()),
+                    "change_mean_rad": change_mean,
+                    "change_max_rad": change_max,
                 }
         noise = {}
         for r in _RATES:
@@ -495,6 +501,8 @@ def bench(settings: BenchSettings = BenchSettings(), progress: Progress | None =
             "estimators": {n: scores[n].summary() for n in names},
         }
         pngs.update(_dataset_figures(dataset_name, plotted_t, plotted, scores, settings))
+    if "rest-standby" in datasets:
+        results["noise_study"] = _noise_study(settings)
     results["legacy_figures"], legacy_pngs = _legacy_figures(walking_first, names)
     pngs.update(legacy_pngs)
     results["closed_loop"], closed_pngs = _closed_loop(settings, names, progress)
@@ -635,6 +643,26 @@ def _closed_loop(settings: BenchSettings, names: list[str], progress: Progress |
         )
         pngs["closed_loop.png"] = figures.png_bytes(fig)
     return closed, pngs
+
+
+def _noise_study(settings: BenchSettings) -> dict:
+    """The sensor package's Table 3/4 reproduction (``sensors.noise_study.rest_noise_study``)."""
+    try:
+        from ..sensors.noise_study import rest_noise_study
+    except ImportError as exc:
+        return {"status": "absent", "reason": f"ranger_est.sensors.noise_study is not in this library ({exc})"}
+    calibration_s = DERIVED_DATASETS["rest-standby"].calibration_s
+    seconds = 10.0  # Table 3: "after 10 s"
+    r = rest_noise_study(trials=settings.trials, seconds=seconds, calibration_s=calibration_s, seed=settings.seed)
+    s = r.summary()
+    return {
+        "status": "ok", "trials": r.trials, "seconds": seconds, "calibration_s": calibration_s,
+        "seed": settings.seed,
+        "table3": {"theta": {"mean_rad": s["drift_theta_mean_rad"], "max_rad": s["drift_theta_max_rad"]},
+                   "phi": {"mean_rad": s["drift_phi_mean_rad"], "max_rad": s["drift_phi_max_rad"]}},
+        "table4": {"theta_dot": {"p60_rad_s": s["rate_noise_theta_p60"], "p90_rad_s": s["rate_noise_theta_p90"]},
+                   "phi_dot": {"p60_rad_s": s["rate_noise_phi_p60"], "p90_rad_s": s["rate_noise_phi_p90"]}},
+    }
 
 
 def _legacy_figures(data: Dataset | None, names: list[str]) -> tuple[dict, dict]:
@@ -873,7 +901,8 @@ def _document(results: dict, settings: BenchSettings) -> list:
     for name, d in results["datasets"].items():
         b.append(("h2", f"Dataset `{name}`"))
         b.append(("p", f"{d['summary']}; {d['provenance']['ticks_per_trial']} ticks per trial."))
-        b.extend(_dataset_blocks(name, d["estimators"], marks, settings))
+        study = results.get("noise_study") if name == "rest-standby" else None
+        b.extend(_dataset_blocks(name, d["estimators"], marks, settings, study))
     b.extend(_legacy_blocks(results.get("legacy_figures")))
     b.extend(_closed_loop_blocks(results["closed_loop"]))
     b.extend(_throughput_blocks(results["throughput"]))
@@ -896,45 +925,58 @@ def _failed_blocks(est: dict) -> list:
     return [("p", "Estimators that could not run on this dataset:"), ("table", ["estimator", "error"], failed)] if failed else []
 
 
-def _drift_table(est: dict, marks, with_paper: bool) -> tuple:
-    header = ["estimator", "row"] + [f"|δ{'θ' if a == 'theta' else 'φ'}| {_mark_label(m)} (rad)" for m in marks for a in _ANGLES]
+def _with_references(est: dict, rows_of, references: list) -> list:
+    """Each estimator's rows, with the reference rows right after the legacy estimator's."""
     rows = []
     for name, s in _ok(est).items():
-        for stat, label in (("mean_rad", "Average"), ("max_rad", "Max")):
-            rows.append([f"`{name}`", label] + [_fmt(s["drift"][a][_mark_key(m)][stat]) for m in marks for a in _ANGLES])
-        if name == LEGACY and with_paper:
-            rows.extend(_paper_table3_rows(marks))
-    if with_paper and LEGACY not in _ok(est):
-        rows.extend(_paper_table3_rows(marks))
-    return ("table", header, rows)
-
-
-def _paper_table3_rows(marks) -> list:
-    rows = []
-    for stat, label in (("mean_rad", "Average"), ("max_rad", "Max")):
-        rows.append(["paper, Table 3", label] + [
-            _fmt(PAPER_TABLE3[a][stat]) if m == 10.0 else "—" for m in marks for a in _ANGLES
-        ])
+        rows.extend(rows_of(name, s))
+        if name == LEGACY:
+            rows.extend(references)
+    if LEGACY not in _ok(est):
+        rows.extend(references)
     return rows
 
 
-def _noise_table(est: dict, with_paper: bool) -> tuple:
+def _drift_table(est: dict, marks, references: list) -> tuple:
+    header = ["estimator", "row"] + [f"|δ{'θ' if a == 'theta' else 'φ'}| {_mark_label(m)} (rad)" for m in marks for a in _ANGLES]
+
+    def rows_of(name, s):
+        return [[f"`{name}`", label] + [_fmt(s["drift"][a][_mark_key(m)][stat]) for m in marks for a in _ANGLES]
+                for stat, label in (("mean_rad", "Average"), ("max_rad", "Max"))]
+
+    return ("table", header, _with_references(est, rows_of, references))
+
+
+def _table3_rows(source: str, values: dict, marks) -> list:
+    """Reference rows: ``values[angle][stat]`` at 10 s (Table 3's time), dashes elsewhere."""
+    return [[source, label] + [_fmt(values[a][stat]) if m == 10.0 else "—" for m in marks for a in _ANGLES]
+            for stat, label in (("mean_rad", "Average"), ("max_rad", "Max"))]
+
+
+def _noise_table(est: dict, references: list) -> tuple:
     header = ["estimator", "row", "|δθ̇| (rad/s)", "|δφ̇| (rad/s)"]
-    rows = []
-    paper = [[
-        "paper, Table 4", label, _fmt(PAPER_TABLE4["theta_dot"][key]), _fmt(PAPER_TABLE4["phi_dot"][key]),
-    ] for key, label in (("p60_rad_s", "60 %"), ("p90_rad_s", "90 %"))]
-    for name, s in _ok(est).items():
-        for key, label in (("p60_rad_s", "60 %"), ("p90_rad_s", "90 %")):
-            rows.append([f"`{name}`", label, _fmt(s["rate_noise"]["theta_dot"][key]), _fmt(s["rate_noise"]["phi_dot"][key])])
-        if name == LEGACY and with_paper:
-            rows.extend(paper)
-    if with_paper and LEGACY not in _ok(est):
-        rows.extend(paper)
-    return ("table", header, rows)
+
+    def rows_of(name, s):
+        return [[f"`{name}`", label, _fmt(s["rate_noise"]["theta_dot"][key]), _fmt(s["rate_noise"]["phi_dot"][key])]
+                for key, label in (("p60_rad_s", "60 %"), ("p90_rad_s", "90 %"))]
+
+    return ("table", header, _with_references(est, rows_of, references))
 
 
-def _dataset_blocks(name: str, est: dict, marks, settings: BenchSettings) -> list:
+def _table4_rows(source: str, values: dict) -> list:
+    return [[source, label, _fmt(values["theta_dot"][key]), _fmt(values["phi_dot"][key])]
+            for key, label in (("p60_rad_s", "60 %"), ("p90_rad_s", "90 %"))]
+
+
+_STUDY_LABEL = "sensors.noise_study"
+
+
+def _dataset_blocks(name: str, est: dict, marks, settings: BenchSettings, study: dict | None = None) -> list:
+    table3 = _table3_rows("paper, Table 3", PAPER_TABLE3, marks)
+    table4 = _table4_rows("paper, Table 4", PAPER_TABLE4)
+    if study is not None and study.get("status") == "ok":
+        table3 += _table3_rows(_STUDY_LABEL, study["table3"], marks)
+        table4 += _table4_rows(_STUDY_LABEL, study["table4"])
     b = []
     b.append(("h3", "Drift (the form of the paper's Table 3)"))
     b.append(("p", (
@@ -943,19 +985,33 @@ def _dataset_blocks(name: str, est: dict, marks, settings: BenchSettings) -> lis
         "the conditions of `rest-standby`) stand beside the legacy row; a dash is a time the trials "
         "do not reach."
     )))
-    b.append(_drift_table(est, marks, with_paper=True))
+    b.append(_drift_table(est, marks, table3))
     b.append(("h3", "Rate noise (the form of the paper's Table 4)"))
     b.append(("p", (
         f"Bounds holding {settings.noise_fractions[0]:.0%} and {settings.noise_fractions[1]:.0%} of "
         f"|rate error| samples in the first {settings.noise_window_s:g} s after the start of "
         "integration, pooled over trials."
     )))
-    b.append(_noise_table(est, with_paper=True))
+    b.append(_noise_table(est, table4))
+    if study is not None:
+        b.append(("p", _study_text(study)))
     b.append(("img", f"rate_noise_{name}.png", f"{name}: rate-error histograms with the 60 % / 90 % bounds"))
     b.extend(_accuracy_blocks(est))
     b.append(("img", f"error_{name}.png", f"{name}: estimate error vs time, first trial"))
     b.extend(_failed_blocks(est))
     return b
+
+
+def _study_text(study: dict) -> str:
+    if study.get("status") != "ok":
+        return f"The sensor noise study is not in this report: {study.get('reason', 'unavailable')}."
+    return (
+        f"`{_STUDY_LABEL}` rows: the sensor package's own reproduction of Tables 3 and 4 "
+        f"(`rest_noise_study`: GyroZero over {study['calibration_s']:g} s, then the Table 2 integration, "
+        f"{study['trials']} trials of {study['seconds']:g} s from seed {study['seed']}; its drift is the "
+        "change of the error since calibration and its noise uses every tick after calibration), a "
+        "cross-check of the sensor model the estimators run on."
+    )
 
 
 def _accuracy_blocks(est: dict) -> list:
