@@ -10,7 +10,7 @@ from ranger_est.datasets import scenarios
 from ranger_est.datasets.dataset import read_dataset, write_dataset
 from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
-from ranger_est.sim.balance_truth import generate_balance_truth
+from ranger_est.sim.hold import held_then_balancing
 
 NAMES = list(scenarios.available())
 
@@ -39,15 +39,43 @@ def test_scenarios_are_deterministic_and_span_zero_to_seconds(name, tmp_path):
     assert set(np.unique(a.frames["robot_mode"])) <= set(ROBOT_MODES.values())
 
 
-def test_balance_scenario_is_the_generator_through_the_suite():
-    data = scenarios.generate("balance", seed=8, seconds=1.0)
+def test_balance_scenario_is_the_hold_then_the_generator_through_the_suite():
+    data = scenarios.generate("balance", seed=8, seconds=10.0)
     truth_seq, sensor_seq = np.random.SeedSequence(8).spawn(2)
-    truth = generate_balance_truth(1.001, np.random.default_rng(truth_seq), dt_s=0.001)
+    truth_rng = np.random.default_rng(truth_seq)
+    lean = truth_rng.normal(0.0, scenarios.HOLD_LEAN_STD_RAD)
+    x0 = np.array([lean[0], 0.0, lean[1], 0.0])
+    truth = held_then_balancing(10.001, truth_rng, x0=x0, hold_s=scenarios.HOLD_S, dt_s=0.001)
     assert data.truth.tobytes() == truth.tobytes()
     frames = SensorSuite(SensorSuiteParameters()).frames(truth, np.random.default_rng(sensor_seq))
     frames["robot_mode"] = ROBOT_MODES["balance"]
+    frames["robot_mode"][: int(scenarios.HOLD_S * 1000)] = ROBOT_MODES["cal_gyros"]
     assert data.frames.tobytes() == frames.tobytes()
     assert data.metadata.mode == "balance" and data.metadata.robot.m_b == pytest.approx(2.6015)
+    held = slice(0, int(scenarios.HOLD_S * 1000))
+    assert np.all(data.truth["theta_outer"][held] == x0[0])
+    assert np.all(data.truth["theta_outer_dot"][held] == 0.0)
+    # released at the end of the hold: the robot moves, and the truth-fed LQR catches it
+    assert data.truth["theta_outer_dot"][int(scenarios.HOLD_S * 1000) + 50] != 0.0
+    assert np.max(np.abs(data.truth["theta_outer"])) < 0.1
+
+
+def test_walking_scenario_holds_still_then_walks_on_a_consistent_path():
+    data = scenarios.generate("walking", seed=2, seconds=8.0)
+    held = slice(0, int(scenarios.HOLD_S * 1000))
+    truth = data.truth
+    assert np.all(data.frames["robot_mode"][held] == ROBOT_MODES["cal_gyros"])
+    assert np.all(truth["theta_outer_dot"][held] == 0.0) and np.all(truth["hip_x_dot"][held] == 0.0)
+    assert np.all(truth["contact_outer"][held] == 1) and np.all(truth["contact_inner"][held] == 1)
+    assert np.all(truth["stance"][held] == 1)  # inner (stance) leg in front, C-2.2.2
+    assert truth["theta_inner"][0] > truth["theta_outer"][0]
+    # rates are the time derivatives of the warped angles (central differences, 1 ms ticks)
+    dt = 1e-3
+    for name in ("theta_outer", "theta_inner", "hip_x", "hip_y"):
+        fd = (truth[name][2:] - truth[name][:-2]) / (2 * dt)
+        np.testing.assert_allclose(fd, truth[f"{name}_dot"][1:-1], atol=2e-3)
+    # and the walk reaches its own speed after the ramp
+    assert np.mean(truth["hip_x_dot"][-3000:]) > 0.3
 
 
 def test_bad_arguments_are_named():

@@ -11,12 +11,18 @@ library version; frames carry the firmware's robot mode (``records.ROBOT_MODES``
 =========== ===================================================== ==================
 name        truth                                                 robot mode
 =========== ===================================================== ==================
-balance     :func:`ranger_est.sim.balance_truth.generate_balance_truth` balance
+balance     :func:`ranger_est.sim.hold.held_then_balancing`       cal_gyros, balance
 rest        :func:`ranger_est.sim.rest.rest_truth`                cal_gyros
 encoder-    :func:`ranger_est.sim.encoder_calibration.            standby, cal_encoders
 calibration encoder_calibration_truth` (with its commands)        (per tick)
-walking     :func:`ranger_est.sim.gait.walking_truth`             walk
+walking     :func:`ranger_est.sim.hold.held_then_walking`         cal_gyros, walk
 =========== ===================================================== ==================
+
+``balance`` and ``walking`` begin with the operator's hold (:mod:`ranger_est.sim.hold`): the robot
+is kept still for :data:`HOLD_S` seconds in ``cal_gyros`` so that an estimator can zero its gyros,
+then released (balance: from a small random lean, the operator's imprecision, :data:`HOLD_LEAN_STD_RAD`)
+or brought up to walking speed. ``seconds`` is the whole log, hold included; a log too short for
+the full hold and ramp (under 4 x :data:`HOLD_S`) shortens each to a quarter of its length.
 """
 
 from __future__ import annotations
@@ -31,12 +37,32 @@ from ..control.lqr import PAPER_FINAL_DESIGN
 from ..model.parameters import RobotParameters
 from ..records import ROBOT_MODES
 from ..sensors import SensorSuite, SensorSuiteParameters
-from ..sim.balance_truth import DEFAULT_DISTURBANCE, generate_balance_truth
+from ..sim.balance_truth import DEFAULT_DISTURBANCE
 from ..sim.encoder_calibration import EncoderCalibrationParameters, encoder_calibration_truth
-from ..sim.gait import GaitParameters, walking_truth
+from ..sim.gait import GaitParameters
+from ..sim.hold import DEFAULT_HOLD_S, DEFAULT_RAMP_S, held_then_balancing, held_then_walking
 from ..sim.rest import CALIBRATION_HIP_ANGLE_RAD, rest_truth
 from .dataset import Dataset
 from .metadata import LogMetadata
+
+#: The operator's hold at the start of ``balance`` and ``walking``, s (gyro calibration).
+HOLD_S = DEFAULT_HOLD_S
+#: Standard deviation of the held lean [theta, phi] at the start of ``balance``, rad. Assumption:
+#: an operator holds the passive robot to within about 0.3 degree of balance in theta; the inner
+#: legs, held by hand as well, to about 1 degree of parallel.
+HOLD_LEAN_STD_RAD = (0.005, 0.02)
+
+
+def _hold_and_ramp_s(seconds: float) -> tuple[float, float]:
+    """Hold and walking ramp for a log of ``seconds``: the defaults, or a quarter of it each."""
+    return min(HOLD_S, 0.25 * seconds), min(DEFAULT_RAMP_S, 0.25 * seconds)
+
+
+def _robot_mode_after_hold(n_ticks: int, dt_s: float, hold_s: float, mode: str) -> np.ndarray:
+    """``cal_gyros`` for the first ``hold_s`` seconds, then ``mode``."""
+    out = np.full(n_ticks, float(ROBOT_MODES[mode]))
+    out[: int(round(hold_s / dt_s))] = ROBOT_MODES["cal_gyros"]
+    return out
 
 
 @dataclass(frozen=True)
@@ -89,12 +115,17 @@ def _balance(seed: int, seconds: float) -> Dataset:
     sensors = SensorSuiteParameters()
     dt = sensors.nominal.dt_s
     truth_rng, sensor_rng = _streams(seed)
-    truth = generate_balance_truth(seconds + dt, truth_rng, dt_s=dt)
+    lean = truth_rng.normal(0.0, HOLD_LEAN_STD_RAD)
+    x0 = np.array([lean[0], 0.0, lean[1], 0.0])
+    hold_s, _ = _hold_and_ramp_s(seconds)
+    truth = held_then_balancing(seconds + dt, truth_rng, x0=x0, hold_s=hold_s, dt_s=dt)
     design, robot = PAPER_FINAL_DESIGN, RobotParameters()
     return _dataset(
         "balance", seed, seconds, truth, sensors, sensor_rng,
-        robot=design.plant(robot), mode="balance", robot_mode="balance",
-        scenario_parameters={"design": design, "disturbance": DEFAULT_DISTURBANCE},
+        robot=design.plant(robot), mode="balance",
+        robot_mode=_robot_mode_after_hold(len(truth), dt, hold_s, "balance"),
+        scenario_parameters={"design": design, "disturbance": DEFAULT_DISTURBANCE,
+                             "hold_s": hold_s, "held_state": [float(v) for v in x0]},
     )
 
 
@@ -129,25 +160,28 @@ def _walking(seed: int, seconds: float) -> Dataset:
     dt = sensors.nominal.dt_s
     truth_rng, sensor_rng = _streams(seed)
     gait = GaitParameters()
-    truth = walking_truth(seconds + dt, truth_rng, dt_s=dt, gait=gait)
+    hold_s, ramp_s = _hold_and_ramp_s(seconds)
+    truth = held_then_walking(seconds + dt, truth_rng, hold_s=hold_s, ramp_s=ramp_s, dt_s=dt,
+                              gait=gait)
     return _dataset(
         "walking", seed, seconds, truth, sensors, sensor_rng,
-        robot=RobotParameters(), mode="walking", robot_mode="walk",
-        scenario_parameters={"gait": gait},
+        robot=RobotParameters(), mode="walking",
+        robot_mode=_robot_mode_after_hold(len(truth), dt, hold_s, "walk"),
+        scenario_parameters={"gait": gait, "hold_s": hold_s, "ramp_s": ramp_s},
     )
 
 
 _SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
-        Scenario("walking", _walking, "flat-ground walk of both leg pairs (sim.gait), sensors on"),
+        Scenario("walking", _walking, "held still, then a flat-ground walk of both leg pairs (sim.gait)"),
         Scenario("rest", _rest, "held still in the gyro-calibration pose (sim.rest)"),
         Scenario(
             "encoder-calibration",
             _encoder_calibration,
             "C-3.1 routine: four 500 ms phases of hip PWM and ankle torque (sim.encoder_calibration)",
         ),
-        Scenario("balance", _balance, "LQR balance on the true state, disturbances and pushes"),
+        Scenario("balance", _balance, "held still, then LQR balance on the true state, disturbances and pushes"),
     )
 }
 
