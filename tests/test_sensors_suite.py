@@ -121,3 +121,34 @@ def test_truth_fields_read_exist_in_the_contract():
 def test_numba_cache_digest_is_current():
     """Edit a model module -> update kernel.MODEL_SOURCES_SHA256 (so numba's cache is not stale)."""
     assert kernel.model_sources_digest() == kernel.MODEL_SOURCES_SHA256
+
+
+def test_batch_spanning_several_noise_chunks_equals_streaming():
+    from ranger_est.sensors.random_stream import BLOCK_TICKS, NoiseBlocks, draw_ticks, noise_chunks
+
+    n = 2 * 16 * BLOCK_TICKS + 500  # three chunks of the batch mode
+    truth = moving_truth(n)
+    suite = SensorSuite()
+    frames = suite.frames(truth, 21)
+    stream = suite.stream(21)
+    streamed = np.array([stream.step(r) for r in truth], dtype=FRAME_DTYPE)
+    assert streamed.tobytes() == frames.tobytes()
+    # the three ways of drawing the per-tick noise hand out the same rows
+    reference = draw_ticks(99, 3000)
+    chunked = np.concatenate([c.copy() for c in noise_chunks(99, 3000, chunk_ticks=BLOCK_TICKS)])
+    blocks = NoiseBlocks(99)
+    rows = np.array([block[row] for block, row in (blocks.next_row() for _ in range(3000))])
+    assert reference.tobytes() == chunked.tobytes() == rows.tobytes()
+
+
+def test_simulate_returns_hidden_truth_and_frames_equal_to_frames():
+    truth = moving_truth(2000)
+    suite = SensorSuite()
+    run = suite.simulate(truth, 8)
+    assert run.frames.tobytes() == suite.frames(truth, 8).tobytes()
+    assert set(run.hidden) == set(kernel.HIDDEN_NAMES)
+    assert all(v.shape == (2000,) for v in run.hidden.values())
+    stream = suite.stream(8)
+    for record in truth[:50]:
+        stream.step(record)
+    assert stream.hidden["gyro_outer_bias_rad_s"] == run.hidden["gyro_outer_bias_rad_s"][49]

@@ -411,11 +411,13 @@ def model_sources_digest() -> str:
 
 
 @numba.njit(cache=model_sources_digest() == MODEL_SOURCES_SHA256, _nrt=False)
-def run_batch(truth, commands, commands_from_truth, noise, frames, hidden, kf, ki, fc, sf, si, fz):  # pragma: no cover
+def run_batch(truth, commands, commands_from_truth, noise, frames, hidden, keep_hidden,
+              kf, ki, fc, sf, si, fz):  # pragma: no cover
     """Compiled :func:`tick` over every record of ``truth`` (both the batch and streaming modes).
 
-    ``commands``, ``noise``, ``frames`` and ``hidden`` are indexed like ``truth`` (``commands``
-    only when ``commands_from_truth`` is 0).
+    ``commands`` (only when ``commands_from_truth`` is 0), ``noise`` and ``frames`` are indexed
+    like ``truth``; ``hidden`` too if ``keep_hidden`` is 1, else its single row is overwritten.
     """
     for k in range(truth.shape[0]):
-        tick(truth, k, commands, k, commands_from_truth, noise, k, frames, k, hidden, k, kf, ki, fc, sf, si, fz)
+        tick(truth, k, commands, k, commands_from_truth, noise, k, frames, k, hidden, k * keep_hidden,
+             kf, ki, fc, sf, si, fz)

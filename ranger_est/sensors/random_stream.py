@@ -38,6 +38,23 @@ def noise_generator(seed: int) -> np.random.Generator:
     return np.random.Generator(np.random.SFC64(seed))
 
 
+def noise_chunks(seed: int, n_ticks: int, chunk_ticks: int = 16 * BLOCK_TICKS):
+    """Yield the rows of :func:`draw_ticks` chunk by chunk (``chunk_ticks`` rows at a time).
+
+    The chunk buffer is reused (copy a chunk to keep it); chunks are whole blocks, so the
+    generator advances exactly as in :func:`draw_ticks`.
+    """
+    if chunk_ticks % BLOCK_TICKS:
+        raise ValueError(f"chunk_ticks must be a multiple of {BLOCK_TICKS}, got {chunk_ticks}")
+    gen = noise_generator(seed)
+    buffer = np.empty((chunk_ticks, N_CHANNELS))
+    for start in range(0, n_ticks, chunk_ticks):
+        rows = min(chunk_ticks, n_ticks - start)
+        for i in range(-(-rows // BLOCK_TICKS)):
+            gen.standard_normal(out=buffer[i * BLOCK_TICKS : (i + 1) * BLOCK_TICKS])
+        yield buffer[:rows]
+
+
 def draw_ticks(seed: int, n_ticks: int) -> np.ndarray:
     """Standard normals for ticks 0 .. n_ticks - 1, shape (n_ticks, N_CHANNELS).
 

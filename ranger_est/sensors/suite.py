@@ -31,7 +31,7 @@ from .parameters import (
     NominalConstants,
     SensorSuiteParameters,
 )
-from .random_stream import NoiseBlocks, draw_ticks
+from .random_stream import NoiseBlocks, noise_chunks
 
 COMMAND_FIELDS: tuple[Field, ...] = (
     Field("hip_pwm", "f8", "PWM counts", "commanded hip PWM (PWMDesiredHip), signed"),
@@ -223,7 +223,7 @@ class SensorSuite:
 
     def frames(self, truth: np.ndarray, rng, commands: np.ndarray | None = None) -> np.ndarray:
         """Raw frames for a whole truth trajectory (batch mode); see :meth:`simulate`."""
-        return self.simulate(truth, rng, commands).frames
+        return self._run(truth, rng, commands, keep_hidden=False).frames
 
     def stream(self, rng, *, compiled: bool = True) -> SensorStream:
         """A streaming suite for the closed loop, consuming ``rng`` exactly as :meth:`frames`.
@@ -248,6 +248,9 @@ class SensorSuite:
         -------
         SensorRun
         """
+        return self._run(truth, rng, commands, keep_hidden=True)
+
+    def _run(self, truth, rng, commands, *, keep_hidden: bool) -> SensorRun:
         truth = np.asarray(truth)
         if truth.dtype.names is None or truth.ndim != 1:
             raise ValueError("truth must be a one-dimensional structured array of records.TRUTH_DTYPE")
@@ -264,14 +267,23 @@ class SensorSuite:
         else:
             command_array, from_truth = _as_commands(commands, n), 0
         frames = np.empty(n, dtype=FRAME_DTYPE)
-        hidden = np.empty((n, len(kernel.HIDDEN_NAMES)))
+        hidden = np.empty((n if keep_hidden else 1, len(kernel.HIDDEN_NAMES)))
         constants = kernel.pack_constants(self.params, realization)
         state = kernel.initial_state(self.params, realization)
-        kernel.run_batch(np.ascontiguousarray(truth), command_array, from_truth,
-                         draw_ticks(realization.noise_seed, n), frames, hidden, *constants, *state)
+        truth = np.ascontiguousarray(truth)
+        start = 0
+        # Noise is drawn chunk by chunk, each chunk consumed while it is still in cache.
+        for noise in noise_chunks(realization.noise_seed, n):
+            stop = start + len(noise)
+            kernel.run_batch(truth[start:stop], command_array if from_truth else command_array[start:stop],
+                             from_truth, noise, frames[start:stop],
+                             hidden[start:stop] if keep_hidden else hidden, int(keep_hidden),
+                             *constants, *state)
+            start = stop
         for name in _UNWRITTEN_FRAME_FIELDS:
             frames[name] = np.nan
-        return SensorRun(frames, realization, {name: hidden[:, i] for i, name in enumerate(kernel.HIDDEN_NAMES)})
+        hidden_series = {name: hidden[:, i] for i, name in enumerate(kernel.HIDDEN_NAMES)} if keep_hidden else {}
+        return SensorRun(frames, realization, hidden_series)
 
 
 class SensorStream:
@@ -295,7 +307,7 @@ class SensorStream:
         self._K = kernel.pack_constants(params, realization)
         self._S = kernel.initial_state(params, realization)
         self._noise = NoiseBlocks(realization.noise_seed)
-        self._run = kernel.run_batch if compiled else kernel.run_batch.py_func
+        self._kernel = kernel.run_batch if compiled else kernel.run_batch.py_func
         self._hidden = np.zeros((1, len(kernel.HIDDEN_NAMES)))
         self._no_commands = np.full(1, np.nan, dtype=COMMAND_DTYPE)
         self._dt_s = params.nominal.dt_s
@@ -335,7 +347,7 @@ class SensorStream:
             commands, from_truth = _as_commands(np.asarray(command).reshape(1), 1), 0
         out = np.empty(1, dtype=FRAME_DTYPE)
         noise, row = self._noise.next_row()
-        self._run(record, commands, from_truth, noise[row: row + 1], out, self._hidden, *self._K, *self._S)
+        self._kernel(record, commands, from_truth, noise[row: row + 1], out, self._hidden, 1, *self._K, *self._S)
         for name in _UNWRITTEN_FRAME_FIELDS:
             out[name] = math.nan
         self.ticks += 1
