@@ -245,6 +245,7 @@ _measurements = numba.njit(cache=True)(kern.measurements)
 _gate = numba.njit(cache=True)(kern.gate)
 _write_estimate = numba.njit(cache=True)(kern.write_estimate)
 _transition = numba.njit(cache=True)(models.transition)
+_double_stance_event = numba.njit(cache=True)(kern.double_stance_event)
 _process_noise = numba.njit(cache=True)(models.process_noise)
 
 
@@ -300,15 +301,15 @@ class ExtendedKalmanEstimator(Estimator):
         self.robot_constants = models.pack_robot(self.robot, nominal.accelerometer)
         self.noise = pack_process_noise(self.params)
         self.settle_ticks = int(self.settings[kern.K_SETTLE_TICKS])
-        self.x = np.zeros(models.N_STATE)
-        self.P = np.zeros((models.N_STATE, models.N_STATE))
-        self.scalars = np.zeros(kern.N_SCALARS)
-        self.calibration = fe.GyroCalibration()
-        self.ds_ticks = np.zeros(1)
-        self._z = np.empty(fe.N_MEASUREMENTS)
-        self._out = np.empty(kern.N_OUT)
-        self._cov = np.empty((4, 4))
+        self.consts = np.concatenate([self.settings, self.robot_constants, self.noise])
+        # One buffer for the mutable filter memory (one argument for the compiled calls); the
+        # names below are views of it.
+        self.memory = np.zeros(kern.MEMORY_SIZE)
+        self.x, self.P, self.scalars, cal_state, self._out, self._z, self.ds_ticks = (
+            kern.memory_views(self.memory))
+        self.calibration = fe.GyroCalibration(cal_state)
         self._work = kern.make_workspace()
+        self._work_A = np.empty((4, models.N_DYNAMIC))
         self._filterpy: ModelEKF | None = None
         self.reset()
 
@@ -319,13 +320,9 @@ class ExtendedKalmanEstimator(Estimator):
 
     def reset(self) -> None:
         self.frontend.reset()
-        self.calibration.reset()
-        self.x[:] = 0.0
-        self.P[:] = 0.0
-        self.scalars[:] = 0.0
+        self.memory[:] = 0.0
         self.scalars[kern.S_T_PREV] = math.nan
         self.scalars[kern.S_TORQUE_PREV] = math.nan
-        self.ds_ticks[:] = 0.0
         if self.params.backend == "filterpy":
             self._filterpy = ModelEKF(self.kind, self.robot_constants, self.noise)
 
@@ -361,13 +358,6 @@ class ExtendedKalmanEstimator(Estimator):
         side = float(kern.torque_sign(torque_nm))
         return psi - self.params.ankle_compliance_rad_per_nm * torque_nm - side * self.params.ankle_half_backlash_rad
 
-    def _tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
-        if self._filterpy is None:
-            kern.run_one(z, t_ms, ds_z, ds_slope, self.x, self.P, self.scalars, self.calibration.state,
-                         self.settings, self.robot_constants, self.noise, out, cov, self._work)
-        else:
-            self._filterpy_tick(z, t_ms, ds_z, ds_slope, out, cov)
-
     def _filterpy_tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
         """The reference tick: our pieces around filterpy's predict and update."""
         kf = self._filterpy
@@ -391,7 +381,7 @@ class ExtendedKalmanEstimator(Estimator):
         r = np.empty(models.N_ROWS)
         active = np.zeros(models.N_ROWS, dtype=np.bool_)
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
-                                self._work[10])
+                                self._work_A)
         n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
         if active.any():
             H_sel, h_sel = H[active], h[active]
@@ -401,21 +391,27 @@ class ExtendedKalmanEstimator(Estimator):
         _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, missing, action == kern.INITIALIZE)
 
     # ---------------------------------------------------------------------------------------
+    def _double_stance_at(self, frames: np.ndarray, k: int, z: np.ndarray) -> tuple[float, float]:
+        return self.double_stance_measurement(
+            z, float(frames["ankle_outer_torque_cmd_nm"][k]), float(frames["ankle_inner_torque_cmd_nm"][k]))
+
     def step(self, frame: np.void) -> Estimate:
         frames = np.asarray(frame).reshape(1)
         if frames.dtype != FRAME_DTYPE:
             frames = fe._as_frames(frames)
-        z = self._z
-        event = kern.front_one(frames, self.frontend.constants, self.frontend.unwrap_state, self.ds_ticks,
-                               self.settle_ticks, z)
-        if event:
-            ds_z, ds_slope = self.double_stance_measurement(
-                z, float(frames["ankle_outer_torque_cmd_nm"][0]), float(frames["ankle_inner_torque_cmd_nm"][0]))
-        else:
-            ds_z, ds_slope = math.nan, math.nan
         cov = np.empty((4, 4))
-        self._tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, cov)
         record = np.empty(1, dtype=ESTIMATE_DTYPE)
+        if self._filterpy is None:
+            if not kern.step_front(frames, self.frontend.constants, self.frontend.unwrap_state, self.memory,
+                                   self.consts, cov, *self._work, record):
+                ds_z, ds_slope = self._double_stance_at(frames, 0, self._z)
+                kern.step_finish(float(frames["t_ms"][0]), ds_z, ds_slope, self.memory, self.consts, cov,
+                                 *self._work, record)
+            return Estimate(record[0], cov)
+        z = self.frontend.step(frames)
+        event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks)
+        ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
+        self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, cov)
         record[0] = tuple(self._out.tolist())
         return Estimate(record[0], cov)
 
@@ -425,19 +421,17 @@ class ExtendedKalmanEstimator(Estimator):
         n = len(frames)
         Z = np.empty((n, fe.N_MEASUREMENTS))
         events = np.zeros(n, dtype=np.bool_)
-        kern.front_batch(frames, self.frontend.constants, self.frontend.unwrap_state, self.ds_ticks,
-                         self.settle_ticks, Z, events)
+        kern.front_batch(frames, self.frontend.constants, self.frontend.unwrap_state, self.memory, self.consts,
+                         Z, events)
         ds_z = np.full(n, math.nan)
         ds_slope = np.full(n, math.nan)
         for k in np.flatnonzero(events):
-            ds_z[k], ds_slope[k] = self.double_stance_measurement(
-                Z[k], float(frames["ankle_outer_torque_cmd_nm"][k]), float(frames["ankle_inner_torque_cmd_nm"][k]))
+            ds_z[k], ds_slope[k] = self._double_stance_at(frames, k, Z[k])
         t_ms = frames["t_ms"].astype(float)
         out = np.empty((n, kern.N_OUT))
         cov = np.empty((n, 4, 4))
         if self._filterpy is None:
-            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.x, self.P, self.scalars, self.calibration.state,
-                           self.settings, self.robot_constants, self.noise, out, cov, self._work)
+            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.memory, self.consts, cov, *self._work, out)
         else:
             for k in range(n):
                 self._filterpy_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], out[k], cov[k])

@@ -11,7 +11,7 @@ One tick (:func:`filter_tick`) is
 4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior;
 5. :func:`update`: the joint update of the accepted rows, Joseph form, evaluated row by row
    (equal to filterpy's joint update for rows linearized at the prior; no allocation: the
-   kernel reuses :func:`make_workspace`);
+   kernel reuses the buffers of :func:`make_workspace`);
 6. :func:`write_estimate`.
 
 The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
@@ -32,6 +32,8 @@ from . import frontend as fe
 from .ekf_models import (
     KINEMATIC,
     N_DYNAMIC,
+    N_PROCESS,
+    N_ROBOT,
     N_ROWS,
     N_STATE,
     Q_TORQUE_VAR,
@@ -378,24 +380,61 @@ def update(x, P, y, h, H, r, active, W):
                 P[b, a] = sym
 
 
+#: Layout of the float scratch buffer: (name, shape) in order (:func:`workspace_views`).
+_FLOAT_WORK = (
+    ("F", (N_STATE, N_STATE)),
+    ("Q", (N_STATE, N_STATE)),
+    ("prior", (N_STATE,)),
+    ("y", (N_ROWS,)),
+    ("h", (N_ROWS,)),
+    ("H", (N_ROWS, N_STATE)),
+    ("r", (N_ROWS,)),
+    ("rk4", (5, 4)),
+    ("A", (4, N_DYNAMIC)),
+    ("matrix", (N_STATE, N_STATE)),
+    ("vectors", (4, N_STATE)),
+)
+FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
+INT_WORK_SIZE = N_ROWS * (N_STATE + 1)
+
+
 def make_workspace():
-    """Scratch arrays of one filter (allocated once, reused every tick)."""
-    n, m = N_STATE, N_ROWS
-    return (
-        np.empty((n, n)),  # 0 F
-        np.empty((n, n)),  # 1 Q
-        np.empty(n),  # 2 prior state
-        np.empty(m),  # 3 y
-        np.empty(m),  # 4 h
-        np.empty((m, n)),  # 5 H
-        np.empty(m),  # 6 r
-        np.zeros(m, dtype=np.bool_),  # 7 active rows
-        np.empty((5, 4)),  # 8 RK4 stage derivatives and point
-        np.empty((N_ROWS, N_STATE + 1), dtype=np.int64),  # 9 nonzero columns of each H row
-        np.empty((4, N_DYNAMIC)),  # 10 continuous Jacobian
-        np.empty((n, n)),  # 11 matrix scratch
-        np.empty((4, n)),  # 12 vector scratch (update)
-    )
+    """Scratch buffers of one filter (allocated once, reused every tick): floats, ints, bools."""
+    return np.zeros(FLOAT_WORK_SIZE), np.zeros(INT_WORK_SIZE, dtype=np.int64), np.zeros(N_ROWS, dtype=np.bool_)
+
+
+@register_jitable
+def workspace_views(fw, iw, bw):
+    """The scratch arrays as views of the buffers of :func:`make_workspace`.
+
+    Returns the tuple (F, Q, prior, y, h, H, r, active, rk4, cols, A, matrix, vectors) in the
+    index order the tick functions use (``W[0]`` .. ``W[12]``).
+    """
+    n, m, nd = N_STATE, N_ROWS, N_DYNAMIC
+    o = 0
+    F = fw[o:o + n * n].reshape((n, n))
+    o += n * n
+    Q = fw[o:o + n * n].reshape((n, n))
+    o += n * n
+    prior = fw[o:o + n]
+    o += n
+    y = fw[o:o + m]
+    o += m
+    h = fw[o:o + m]
+    o += m
+    H = fw[o:o + m * n].reshape((m, n))
+    o += m * n
+    r = fw[o:o + m]
+    o += m
+    rk4 = fw[o:o + 20].reshape((5, 4))
+    o += 20
+    A = fw[o:o + 4 * nd].reshape((4, nd))
+    o += 4 * nd
+    matrix = fw[o:o + n * n].reshape((n, n))
+    o += n * n
+    vectors = fw[o:o + 4 * n].reshape((4, n))
+    cols = iw.reshape((m, n + 1))
+    return (F, Q, prior, y, h, H, r, bw, rk4, cols, A, matrix, vectors)
 
 
 @register_jitable
@@ -425,8 +464,12 @@ def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
 
 
 @register_jitable
-def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
-    """One EKF tick on a measurement vector ``z`` (module docstring), compiled path."""
+def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, iw, bw):
+    """One EKF tick on a measurement vector ``z`` (module docstring), compiled path.
+
+    ``fw, iw, bw``: the scratch buffers of :func:`make_workspace`.
+    """
+    W = workspace_views(fw, iw, bw)
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
     action, dt, torque_prev = tick_begin(z, G, S, K)
     if action == HOLD:
@@ -451,31 +494,102 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
 
 
+# Layout of a filter's mutable memory (:func:`memory_views`) and constants (:func:`constant_views`).
+MEMORY_SIZE = N_STATE + N_STATE * N_STATE + N_SCALARS + fe.N_CALIBRATION + N_OUT + fe.N_MEASUREMENTS + 1
+CONSTANTS_SIZE = N_SETTINGS + N_ROBOT + N_PROCESS
+
+
+@register_jitable
+def memory_views(mem):
+    """(x, P, scalars, calibration, out row, measurement vector, double-stance counter) as views
+    of one float buffer of MEMORY_SIZE."""
+    n = N_STATE
+    o = 0
+    x = mem[o:o + n]
+    o += n
+    P = mem[o:o + n * n].reshape((n, n))
+    o += n * n
+    S = mem[o:o + N_SCALARS]
+    o += N_SCALARS
+    G = mem[o:o + fe.N_CALIBRATION]
+    o += fe.N_CALIBRATION
+    out = mem[o:o + N_OUT]
+    o += N_OUT
+    z = mem[o:o + fe.N_MEASUREMENTS]
+    o += fe.N_MEASUREMENTS
+    D = mem[o:o + 1]
+    return x, P, S, G, out, z, D
+
+
+@register_jitable
+def constant_views(consts):
+    """(settings K, robot constants, process-noise parameters) as views of one buffer."""
+    K = consts[:N_SETTINGS]
+    Rb = consts[N_SETTINGS:N_SETTINGS + N_ROBOT]
+    N = consts[N_SETTINGS + N_ROBOT:]
+    return K, Rb, N
+
+
+@register_jitable
+def write_record(out, record):
+    """Copy an output row into a one-element array of ESTIMATE_DTYPE."""
+    rec = record[0]
+    rec.t_ms = np.int64(out[O_T_MS])
+    rec.theta = out[O_THETA]
+    rec.theta_dot = out[O_THETA_DOT]
+    rec.phi = out[O_PHI]
+    rec.phi_dot = out[O_PHI_DOT]
+    rec.stance_leg_angle = out[O_STANCE_ANGLE]
+    rec.swing_leg_angle = out[O_SWING_ANGLE]
+    rec.stance = np.uint8(out[O_STANCE])
+    rec.gyro_bias_outer_rad_s = out[O_BIAS_OUTER]
+    rec.gyro_bias_inner_rad_s = out[O_BIAS_INNER]
+    rec.gated = np.uint8(out[O_GATED])
+    rec.input_missing = np.uint8(out[O_MISSING])
+    rec.reset_applied = np.uint8(out[O_RESET])
+
+
 @numba.njit(cache=True)
-def front_batch(frames, C, U, D, settle_ticks, Z, events):
+def front_batch(frames, C, U, mem, consts, Z, events):
     """Convert a frame array and mark the double-stance events (one pass, compiled)."""
+    K, _, _ = constant_views(consts)
+    D = memory_views(mem)[6]
+    settle = K[K_SETTLE_TICKS]
     for k in range(frames.shape[0]):
         fe.convert_tick(frames[k], C, U, Z[k])
-        events[k] = double_stance_event(D, Z[k], settle_ticks) if settle_ticks > 0 else False
+        events[k] = double_stance_event(D, Z[k], settle) if settle > 0 else False
 
 
 @numba.njit(cache=True)
-def front_one(frames, C, U, D, settle_ticks, z):
-    """:func:`front_batch` for a single frame; returns the event flag."""
-    fe.convert_tick(frames[0], C, U, z)
-    if settle_ticks > 0:
-        return double_stance_event(D, z, settle_ticks)
-    return False
-
-
-@numba.njit(cache=True)
-def run_batch(Z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
-    """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS)."""
+def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, cov, fw, iw, bw, out):
+    """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS); output rows
+    ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4)."""
+    x, P, S, G, _, _, _ = memory_views(mem)
+    K, Rb, N = constant_views(consts)
     for k in range(Z.shape[0]):
-        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], W)
+        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], fw, iw, bw)
 
 
 @numba.njit(cache=True)
-def run_one(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W):
-    """The compiled filter for one measurement vector (streaming)."""
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, W)
+def step_front(frames, C, U, mem, consts, cov, fw, iw, bw, record):
+    """Streaming tick, fused: convert the frame and, unless a double-stance event needs the
+    solver, filter it and fill ``record`` and ``cov``. Returns True when the tick is done;
+    False leaves the measurement vector in memory for :func:`step_finish`."""
+    x, P, S, G, out, z, D = memory_views(mem)
+    K, Rb, N = constant_views(consts)
+    fe.convert_tick(frames[0], C, U, z)
+    settle = K[K_SETTLE_TICKS]
+    if settle > 0 and double_stance_event(D, z, settle):
+        return False
+    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, cov, fw, iw, bw)
+    write_record(out, record)
+    return True
+
+
+@numba.njit(cache=True)
+def step_finish(t_ms, ds_z, ds_slope, mem, consts, cov, fw, iw, bw, record):
+    """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
+    x, P, S, G, out, z, _ = memory_views(mem)
+    K, Rb, N = constant_views(consts)
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, iw, bw)
+    write_record(out, record)

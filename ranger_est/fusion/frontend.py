@@ -358,10 +358,15 @@ class GyroCalibration:
     >>> for z in measurements:                       # rows of FrontEnd.convert(frames)
     ...     cal.update(z)
     >>> outer, inner = cal.offsets_rad_s             # subtract from the gyro rates
+
+    Parameters
+    ----------
+    state : (N_CALIBRATION,) float array, optional
+        Where to keep the state (e.g. a view into a filter's memory); default: a new array.
     """
 
-    def __init__(self) -> None:
-        self.state = np.zeros(N_CALIBRATION)
+    def __init__(self, state: np.ndarray | None = None) -> None:
+        self.state = np.zeros(N_CALIBRATION) if state is None else state
 
     def reset(self) -> None:
         """Forget every calibration."""
