@@ -71,9 +71,15 @@ def walk():
 
 
 @pytest.fixture(scope="module")
-def walk_estimates(walk):
+def walk_filter(walk):
     _, run, _ = walk
-    return ComplementaryFilter(SensorSuiteParameters(), mode="walking").run(run.frames)
+    cf = ComplementaryFilter(SensorSuiteParameters(), mode="walking")
+    return cf, cf.run(run.frames)
+
+
+@pytest.fixture(scope="module")
+def walk_estimates(walk_filter):
+    return walk_filter[1]
 
 
 @pytest.fixture(scope="module")
@@ -182,6 +188,16 @@ def test_step_equals_run_walking_with_missing_readings(walk):
     assert batch.covariance is None
 
 
+def test_compiled_kernel_equals_the_plain_python_tick(walk):
+    _, run, n0 = walk
+    frames = run.frames[n0 - 200: n0 + 1200]  # end of the calibration, first double stance
+    cf = ComplementaryFilter(SensorSuiteParameters(), mode="walking")
+    compiled = cf.run(frames)
+    cf.reset()
+    _assert_same_records(compiled.records, np.array([cf.step_interpreted(f).record for f in frames]))
+    assert compiled["reset_applied"].sum() >= 1
+
+
 def test_step_equals_run_balance_with_x_axis():
     sensors = SensorSuiteParameters().with_x_axis()
     _, run, _ = _balance(4.0, 9, sensors)
@@ -248,9 +264,20 @@ def test_walking_biases_converge_to_the_simulated_ones(walk, walk_estimates):
     for leg in ("outer", "inner"):
         err = walk_estimates[f"gyro_bias_{leg}_rad_s"][late] - run.hidden[f"gyro_{leg}_bias_rad_s"][late]
         # The bias walks by 1.3-1.7e-3 rad/s per sqrt(s) (about 0.015 over the minute); the
-        # estimate follows it within a few 1e-3, the gyro's gain error (2 %) included.
-        assert _rms(err) < 0.006, leg
-        assert abs(np.mean(err)) < 0.003, leg
+        # estimate follows it within a few 1e-3.
+        assert _rms(err) < 0.004, leg
+        assert abs(np.mean(err)) < 0.002, leg
+
+
+def test_walking_gyro_gains_converge_to_the_simulated_ones(walk, walk_filter):
+    """C-3.3 in continuous form: the scale corrections approach 1 / (1 + gain error)."""
+    _, run, _ = walk
+    cf, _ = walk_filter
+    outer, inner = cf.gyro_gains
+    r = run.realization
+    assert outer == pytest.approx(1.0 / (1.0 + r.gyro_outer_gain_error), abs=2e-3)
+    assert inner == pytest.approx(1.0 / (1.0 + r.gyro_inner_gain_error), abs=2e-3)
+    assert abs(r.gyro_inner_gain_error) > 0.01  # this realization has a gain error to find
 
 
 def test_one_kinematic_correction_per_double_stance(walk, walk_estimates):

@@ -68,15 +68,18 @@ class ComplementaryParameters:
     Attributes
     ----------
     accel_crossover_hz : float
-        Accelerometer loop, Hz (0.25: the minimum of the balance error budget with the X axis,
-        gyro noise and bias walk of the paper-derived Table 3/4 figures against the
-        accelerometer noise and the noise of the gyro-derived tangential term).
+        Accelerometer loop, Hz (0.3: the minimum of the balance error budget with the X axis,
+        :func:`error_budget`: the gyro noise and bias walk derived from the paper's Tables 3 and
+        4 against the accelerometer noise and the noise of the gyro-derived tangential term;
+        the balance sweep agrees).
     pendulum_crossover_hz : float
-        Swing-leg pendulum loop, Hz (0.2: the minimum of the same budget with the inner gyro,
-        three times noisier, differentiated in the reference).
+        Swing-leg pendulum loop, Hz (0.2: the minimum of the same budget, whose reference carries
+        the differentiated noise of both gyros; the balance sweep agrees).
     double_stance_crossover_hz : float
-        Double-stance loop, Hz, applied once per double stance (0.2: the walking sweep; higher
-        lets the gyro gain error into the bias, lower lets the bias walk into the angle).
+        Double-stance loop, Hz, applied once per double stance (0.3: the walking sweep; lower
+        lets the bias walk into the angle, higher passes the step-to-step errors of the
+        kinematic angle into the bias; with 20 % errors in the ankle corrections the choice
+        between 0.2 and 0.5 Hz no longer matters).
     hip_crossover_hz : float
         Hip-encoder loop on phi, Hz (1.0, with ``hip_damping_ratio``: the walking sweep).
     damping_ratio : float
@@ -122,6 +125,23 @@ class ComplementaryParameters:
     double_stance_max_interval_s : float
         A double stance longer than this after the previous one resets the angle instead of
         updating the bias, s (assumption: 3 s, five steps).
+    track_gains : bool
+        Estimate each gyro's scale factor (C-3.3's automatic gain calibration, in a continuous
+        form): the outer one at the double-stance updates, the inner one against the encoder.
+    gain_fraction : float
+        Fraction of the outer gain's apparent error taken per double stance (as the legacy
+        estimator's assumption for C-3.3's "a fraction": 0.3).
+    gain_min_rotation_rad : float
+        An outer gain update needs at least this rotation since the last update, rad (as the
+        legacy estimator's assumption: 0.1; the legs turn about 0.35 rad per step).
+    inner_gain_time_constant_s : float
+        Time constant of the inner gain's normalised LMS, s (assumption: 20 s, some 30 steps).
+    gain_rate_floor_rad_s : float
+        Rate added to the normalisation of the inner gain update so that it idles when the leg
+        barely moves, rad/s (assumption: 0.3).
+    gain_limit : float
+        The gains stay within exp(+-limit) of nominal (assumption: 0.1, five times the 2 %
+        spread of the gyros' gain errors).
     half_backlash_rad : float
         Half the hip gearbox backlash, rad (measured by the encoder calibration, C-3.1;
         assumption 0.5 deg, as the EKF's prior).
@@ -145,9 +165,9 @@ class ComplementaryParameters:
         Legs and feet of the double-stance solver (hardware facts).
     """
 
-    accel_crossover_hz: float = 0.25
+    accel_crossover_hz: float = 0.3
     pendulum_crossover_hz: float = 0.2
-    double_stance_crossover_hz: float = 0.2
+    double_stance_crossover_hz: float = 0.3
     hip_crossover_hz: float = 1.0
     damping_ratio: float = 1.0 / math.sqrt(2.0)
     hip_damping_ratio: float = 3.0
@@ -166,6 +186,12 @@ class ComplementaryParameters:
     double_stance_settle_s: float = 0.005
     double_stance_window_s: float = 0.025
     double_stance_max_interval_s: float = 3.0
+    track_gains: bool = True
+    gain_fraction: float = 0.3
+    gain_min_rotation_rad: float = 0.1
+    inner_gain_time_constant_s: float = 20.0
+    gain_rate_floor_rad_s: float = 0.3
+    gain_limit: float = 0.1
     half_backlash_rad: float = math.radians(0.5)
     ankle_half_backlash_rad: float = math.radians(0.5)
     ankle_compliance_rad_per_nm: float = 0.03
@@ -187,10 +213,11 @@ class ComplementaryParameters:
                      "hip_crossover_hz", "accel_z_floor_rad", "accel_gate_rad", "pendulum_gate_rad",
                      "double_stance_gate_rad", "specific_force_tolerance_m_s2", "double_stance_settle_s",
                      "double_stance_window_s", "half_backlash_rad", "ankle_half_backlash_rad",
-                     "ankle_compliance_rad_per_nm"):
+                     "ankle_compliance_rad_per_nm", "gain_fraction", "gain_min_rotation_rad",
+                     "gain_rate_floor_rad_s", "gain_limit"):
             if getattr(self, name) < 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("damping_ratio", "hip_damping_ratio", "reference_filter_hz", "double_stance_max_interval_s", "hip_torque_limit_nm"):
+        for name in ("damping_ratio", "hip_damping_ratio", "reference_filter_hz", "inner_gain_time_constant_s", "double_stance_max_interval_s", "hip_torque_limit_nm"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be > 0, got {getattr(self, name)!r}")
         if self.rate_source not in _RATE_SOURCES:
@@ -263,6 +290,12 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[ck.P_USED_MASK] = used_mask
     P[ck.P_TORQUE_LIMIT] = params.hip_torque_limit_nm
     P[ck.P_ACCEL_WALKING] = 1.0 if params.accel_in_walking else 0.0
+    P[ck.P_GAIN_TRACKING] = 1.0 if params.track_gains else 0.0
+    P[ck.P_GAIN_FRACTION] = params.gain_fraction
+    P[ck.P_GAIN_MIN_ROTATION] = params.gain_min_rotation_rad
+    P[ck.P_GAIN_TAU_S] = params.inner_gain_time_constant_s
+    P[ck.P_GAIN_RATE_FLOOR] = params.gain_rate_floor_rad_s
+    P[ck.P_GAIN_LIMIT] = params.gain_limit
     _, m22, lb, _, gb = plant_coefficients(robot)
     P[ck.P_M22], P[ck.P_LB], P[ck.P_GB] = m22, lb, gb
     geo = params.geometry
@@ -336,19 +369,36 @@ class ComplementaryFilter(Estimator):
         self._S[ck.S_PREV_MODE] = -1.0
         self._S[ck.S_HELD_FZ] = self.nominal.accelerometer.gravity_m_s2
         self._S[ck.S_DS_LAST_ERROR] = np.nan
+        self._S[ck.S_GAIN_OUTER] = 1.0
+        self._S[ck.S_GAIN_INNER] = 1.0
         self._F = np.zeros((ck.N_CHANNELS, self._FC.shape[1] - 1))
         self._G = np.zeros(fe.N_CALIBRATION)
+
+    def _output_slot(self) -> int:
+        """A record no earlier estimate uses: the next slot of a preallocated block.
+
+        Each returned :class:`Estimate` views its own slot, so it never changes afterwards.
+        """
+        if self._slot >= len(self._block):
+            self._block = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
+            self._slot = 0
+        self._slot += 1
+        return self._slot - 1
 
     def step(self, frame: np.void) -> Estimate:
         """One tick: a raw frame (record of FRAME_DTYPE) in, the model-convention estimate out."""
         self._frame[0] = frame
-        if self._slot >= len(self._block):
-            self._block = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
-            self._slot = 0
-        slot = self._slot
-        self._slot += 1
+        slot = self._output_slot()
         ck.step_kernel(self._frame, self._block, slot, self._P, self._C, self._U, self._S, self._F,
                        self._FC, self._G, self._Z)
+        return Estimate(self._block[slot])
+
+    def step_interpreted(self, frame: np.void) -> Estimate:
+        """:meth:`step` through the same kernel run as plain Python (the reference; slow)."""
+        self._frame[0] = frame
+        slot = self._output_slot()
+        ck.tick(self._frame, 0, self._block, slot, self._P, self._C, self._U, self._S, self._F,
+                self._FC, self._G, self._Z)
         return Estimate(self._block[slot])
 
     def run(self, frames: np.ndarray) -> Estimates:
@@ -358,6 +408,11 @@ class ComplementaryFilter(Estimator):
         est = np.empty(len(frames), dtype=ESTIMATE_DTYPE)
         ck.run_kernel(frames, est, self._P, self._C, self._U, self._S, self._F, self._FC, self._G, self._Z)
         return Estimates(est)
+
+    @property
+    def gyro_gains(self) -> tuple[float, float]:
+        """(outer, inner) scale corrections applied to the gyro rates (1: nominal)."""
+        return float(self._S[ck.S_GAIN_OUTER]), float(self._S[ck.S_GAIN_INNER])
 
     @property
     def accelerometer_offsets_m_s2(self) -> tuple[float, float]:

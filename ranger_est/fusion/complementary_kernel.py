@@ -64,9 +64,10 @@ STANCE_OUTER, STANCE_INNER = 0, 1
  P_HALF_BACKLASH_HIP, P_HALF_BACKLASH_ANKLE, P_ANKLE_COMPLIANCE,
  P_CONTACT_THRESHOLD, P_BALANCE_REF, P_DEFAULT_MODE, P_RATE_FIRMWARE, P_USED_MASK,
  P_TORQUE_LIMIT, P_ACCEL_WALKING,
+ P_GAIN_TRACKING, P_GAIN_FRACTION, P_GAIN_MIN_ROTATION, P_GAIN_TAU_S, P_GAIN_RATE_FLOOR, P_GAIN_LIMIT,
  P_M22, P_LB, P_GB,
- P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(43)
-N_PARAMS = 43
+ P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(49)
+N_PARAMS = 49
 
 # ---------------------------------------------------------------------------------------------
 # Filter state (slots of S)
@@ -77,8 +78,8 @@ N_PARAMS = 43
  S_PREV_YW_OUTER, S_PREV_YW_INNER,
  S_OFFSET_Z, S_OFFSET_X, S_ACAL_N, S_ACAL_SUM_Z, S_ACAL_SUM_X,
  S_DS_ACTIVE, S_DS_DONE, S_DS_T0_MS, S_DS_N, S_DS_SUM, S_DS_HAVE_EVENT, S_DS_LAST_MS,
- S_DS_LAST_ERROR) = range(29)
-N_STATE = 29
+ S_DS_LAST_ERROR, S_GAIN_OUTER, S_GAIN_INNER, S_ROT_OUTER, S_POWER_INNER) = range(33)
+N_STATE = 33
 
 # Rows of the prefilter coefficients FC: numerator b, denominator a (a[0] = 1), and the state of
 # the steady state for a unit input (``sensors.filters.DigitalFilter``: b, a, zi_unit).
@@ -305,6 +306,13 @@ def _pose_theta(P, geo, both, loaded_o, loaded_i, phi, psi_o, psi_i):
 
 
 @register_jitable
+def _limited_gain(gain, P):
+    """A gain estimate kept within ``exp(+-P_GAIN_LIMIT)`` of nominal."""
+    hi = math.exp(P[P_GAIN_LIMIT])
+    return min(max(gain, 1.0 / hi), hi)
+
+
+@register_jitable
 def _close_double_stance(S, F, FC, P, t_ms):
     """End of a double-stance window: apply the averaged kinematic innovation as one update.
 
@@ -326,8 +334,15 @@ def _close_double_stance(S, F, FC, P, t_ms):
         k_theta, k_bias = pi_gains(P[P_DS_OMEGA], P[P_ZETA], interval_ms / 1000.0)
         _correct_theta(S, F, FC, k_theta * err)
         S[S_BIAS_OUTER] -= k_bias * err
+        # Gain (C-3.3): a scale error delta turns the rotation R integrated since the last event
+        # into an innovation -delta R; the bias's share alternates in sign with R from step to
+        # step and averages out. Factor a fraction of err / R into the gain.
+        rotation = S[S_ROT_OUTER]
+        if P[P_GAIN_TRACKING] == 1.0 and abs(rotation) >= P[P_GAIN_MIN_ROTATION]:
+            S[S_GAIN_OUTER] = _limited_gain(S[S_GAIN_OUTER] * math.exp(P[P_GAIN_FRACTION] * err / rotation), P)
     S[S_DS_HAVE_EVENT] = 1.0
     S[S_DS_LAST_MS] = float(t_ms)
+    S[S_ROT_OUTER] = 0.0
     return 1, 0
 
 
@@ -461,8 +476,11 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
             S[S_INIT] = 1.0
         if loaded_o or loaded_i:
             # Integrate only while a foot is on the ground (C-4).
-            S[S_THETA] += dt * (w_o - S[S_BIAS_OUTER])
-            S[S_PHI] += dt * ((w_i - S[S_BIAS_INNER]) - (w_o - S[S_BIAS_OUTER]))
+            turn_o = dt * S[S_GAIN_OUTER] * (w_o - S[S_BIAS_OUTER])
+            rate_i_raw = S[S_GAIN_INNER] * (w_i - S[S_BIAS_INNER])
+            S[S_THETA] += turn_o
+            S[S_PHI] += dt * rate_i_raw - turn_o
+            S[S_ROT_OUTER] += turn_o
             ytheta = prefilter(FC, F, F_THETA, S[S_THETA])
 
             # Hip encoder: the relative angle and the inner gyro's bias.
@@ -470,10 +488,19 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
                 e_phi = phi_raw - S[S_PHI]
                 S[S_PHI] += P[P_HIP_KP] * e_phi
                 S[S_BIAS_INNER] -= P[P_HIP_KB] * e_phi
+                # Inner gain, normalised LMS: with the loop's proportional gain k_p a scale error
+                # delta leaves e_phi ~ -delta omega / k_p, so k_p e_phi omega / <omega^2> averages
+                # to -delta; relaxed with time constant tau.
+                if P[P_GAIN_TRACKING] == 1.0:
+                    S[S_POWER_INNER] += (dt / P[P_GAIN_TAU_S]) * (rate_i_raw * rate_i_raw - S[S_POWER_INNER])
+                    k_p = P[P_HIP_KP] / dt
+                    norm = S[S_POWER_INNER] + P[P_GAIN_RATE_FLOOR] * P[P_GAIN_RATE_FLOOR]
+                    step = (dt / P[P_GAIN_TAU_S]) * k_p * e_phi * rate_i_raw / norm
+                    S[S_GAIN_INNER] = _limited_gain(S[S_GAIN_INNER] * math.exp(step), P)
 
             # Rates of both legs from the prefiltered gyros, bias removed.
-            rate_o = yw_o - S[S_BIAS_OUTER]
-            rate_i = yw_i - S[S_BIAS_INNER]
+            rate_o = S[S_GAIN_OUTER] * (yw_o - S[S_BIAS_OUTER])
+            rate_i = S[S_GAIN_INNER] * (yw_i - S[S_BIAS_INNER])
 
             # Accelerometer: gravity direction in the sensor frame after removing the hip's
             # acceleration (stance leg pinned at its foot) and the tangential and centripetal
@@ -588,8 +615,8 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     else:
         r_o = w_o
         r_i = w_i
-    theta_dot = r_o - S[S_BIAS_OUTER]
-    phi_dot = (r_i - S[S_BIAS_INNER]) - theta_dot
+    theta_dot = S[S_GAIN_OUTER] * (r_o - S[S_BIAS_OUTER])
+    phi_dot = S[S_GAIN_INNER] * (r_i - S[S_BIAS_INNER]) - theta_dot
     theta = S[S_THETA]
     phi = S[S_PHI]
     out = est[ke]
