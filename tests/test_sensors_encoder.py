@@ -9,12 +9,12 @@ import numpy as np
 
 from ranger_est.records import empty_truth
 from ranger_est.sensors import (
-    COMMAND_DTYPE,
     EncoderImperfections,
     EncoderNominal,
     SensorSuite,
     SensorSuiteParameters,
     counts_to_rad,
+    empty_commands,
     rate_counts_to_rad_s,
     unwrap_counts,
 )
@@ -90,7 +90,7 @@ def test_backlash_follows_the_command_sign_when_commands_are_given():
     backlash = math.radians(2.0)
     suite = suite_with(hip_encoder=EncoderImperfections(backlash, 0.0, 0.0, 0.0))
     truth = truth_with(300, theta_inner=0.0)
-    commands = np.zeros(300, dtype=COMMAND_DTYPE)
+    commands = empty_commands(300)
     commands["hip_pwm"] = np.where(np.arange(300) < 150, 75.0, -75.0)
     commands["hip_torque_cmd_nm"] = commands["hip_pwm"] / 100.0
     frames = suite.frames(truth, 0, commands)
@@ -153,3 +153,20 @@ def test_rate_decays_and_times_out_after_the_joint_stops():
     assert rate[290] > 0.9 * omega * HIP.counts_per_rad
     assert np.all(np.diff(rate[305:395]) <= 0.0)  # bounded by one count per elapsed time
     np.testing.assert_array_equal(rate[402:], 0.0)  # 0.1 s timeout
+
+
+def test_an_external_actuator_gap_replaces_the_backlash_model():
+    backlash = math.radians(1.0)
+    suite = suite_with(hip_encoder=EncoderImperfections(backlash, 0.0, 0.0, 0.0))
+    n = 400
+    truth = truth_with(n, theta_inner=0.2)
+    commands = empty_commands(n)
+    commands["hip_torque_cmd_nm"] = 1.0  # would press the gears to +backlash/2
+    gap = np.where(np.arange(n) < 200, -0.4 * backlash, np.nan)  # the actuator decides, then not
+    commands["hip_backlash_rad"] = gap
+    run = suite.simulate(truth, 3, commands)
+    np.testing.assert_array_equal(run.hidden["hip_motor_rad"][:200], 0.2 + gap[:200])
+    np.testing.assert_array_equal(run.hidden["hip_motor_rad"][200:], 0.2 + backlash / 2)
+    stream = suite.stream(3)
+    streamed = np.array([stream.step(r, c) for r, c in zip(truth, commands, strict=True)])
+    assert streamed.tobytes() == run.frames.tobytes()

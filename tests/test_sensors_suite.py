@@ -7,11 +7,11 @@ import pytest
 
 from ranger_est.records import FRAME_DTYPE, TRUTH_DTYPE, empty_truth
 from ranger_est.sensors import (
-    COMMAND_DTYPE,
     TRUTH_FIELDS_READ,
     SensorSuite,
     SensorSuiteParameters,
     commands_from_truth,
+    empty_commands,
     kernel,
 )
 from ranger_est.sim.rest import rest_truth
@@ -111,7 +111,7 @@ def test_truth_checks_name_the_problem():
     with pytest.raises(ValueError, match="lack the field"):
         suite.frames(bad, 0)
     with pytest.raises(ValueError, match="3 truth records but commands"):
-        suite.frames(rest_truth(0.003), 0, np.zeros(2, dtype=COMMAND_DTYPE))
+        suite.frames(rest_truth(0.003), 0, empty_commands(2))
 
 
 def test_truth_fields_read_exist_in_the_contract():

@@ -35,6 +35,7 @@ from .suite import (
     SensorStream,
     SensorSuite,
     commands_from_truth,
+    empty_commands,
     hip_pwm_from_torque,
 )
 
@@ -63,6 +64,7 @@ __all__ = [
     "accel_codes_to_specific_force",
     "commands_from_truth",
     "counts_to_rad",
+    "empty_commands",
     "gyro_codes_to_rate_rad_s",
     "hip_pwm_from_torque",
     "rate_counts_to_rad_s",

@@ -82,7 +82,8 @@ S_JOINT_TORQUE = 29  # + joint
 S_JOINT_COMMAND = 32  # + joint
 S_COUNTER = 35  # + joint
 S_COUNTER_RATE = 38  # + joint
-N_REAL_STATE = 41
+S_JOINT_GAP = 41  # + joint: motor-side offset imposed by an external actuator model, NaN if none
+N_REAL_STATE = 44
 # Integer state ``si``
 I_TICK = 0
 I_CNT_PREV = 1  # + joint
@@ -228,7 +229,8 @@ def _joint_rate(k, j, c, cnt, kf, ki, sf, si):
 def _encoders(k, kf, ki, sf, si):
     """All three encoders this tick: joint angle, torque and command in, counter and rate out.
 
-    Reads ``sf[S_JOINT_ANGLE/S_JOINT_TORQUE/S_JOINT_COMMAND + j]``; writes the wrapped counter
+    Reads ``sf[S_JOINT_ANGLE/S_JOINT_TORQUE/S_JOINT_COMMAND/S_JOINT_GAP + j]`` (a finite gap
+    replaces the backlash model: motor = gear output + gap); writes the wrapped counter
     to ``sf[S_COUNTER + j]``, the rate to ``sf[S_COUNTER_RATE + j]`` and the motor-side angle to
     ``sf[S_MOTOR + j]``.
     """
@@ -238,9 +240,12 @@ def _encoders(k, kf, ki, sf, si):
         p = sf[S_JOINT_ANGLE + j] + kf[b + COMPLIANCE] * sf[S_JOINT_TORQUE + j]
         if k == 0:
             sf[S_MOTOR + j] = p + kf[b + BACKLASH_START]
-        engage = engage_sign(sf[S_JOINT_COMMAND + j], kf[b + ENGAGE])
-        m = play_step(sf[S_MOTOR + j], p, engage, kf[b + HALF_BACKLASH])
-        sf[S_MOTOR + j] = m
+        if math.isnan(sf[S_JOINT_GAP + j]):
+            engage = engage_sign(sf[S_JOINT_COMMAND + j], kf[b + ENGAGE])
+            sf[S_MOTOR + j] = play_step(sf[S_MOTOR + j], p, engage, kf[b + HALF_BACKLASH])
+        else:
+            sf[S_MOTOR + j] = p + sf[S_JOINT_GAP + j]
+        m = sf[S_MOTOR + j]
         c = kf[b + COUNTS_PER_RAD] * m + kf[b + PHASE]
         cnt = edge_count(c, kf, EDGES + 4 * j)
         counter = wrap_counter(ki[bi + INITIAL_COUNTS] + (cnt - ki[bi + COUNT_AT_ZERO]), ki[bi + COUNTER_BITS])
@@ -263,7 +268,7 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
         The command record ``commands[kc]``, read only if ``commands_from_truth`` is 0.
     commands_from_truth : int
         1: commands are the truth's applied torques, hip PWM by the nominal drive mapping, robot
-        mode unknown (NaN).
+        mode unknown (NaN), the suite's own hip backlash model.
     noise : (m, N_CHANNELS) array; kz : int
         This tick's standard normals are ``noise[kz]``.
     frames : structured array of FRAME_DTYPE; ko : int
@@ -288,6 +293,7 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
         limit = kf[MISC + PWM_LIMIT]
         hip_pwm = clip(round_half_up(hip_cmd * kf[MISC + PWM_PER_NM]), -limit, limit)
         robot_mode = np.nan
+        sf[S_JOINT_GAP] = np.nan
     else:
         cm = commands[kc]
         hip_cmd = cm["hip_torque_cmd_nm"]
@@ -295,6 +301,7 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
         ankle_inner_cmd = cm["ankle_inner_torque_cmd_nm"]
         hip_pwm = cm["hip_pwm"]
         robot_mode = cm["robot_mode"]
+        sf[S_JOINT_GAP] = cm["hip_backlash_rad"]
 
     # Gyros (C-1.1.2): random-walk bias, white noise, cross-axis pick-up of out-of-plane rate.
     oop = kf[MISC + OOP_ALPHA] * sf[S_OOP] + kf[MISC + OOP_DRIVE] * noise[kz, Z_OOP]
@@ -358,6 +365,8 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
     sf[S_JOINT_COMMAND] = hip_cmd
     sf[S_JOINT_COMMAND + 1] = ankle_outer_cmd
     sf[S_JOINT_COMMAND + 2] = ankle_inner_cmd
+    sf[S_JOINT_GAP + 1] = np.nan
+    sf[S_JOINT_GAP + 2] = np.nan
     _encoders(k, kf, ki, sf, si)
     for j in range(3):
         hidden[kh, H_MOTOR + j] = sf[S_MOTOR + j]

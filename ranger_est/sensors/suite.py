@@ -12,8 +12,11 @@ byte for byte (tested). One truth record is one loop tick; ``truth["t_s"]`` must
 ``1 / loop_rate_hz``.
 
 Commands (:data:`COMMAND_DTYPE`) are what the controller asked of the motors this tick: hip
-PWM and torque, ankle torques. They set the backlash side and are copied into the frames. When
-none are given they are taken from the applied torques in the truth (:func:`commands_from_truth`).
+PWM and torque, ankle torques, the firmware mode. They set the backlash side and are copied
+into the frames. When none are given they are taken from the applied torques in the truth
+(:func:`commands_from_truth`). A closed loop whose actuator model simulates the hip gearbox
+itself passes the resulting mesh side in ``hip_backlash_rad``; the hip encoder then reads
+phi + that offset instead of the suite's own backlash model (the field never reaches the frames).
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ COMMAND_FIELDS: tuple[Field, ...] = (
     Field("ankle_outer_torque_cmd_nm", "f8", "N m", "commanded outer ankle torque (TorqueOuter)"),
     Field("ankle_inner_torque_cmd_nm", "f8", "N m", "commanded inner ankle torque (TorqueInner)"),
     Field("robot_mode", "f8", "enum", "firmware RobotMode (records.ROBOT_MODES); NaN if unknown"),
+    Field("hip_backlash_rad", "f8", "rad",
+          "true hip motor-side angle minus phi, from an external actuator model of the gearbox "
+          "(within +-backlash/2); NaN: the suite's own backlash model decides (empty_commands)"),
 )
 COMMAND_DTYPE = np.dtype([(f.name, f.dtype) for f in COMMAND_FIELDS])
 
@@ -58,6 +64,18 @@ def hip_pwm_from_torque(torque_nm, drive: HipDriveNominal):
     return np.clip(np.floor(np.asarray(torque_nm, dtype=float) * drive.pwm_per_nm + 0.5), -limit, limit)
 
 
+def empty_commands(n_ticks: int) -> np.ndarray:
+    """Command records with zero torques and PWM, mode unknown and no external backlash (NaN).
+
+    Use this rather than ``np.zeros(n, COMMAND_DTYPE)``: a zero ``hip_backlash_rad`` is a valid
+    actuator state (gears centred) and would replace the suite's backlash model.
+    """
+    out = np.zeros(n_ticks, dtype=COMMAND_DTYPE)
+    out["robot_mode"] = np.nan
+    out["hip_backlash_rad"] = np.nan
+    return out
+
+
 def commands_from_truth(truth: np.ndarray, nominal: NominalConstants | None = None, *,
                         robot_mode=np.nan) -> np.ndarray:
     """Commands equal to the applied torques of the truth, hip PWM by :func:`hip_pwm_from_torque`.
@@ -73,7 +91,7 @@ def commands_from_truth(truth: np.ndarray, nominal: NominalConstants | None = No
         Firmware mode per tick (``records.ROBOT_MODES``); NaN when unknown.
     """
     nominal = nominal or NominalConstants()
-    out = np.zeros(len(truth), dtype=COMMAND_DTYPE)
+    out = empty_commands(len(truth))
     out["hip_torque_cmd_nm"] = truth["hip_torque_nm"]
     out["ankle_outer_torque_cmd_nm"] = truth["ankle_outer_torque_nm"]
     out["ankle_inner_torque_cmd_nm"] = truth["ankle_inner_torque_nm"]
