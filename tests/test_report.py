@@ -109,23 +109,35 @@ def report():
     return rp.bench(SETTINGS)
 
 
+def _start_of_integration(name):
+    """Independent answer: the first tick after the scenario's leading calibration hold."""
+    data = scenarios.generate(name, SETTINGS.seed, SETTINGS.seconds)
+    t = (data.frames["t_ms"] - data.frames["t_ms"][0]) / 1000.0
+    holding = data.frames["robot_mode"] == 1
+    return float(t[np.argmax(~holding)]) if not holding.all() else 0.0
+
+
 def test_known_error_is_scored_exactly(report):
     for name in ("rest", "balance"):
+        s0 = _start_of_integration(name)  # rest: 0 (held throughout); balance: after the hold
         s = report.results["datasets"][name]["estimators"]["test_drift"]
         assert s["status"] == "ok" and s["trials"] == 2
-        assert s["integration_start_s"] == {"min": 0.0, "max": 0.0}
+        assert s["integration_start_s"] == {"min": s0, "max": s0}
         d = s["drift"]
-        assert d["theta"]["10s"]["mean_rad"] == pytest.approx(10 * DRIFT_THETA, rel=1e-9)
-        assert d["theta"]["10s"]["max_rad"] == pytest.approx(10 * DRIFT_THETA, rel=1e-9)
-        assert d["phi"]["10s"]["mean_rad"] == pytest.approx(10 * abs(DRIFT_PHI), rel=1e-9)
-        assert d["theta"]["60s"]["trials"] == 0 and math.isnan(d["theta"]["60s"]["mean_rad"])
+        # the test error grows from t = 0, so 10 s after the start it is DRIFT (s0 + 10)
+        assert d["theta"]["10s"]["mean_rad"] == pytest.approx((s0 + 10) * DRIFT_THETA, rel=1e-9)
+        assert d["theta"]["10s"]["max_rad"] == pytest.approx((s0 + 10) * DRIFT_THETA, rel=1e-9)
+        assert d["phi"]["10s"]["mean_rad"] == pytest.approx((s0 + 10) * abs(DRIFT_PHI), rel=1e-9)
+        assert d["theta"]["10s"]["change_mean_rad"] == pytest.approx(10 * DRIFT_THETA, rel=1e-9)
+        if s0 + 10 <= SETTINGS.seconds:
+            assert d["theta"]["60s"]["trials"] == 0 and math.isnan(d["theta"]["60s"]["mean_rad"])
         n = s["rate_noise"]
         assert n["theta_dot"]["p60_rad_s"] == pytest.approx(RATE_BIAS)
         assert n["theta_dot"]["p90_rad_s"] == pytest.approx(RATE_BIAS)
         assert n["phi_dot"]["p90_rad_s"] == pytest.approx(RATE_NOISE)
-        assert n["theta_dot"]["samples"] == 2 * 10_000  # ticks with 0 <= t < 10 s at 1 kHz
-        # RMSE of a ramp a t sampled at t = 0, 1 ms, ..., 12 s: a sqrt(mean(t^2)), independent numpy
-        t = np.arange(12_001) / 1000.0
+        assert n["theta_dot"]["samples"] == 2 * 10_000  # ticks with s0 <= t < s0 + 10 s at 1 kHz
+        # RMSE of a ramp a t over the ticks t = s0, s0 + 1 ms, ..., 12 s: independent numpy
+        t = np.arange(int(round(s0 * 1000)), 12_001) / 1000.0
         assert s["rmse"]["theta_rad"] == pytest.approx(DRIFT_THETA * np.sqrt(np.mean(t**2)), rel=1e-9)
         assert s["rmse"]["theta_dot_rad_s"] == pytest.approx(RATE_BIAS)
         assert s["rmse"]["phi_dot_rad_s"] == pytest.approx(RATE_NOISE)
@@ -133,7 +145,7 @@ def test_known_error_is_scored_exactly(report):
         # NEES of a diagonal covariance: sum of squared errors over variances, averaged
         e = np.column_stack([DRIFT_THETA * t, np.full_like(t, RATE_BIAS), DRIFT_PHI * t, np.full_like(t, RATE_NOISE)])
         assert s["nees"]["mean_nees"] == pytest.approx(np.mean(np.sum(e**2 / SIGMA**2, axis=1)), rel=1e-9)
-        assert s["nees"]["n_runs"] == 2 and s["nees"]["ticks"] == 12_001
+        assert s["nees"]["n_runs"] == 2 and s["nees"]["ticks"] == len(t)
         assert s["gated"] == {"gated_measurements": 2 * 2 * 13, "ticks_with_gating": 2 * 13}
         assert s["resets"] == 2 * 25
         oracle = report.results["datasets"][name]["estimators"]["truth"]

@@ -417,6 +417,10 @@ def _nanmax(a: np.ndarray) -> float:
     return float(a.max()) if a.size else math.nan
 
 
+def _percent(fraction: float) -> str:
+    return f"{100 * fraction:g} %"
+
+
 def _mark_key(mark_s: float) -> str:
     return f"{mark_s:g}s"
 
@@ -988,7 +992,7 @@ def _dataset_blocks(name: str, est: dict, marks, settings: BenchSettings, study:
     b.append(_drift_table(est, marks, table3))
     b.append(("h3", "Rate noise (the form of the paper's Table 4)"))
     b.append(("p", (
-        f"Bounds holding {settings.noise_fractions[0]:.0%} and {settings.noise_fractions[1]:.0%} of "
+        f"Bounds holding {_percent(settings.noise_fractions[0])} and {_percent(settings.noise_fractions[1])} of "
         f"|rate error| samples in the first {settings.noise_window_s:g} s after the start of "
         "integration, pooled over trials."
     )))
@@ -1164,7 +1168,7 @@ def _no_truth_blocks(results: dict, settings: BenchSettings) -> list:
     b = [("h2", "Rate noise without truth")]
     b.append(("p", (
         f"|rate − centred moving mean over {log['highpass_window_ticks']} ticks|: the "
-        f"{settings.noise_fractions[0]:.0%} and {settings.noise_fractions[1]:.0%} bounds. Motion faster "
+        f"{_percent(settings.noise_fractions[0])} and {_percent(settings.noise_fractions[1])} bounds. Motion faster "
         "than the window counts as noise, so on a moving robot these are upper bounds."
     )))
     rows = []
