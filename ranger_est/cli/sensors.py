@@ -20,8 +20,8 @@ def register(subparsers) -> None:
         help="gyro drift and rate noise at rest (Tables 3 and 4)",
         description=(
             "Seeded Monte Carlo of trials at rest: gyro calibration (GyroZero), then the legacy "
-            "integration of Table 2; reports Table 3 (drift after the trial) and Table 4 (60 %% "
-            "and 90 %% bounds of the rate noise) beside the paper's values."
+            "integration of Table 2; reports Table 3 (drift after the trial) and Table 4 (60 % "
+            "and 90 % bounds of the rate noise) beside the paper's values."
         ),
     )
     noise.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
