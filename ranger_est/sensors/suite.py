@@ -195,8 +195,6 @@ def _check_time_step(dt_seen: float, dt_s: float, where: str) -> None:
         )
 
 
-
-
 def _as_commands(commands, n: int) -> np.ndarray:
     """Commands as a contiguous COMMAND_DTYPE array; absent fields are NaN."""
     commands = np.asarray(commands)
