@@ -80,12 +80,14 @@ def test_filterpy_backend_equals_compiled_path(case):
 
 
 def test_linear_case_equals_the_linear_kalman_filter(case):
-    # Kinematic model, gyros and hip encoder only: a linear model, on which the EKF must be the
-    # linear Kalman filter (filterpy.kalman.KalmanFilter with F, Q, H, R built here).
+    # Kinematic model, gyros and hip encoder only, gyro scales held at zero: a linear model, on
+    # which the EKF must be the linear Kalman filter (filterpy.kalman.KalmanFilter with F, Q, H,
+    # R built here).
     _, run, _, _ = case
     frames = run.frames[N_CAL:N_CAL + 1500].copy()
     frames["robot_mode"] = np.nan
-    params = EKFParameters(process_model="kinematic", use_accel_z=False, gate_threshold=1e12)
+    params = EKFParameters(process_model="kinematic", use_accel_z=False, gate_threshold=1e12,
+                           gyro_scale_std=0.0, gyro_scale_walk_rts=0.0)
     est = ExtendedKalmanEstimator(CONTEXT, params)
     out = est.run(frames)
     Z = fe.FrontEnd(SENSORS).convert(frames)

@@ -16,7 +16,7 @@ from ranger_est.sim.batch import TABLE1_ROBOT
 ROBOT = PAPER_FINAL_DESIGN.plant(TABLE1_ROBOT)
 ACC = AccelerometerNominal()
 R = M.pack_robot(ROBOT, ACC)
-NOISE = np.array([0.03**2, 0.16, 1e-5, 20.0, 60.0, 1.6e-6, 2.8e-6, 1e-8, 1e-12])
+NOISE = np.array([0.03**2, 0.16, 1e-5, 20.0, 60.0, 1.6e-6, 2.8e-6, 1e-8, 1e-12, 1e-10])
 STATES = np.random.default_rng(0).normal(0.0, [0.1, 0.5, 0.4, 1.0], size=(20, 4))
 
 
@@ -160,6 +160,7 @@ def test_accelerometer_rows_equal_the_sensor_specific_force_for_a_pinned_foot():
 def test_measurement_jacobian_against_finite_differences(kind):
     x = _full(STATES[6], 0.04)
     x[M.X_BIAS_OUTER] = 0.01
+    x[M.X_SCALE_OUTER], x[M.X_SCALE_INNER] = 0.02, -0.03
 
     def meas(xx):
         h = np.zeros(M.N_ROWS)
@@ -176,5 +177,6 @@ def test_measurement_jacobian_against_finite_differences(kind):
         fd[:, j] = (meas(x + d)[0] - meas(x - d)[0]) / (2 * eps)
     np.testing.assert_allclose(H, fd, rtol=1e-6, atol=1e-7)
     assert h[M.Y_HIP] == pytest.approx(x[M.X_PHI] - x[M.X_BACKLASH])
-    assert h[M.Y_GYRO_INNER] == pytest.approx(x[1] + x[3] + x[M.X_BIAS_INNER])
+    assert h[M.Y_GYRO_INNER] == pytest.approx(0.97 * (x[1] + x[3]) + x[M.X_BIAS_INNER])
+    assert h[M.Y_GYRO_OUTER] == pytest.approx(1.02 * x[1] + 0.01)
     assert h[M.Y_DOUBLE_STANCE] == pytest.approx(x[0] - 0.45 * x[2])

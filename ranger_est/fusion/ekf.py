@@ -81,6 +81,11 @@ class EKFParameters:
     gyro_bias_walk_outer_rad_s_rts, gyro_bias_walk_inner_rad_s_rts : float
         Bias random walks, (rad/s)/sqrt(s) (derived from Table 3, docs/sensors.md: 1.28e-3 and
         1.66e-3).
+    gyro_scale_std : float
+        Prior spread of each gyro's relative scale error (assumption: 3 %, the sensitivity
+        tolerance of a MEMS rate gyro of the ADXRS150 class; C-3.3 calibrates it on the robot).
+    gyro_scale_walk_rts : float
+        Random walk of the scale errors, 1/sqrt(s) (assumption: 1e-5; thermal).
     gyro_bias_std_rad_s : float
         Prior spread of a gyro's bias without an at-rest calibration, rad/s (hardware facts:
         hand-measured biases of -0.0086 and -0.021 rad/s; 0.02).
@@ -93,10 +98,16 @@ class EKFParameters:
         Prior spread of each axis's offset, m/s^2 (assumption: 10 mg turn-on offset plus 1 % gain
         error on g for Z and 0.01 rad misalignment times g for X, combined: 0.15).
     accel_walk_std_m_s2 : float
-        Extra accelerometer noise while walking, m/s^2: the rolling foot, unmodelled theta_ddot
-        (assumption: 0.5).
+        Extra accelerometer noise while walking (kinematic model), m/s^2: the pinned-foot model
+        against the rolling foot (measured on the gait truth: 0.26 m/s^2 rms in outer single
+        stance, docs/fusion.md).
     use_accel_z, use_accel_x : bool
         Whether to use each axis (X only where the hardware has it).
+    accel_in_walking : bool
+        Whether the kinematic model uses the accelerometer at all (assumption: no. In single
+        stance the pinned-foot model is off by 0.26 m/s^2 rms, more than the tilt signal
+        g (1 - cos theta) <= 0.22 m/s^2 along Z, and X carries the unmodelled d theta_ddot of
+        several m/s^2; with it the walking error grows, docs/fusion.md).
     hip_encoder_noise_counts : float
         Hip encoder noise, counts (assumption: 1 count. Quantization alone is 1/sqrt(12); the
         counter's unknown phase within a count at zeroing and the quadrature edge errors,
@@ -115,8 +126,10 @@ class EKFParameters:
         Half the ankle gearbox backlash, removed by the sign of the commanded ankle torque, rad
         (assumption: 0.5 deg, as the hip).
     double_stance_std_rad : float
-        Noise of the double-stance outer leg angle, rad (assumption: the residual ankle errors
-        after the corrections, about 0.5 deg per ankle, scaled by d theta / d psi ~ 0.5: 0.005).
+        Noise of the double-stance outer leg angle, rad (assumption: 0.002. Residual ankle-angle
+        errors after the corrections of about 0.2 deg, scaled by d theta / d psi ~ 0.5, and a
+        millimetre of sole or ground height over the 0.35 m step; the simulated hardware's are
+        smaller, docs/fusion.md gives the sensitivity).
     double_stance_settle_s : float
         Both contacts must be set this long before the double-stance measurement is taken, s
         (assumption: 10 ms, past the contact filter's chatter at touchdown).
@@ -144,20 +157,23 @@ class EKFParameters:
     gyro_noise_inner_rad_s_rthz: float = 2.27e-3
     gyro_bias_walk_outer_rad_s_rts: float = 1.28e-3
     gyro_bias_walk_inner_rad_s_rts: float = 1.66e-3
+    gyro_scale_std: float = 0.03
+    gyro_scale_walk_rts: float = 1e-5
     gyro_bias_std_rad_s: float = 0.02
     accel_noise_m_s2_rthz: float = 110e-6 * G_STANDARD
     accel_offset_walk_m_s2_rts: float = 1e-4
     accel_offset_std_m_s2: float = 0.15
-    accel_walk_std_m_s2: float = 0.5
+    accel_walk_std_m_s2: float = 0.26
     use_accel_z: bool = True
     use_accel_x: bool = True
+    accel_in_walking: bool = False
     hip_encoder_noise_counts: float = 1.0
     half_backlash_rad: float = math.radians(0.5)
     half_backlash_std_rad: float = math.radians(0.5)
     backlash_walk_rad_rts: float = 1e-6
     ankle_compliance_rad_per_nm: float = 0.03
     ankle_half_backlash_rad: float = math.radians(0.5)
-    double_stance_std_rad: float = 0.005
+    double_stance_std_rad: float = 0.002
     double_stance_settle_s: float = 0.01
     gate_threshold: float = 25.0
     theta0_rad: float = 0.0
@@ -205,8 +221,9 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     K[kern.K_R_ACCEL] = params.accel_noise_m_s2_rthz**2 * fs / 2.0 + accel_lsb**2 / 12.0
     K[kern.K_R_ACCEL_WALK] = params.accel_walk_std_m_s2**2
     K[kern.K_R_DOUBLE_STANCE] = params.double_stance_std_rad**2
-    K[kern.K_USE_ACCEL_Z] = 1.0 if params.use_accel_z else 0.0
-    K[kern.K_USE_ACCEL_X] = 1.0 if (params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
+    accel = kind == models.DYNAMIC or params.accel_in_walking
+    K[kern.K_USE_ACCEL_Z] = 1.0 if (accel and params.use_accel_z) else 0.0
+    K[kern.K_USE_ACCEL_X] = 1.0 if (accel and params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
     K[kern.K_DT_S] = nominal.dt_s
     K[kern.K_THETA0] = params.theta0_rad
     K[kern.K_SD_THETA] = params.theta_std_rad
@@ -218,6 +235,7 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     K[kern.K_SD_ACCEL_OFFSET] = params.accel_offset_std_m_s2
     K[kern.K_BACKLASH0] = params.half_backlash_rad
     K[kern.K_SD_BACKLASH] = params.half_backlash_std_rad
+    K[kern.K_SD_SCALE] = params.gyro_scale_std
     K[kern.K_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
     return K
 
@@ -234,6 +252,7 @@ def pack_process_noise(params: EKFParameters) -> np.ndarray:
     N[models.Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
     N[models.Q_ACCEL_OFFSET] = params.accel_offset_walk_m_s2_rts**2
     N[models.Q_BACKLASH] = params.backlash_walk_rad_rts**2
+    N[models.Q_SCALE] = params.gyro_scale_walk_rts**2
     return N
 
 
@@ -442,12 +461,12 @@ class ExtendedKalmanEstimator(Estimator):
 
     @property
     def state_covariance(self) -> np.ndarray:
-        """The full (10, 10) covariance of the last tick (``ekf_models.STATE_NAMES`` order)."""
+        """The full (12, 12) covariance of the last tick (``ekf_models.STATE_NAMES`` order)."""
         return self.P.copy()
 
     @property
     def state(self) -> np.ndarray:
-        """The full (10,) state of the last tick."""
+        """The full (12,) state of the last tick."""
         return self.x.copy()
 
 

@@ -6,14 +6,18 @@ and the filterpy reference path (:mod:`.ekf`) calls the same code compiled one f
 Arrays are 1-D state vectors and small dense matrices; scratch arrays are passed in, so nothing
 allocates inside a tick.
 
-State (:data:`STATE_NAMES`, n = 10)
+State (:data:`STATE_NAMES`, n = 12)
 -----------------------------------
-``x = [theta, theta_dot, phi, phi_dot, tau, b_outer, b_inner, c_z, c_x, beta]``: the
+``x = [theta, theta_dot, phi, phi_dot, tau, b_outer, b_inner, c_z, c_x, beta, g_outer,
+g_inner]``: the
 model-convention angles and rates (paper, Section 2); the unknown generalized force on theta
 ``tau`` (N m: ground and ankle compliance, a tug, pushes); the residual biases of the two gyros
 after the at-rest calibration (rad/s); the offsets of the accelerometer's Z and X axes (m/s^2;
 they absorb the 0 g offset, the gain error on the +g that Z reads upright and, on X, the mounting
-misalignment times g); and half the hip gearbox backlash (rad). The first five are the
+misalignment times g); half the hip gearbox backlash (rad); and the relative scale errors of
+the two gyros (the sensitivity spread of C-3.3's automatic gyro calibration: a 2 % error on the
+stance leg's 0.4 rad sweep of a step is 0.008 rad, the largest error left in walking). The
+first five are the
 *dynamic block* (:data:`N_DYNAMIC`): the process model couples them; the rest are constants
 driven by random walks.
 
@@ -42,8 +46,8 @@ are random walks.
 
 Measurements (rows :data:`MEASUREMENT_ROWS`)
 -------------------------------------------
-* gyros: ``theta_dot + b_outer`` and ``theta_dot + phi_dot + b_inner`` (the inner gyro reads the
-  inner leg's absolute rate);
+* gyros: ``(1 + g_outer) theta_dot + b_outer`` and ``(1 + g_inner) (theta_dot + phi_dot) +
+  b_inner`` (the inner gyro reads the inner leg's absolute rate);
 * hip encoder: ``phi + s beta`` with ``s = sign(T_cmd)`` (the commanded torque presses the gears
   to one side, C-2.2.1); with ``s = 0`` the play is unknown and enters the noise;
 * accelerometer: the full specific force of
@@ -65,10 +69,11 @@ from numba.extending import register_jitable
 from ..sensors.accelerometer import specific_force
 
 STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot", "disturbance_torque", "gyro_bias_outer",
-               "gyro_bias_inner", "accel_offset_z", "accel_offset_x", "hip_half_backlash")
+               "gyro_bias_inner", "accel_offset_z", "accel_offset_x", "hip_half_backlash",
+               "gyro_scale_outer", "gyro_scale_inner")
 (X_THETA, X_THETA_DOT, X_PHI, X_PHI_DOT, X_TORQUE, X_BIAS_OUTER, X_BIAS_INNER, X_ACCEL_Z,
- X_ACCEL_X, X_BACKLASH) = range(10)
-N_STATE = 10
+ X_ACCEL_X, X_BACKLASH, X_SCALE_OUTER, X_SCALE_INNER) = range(12)
+N_STATE = 12
 #: Size of the dynamic block [theta, theta_dot, phi, phi_dot, tau].
 N_DYNAMIC = 5
 
@@ -85,8 +90,8 @@ N_ROBOT = 8
 
 # Packed process-noise parameters (``ekf.pack_process_noise``).
 (Q_TORQUE_VAR, Q_TORQUE_TIME, Q_ACCEL, Q_WALK_THETA, Q_WALK_PHI, Q_BIAS_OUTER, Q_BIAS_INNER,
- Q_ACCEL_OFFSET, Q_BACKLASH) = range(9)
-N_PROCESS = 9
+ Q_ACCEL_OFFSET, Q_BACKLASH, Q_SCALE) = range(10)
+N_PROCESS = 10
 
 
 def pack_robot(robot, accelerometer) -> np.ndarray:
@@ -294,6 +299,8 @@ def process_noise(dt, kind, N, Q):
     Q[X_ACCEL_Z, X_ACCEL_Z] = N[Q_ACCEL_OFFSET] * dt
     Q[X_ACCEL_X, X_ACCEL_X] = N[Q_ACCEL_OFFSET] * dt
     Q[X_BACKLASH, X_BACKLASH] = N[Q_BACKLASH] * dt
+    Q[X_SCALE_OUTER, X_SCALE_OUTER] = N[Q_SCALE] * dt
+    Q[X_SCALE_INNER, X_SCALE_INNER] = N[Q_SCALE] * dt
 
 
 @register_jitable
@@ -325,13 +332,18 @@ def measure(x, torque, backlash_sign, ds_slope, kind, tangential, R, h, H, work_
             H[i, j] = 0.0
     th = x[X_THETA]
     thd = x[X_THETA_DOT]
-    h[Y_GYRO_OUTER] = thd + x[X_BIAS_OUTER]
-    H[Y_GYRO_OUTER, X_THETA_DOT] = 1.0
+    scale_o = 1.0 + x[X_SCALE_OUTER]
+    scale_i = 1.0 + x[X_SCALE_INNER]
+    rate_i = thd + x[X_PHI_DOT]
+    h[Y_GYRO_OUTER] = scale_o * thd + x[X_BIAS_OUTER]
+    H[Y_GYRO_OUTER, X_THETA_DOT] = scale_o
     H[Y_GYRO_OUTER, X_BIAS_OUTER] = 1.0
-    h[Y_GYRO_INNER] = thd + x[X_PHI_DOT] + x[X_BIAS_INNER]
-    H[Y_GYRO_INNER, X_THETA_DOT] = 1.0
-    H[Y_GYRO_INNER, X_PHI_DOT] = 1.0
+    H[Y_GYRO_OUTER, X_SCALE_OUTER] = thd
+    h[Y_GYRO_INNER] = scale_i * rate_i + x[X_BIAS_INNER]
+    H[Y_GYRO_INNER, X_THETA_DOT] = scale_i
+    H[Y_GYRO_INNER, X_PHI_DOT] = scale_i
     H[Y_GYRO_INNER, X_BIAS_INNER] = 1.0
+    H[Y_GYRO_INNER, X_SCALE_INNER] = rate_i
     h[Y_HIP] = x[X_PHI] + backlash_sign * x[X_BACKLASH]
     H[Y_HIP, X_PHI] = 1.0
     H[Y_HIP, X_BACKLASH] = backlash_sign
