@@ -39,12 +39,12 @@ def _walking_like_truth(n: int) -> np.ndarray:
     return truth
 
 
-def _best_rate(fn, n_ticks: int, repeats: int) -> float:
+def _best_rate(fn, n_ticks: int, repeats: int, clock=time.perf_counter) -> float:
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         fn()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, clock() - start)
     return n_ticks / best
 
 
@@ -57,6 +57,9 @@ def bench_frame_generation(quick: bool) -> list[dict]:
     batch_truth = truth[:n_batch]
     suite.frames(truth[:10], 0)  # load (or compile) the kernel outside the timing
     batch = _best_rate(lambda: suite.frames(batch_truth, 1), n_batch, 2 if quick else 3)
+    # single-threaded work: its CPU-time rate is what a machine shared with other jobs hides
+    batch_cpu = _best_rate(lambda: suite.frames(batch_truth, 1), n_batch, 2 if quick else 3,
+                           clock=time.process_time)
 
     def plain_loop():
         stream = suite.stream(1, compiled=False)
@@ -78,7 +81,8 @@ def bench_frame_generation(quick: bool) -> list[dict]:
             "ours": batch,
             "peer": plain,
             "peer_name": "plain per-tick Python loop of the same models",
-            "notes": f"target >= 2e6 ticks/s; {n_batch} ticks, identical bytes to the peer",
+            "notes": (f"target >= 2e6 ticks/s; {n_batch} ticks, identical bytes to the peer; "
+                      f"{batch_cpu:.3g} ticks per CPU-second"),
         },
         {
             "name": "sensors: raw frames, streaming step (closed loop)",
