@@ -145,10 +145,13 @@ def walking_figures(seconds: float, seeds) -> list[dict]:
             outer = (e["theta"] - truth["theta_outer"])[walk]
             leg_inner = (e["theta"] + e["phi"] - truth["theta_inner"])[walk]
             minutes = [_rms(outer[k:k + 60000]) for k in range(0, len(outer) - 59999, 60000)]
+            agree = e["stance"][walk] == truth["stance"][walk]
             rows.append({
                 "seed": seed, "estimator": name,
                 "stance_rms_rad": _rms((e["stance_leg_angle"] - stance)[walk]),
                 "swing_rms_rad": _rms((e["swing_leg_angle"] - swing)[walk]),
+                "stance_rms_agreeing_labels_rad": _rms((e["stance_leg_angle"] - stance)[walk][agree]),
+                "swing_rms_agreeing_labels_rad": _rms((e["swing_leg_angle"] - swing)[walk][agree]),
                 "outer_rms_rad": _rms(outer), "inner_rms_rad": _rms(leg_inner),
                 "outer_rms_first_minute_rad": minutes[0], "outer_rms_last_minute_rad": minutes[-1],
                 "label_mismatch": float(np.mean(e["stance"][walk] != truth["stance"][walk])),

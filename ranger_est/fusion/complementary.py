@@ -52,7 +52,7 @@ __all__ = ["ComplementaryFilter", "ComplementaryParameters", "ErrorBudget", "err
 pi_gains = ck.pi_gains
 
 _CONTEXT_MODES = {"walking": ROBOT_MODES["walk"], "balance": ROBOT_MODES["balance"]}
-_RATE_SOURCES = ("raw", "firmware")
+_RATE_SOURCES = ("auto", "raw", "firmware")
 _OUTPUT_BLOCK = 4096  # estimate records allocated at a time by step()
 
 
@@ -105,8 +105,13 @@ class ComplementaryParameters:
     accel_z_floor_rad : float
         Z-only weighting ``sin^2 / (sin^2 + floor^2)``, rad (assumption: 0.1).
     use_pendulum : bool
-        Use the swing-leg pendulum reference in balance mode where the accelerometer has no X
-        axis (measured: with X it adds nothing, ``docs/fusion.md``).
+        Use the swing-leg pendulum reference in balance mode. With the X axis as well, the
+        pendulum holds the X axis's tilt offset instead (``x_offset_time_constant_s``) and X
+        carries theta.
+    x_offset_time_constant_s : float
+        Low-pass of the X-tilt minus pendulum-tilt difference that estimates the X axis's tilt
+        offset, s (5 s: the balance sweep over 3-20 s; the offset converges within about 15 s
+        and the pendulum's noise, passed below 0.03 Hz, stays under the X axis's own).
     use_double_stance : bool
         Use the double-stance kinematic angle.
     calibrate_accelerometer : bool
@@ -114,6 +119,10 @@ class ComplementaryParameters:
     accel_gate_rad, pendulum_gate_rad, double_stance_gate_rad : float
         Innovations beyond these are rejected and counted in ``gated``, rad (assumption: 0.05
         for the per-tick references, 0.03 for the double stance: several times their errors).
+    reacquire_s : float
+        A per-tick reference (accelerometer, pendulum) whose innovations have all been gated for
+        this long is accepted again, s: the estimate, not the reference, is then the one that is
+        off (assumption: 1 s, several bias-loop time constants of the gyro drift).
     specific_force_tolerance_m_s2 : float
         The accelerometer is skipped (gated) when the gravity vector it implies differs from g by
         more than this, m/s^2 (assumption: 0.3; unmodelled dynamics: ankle push-off, impacts).
@@ -157,8 +166,10 @@ class ComplementaryParameters:
         theta assumed for a robot held on its outer feet (calibration or first tick): the
         operator holds it balanced (Section 5; assumption 0).
     rate_source : str
-        ``"raw"`` (raw gyro codes minus the bias) or ``"firmware"`` (the 20 Hz filtered codes)
-        for the reported rates; the angles always integrate the raw codes.
+        Reported rates from ``"raw"`` gyro codes, the ``"firmware"``'s 20 Hz filtered codes, or
+        ``"auto"``: filtered in balance mode, raw otherwise (measured: in balance the filter's
+        11 ms lag costs nothing and the rate error falls from 0.016 to 0.004 rad/s rms; in
+        walking the lag costs 0.06 rad/s). The angles always integrate the raw codes.
     hip_torque_limit_nm : float
         Commanded torque is clipped to this for the pendulum reference, N m (paper 4.2: 5).
     geometry : WalkerGeometry
@@ -177,12 +188,14 @@ class ComplementaryParameters:
     accel_in_walking: bool = False
     accel_z_floor_rad: float = 0.1
     use_pendulum: bool = True
+    x_offset_time_constant_s: float = 5.0
     use_double_stance: bool = True
     calibrate_accelerometer: bool = True
     accel_gate_rad: float = 0.05
     pendulum_gate_rad: float = 0.05
     double_stance_gate_rad: float = 0.03
     specific_force_tolerance_m_s2: float = 0.3
+    reacquire_s: float = 1.0
     double_stance_settle_s: float = 0.005
     double_stance_window_s: float = 0.025
     double_stance_max_interval_s: float = 3.0
@@ -197,7 +210,7 @@ class ComplementaryParameters:
     ankle_compliance_rad_per_nm: float = 0.03
     contact_threshold_raw: float | None = None
     balance_reference_theta_rad: float = 0.0
-    rate_source: str = "raw"
+    rate_source: str = "auto"
     hip_torque_limit_nm: float = 5.0
     geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
 
@@ -214,10 +227,11 @@ class ComplementaryParameters:
                      "double_stance_gate_rad", "specific_force_tolerance_m_s2", "double_stance_settle_s",
                      "double_stance_window_s", "half_backlash_rad", "ankle_half_backlash_rad",
                      "ankle_compliance_rad_per_nm", "gain_fraction", "gain_min_rotation_rad",
-                     "gain_rate_floor_rad_s", "gain_limit"):
+                     "gain_rate_floor_rad_s", "gain_limit", "reacquire_s"):
             if getattr(self, name) < 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("damping_ratio", "hip_damping_ratio", "reference_filter_hz", "inner_gain_time_constant_s", "double_stance_max_interval_s", "hip_torque_limit_nm"):
+        for name in ("damping_ratio", "hip_damping_ratio", "reference_filter_hz", "inner_gain_time_constant_s",
+                     "x_offset_time_constant_s", "double_stance_max_interval_s", "hip_torque_limit_nm"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be > 0, got {getattr(self, name)!r}")
         if self.rate_source not in _RATE_SOURCES:
@@ -286,7 +300,7 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[ck.P_CONTACT_THRESHOLD] = nominal.contact.threshold_raw if threshold is None else threshold
     P[ck.P_BALANCE_REF] = params.balance_reference_theta_rad
     P[ck.P_DEFAULT_MODE] = default_mode
-    P[ck.P_RATE_FIRMWARE] = 1.0 if params.rate_source == "firmware" else 0.0
+    P[ck.P_RATE_SOURCE] = {"raw": 0.0, "firmware": 1.0, "auto": 2.0}[params.rate_source]
     P[ck.P_USED_MASK] = used_mask
     P[ck.P_TORQUE_LIMIT] = params.hip_torque_limit_nm
     P[ck.P_ACCEL_WALKING] = 1.0 if params.accel_in_walking else 0.0
@@ -296,6 +310,8 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[ck.P_GAIN_TAU_S] = params.inner_gain_time_constant_s
     P[ck.P_GAIN_RATE_FLOOR] = params.gain_rate_floor_rad_s
     P[ck.P_GAIN_LIMIT] = params.gain_limit
+    P[ck.P_REACQUIRE_MS] = 1000.0 * params.reacquire_s
+    P[ck.P_X_OFFSET_TAU_S] = params.x_offset_time_constant_s
     _, m22, lb, _, gb = plant_coefficients(robot)
     P[ck.P_M22], P[ck.P_LB], P[ck.P_GB] = m22, lb, gb
     geo = params.geometry
@@ -311,7 +327,7 @@ def _used_mask(params: ComplementaryParameters, front: fe.FrontEnd) -> int:
         used |= fe.B_ACCEL_Z | fe.B_ACCEL_X
     if params.use_double_stance:
         used |= fe.B_ANKLE_OUTER | fe.B_ANKLE_INNER
-    if params.rate_source == "firmware":
+    if params.rate_source != "raw":
         used |= fe.B_GYRO_OUTER_F | fe.B_GYRO_INNER_F
     return used & front.expected_mask
 

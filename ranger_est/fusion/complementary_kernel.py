@@ -62,12 +62,13 @@ STANCE_OUTER, STANCE_INNER = 0, 1
  P_ACC_GATE, P_FORCE_TOL, P_PEND_GATE, P_DS_GATE, P_DS_MAX_INTERVAL_MS,
  P_DS_SETTLE_MS, P_DS_WINDOW_MS,
  P_HALF_BACKLASH_HIP, P_HALF_BACKLASH_ANKLE, P_ANKLE_COMPLIANCE,
- P_CONTACT_THRESHOLD, P_BALANCE_REF, P_DEFAULT_MODE, P_RATE_FIRMWARE, P_USED_MASK,
+ P_CONTACT_THRESHOLD, P_BALANCE_REF, P_DEFAULT_MODE, P_RATE_SOURCE, P_USED_MASK,
  P_TORQUE_LIMIT, P_ACCEL_WALKING,
  P_GAIN_TRACKING, P_GAIN_FRACTION, P_GAIN_MIN_ROTATION, P_GAIN_TAU_S, P_GAIN_RATE_FLOOR, P_GAIN_LIMIT,
+ P_REACQUIRE_MS, P_X_OFFSET_TAU_S,
  P_M22, P_LB, P_GB,
- P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(49)
-N_PARAMS = 49
+ P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(51)
+N_PARAMS = 51
 
 # ---------------------------------------------------------------------------------------------
 # Filter state (slots of S)
@@ -78,8 +79,9 @@ N_PARAMS = 49
  S_PREV_YW_OUTER, S_PREV_YW_INNER,
  S_OFFSET_Z, S_OFFSET_X, S_ACAL_N, S_ACAL_SUM_Z, S_ACAL_SUM_X,
  S_DS_ACTIVE, S_DS_DONE, S_DS_T0_MS, S_DS_N, S_DS_SUM, S_DS_HAVE_EVENT, S_DS_LAST_MS,
- S_DS_LAST_ERROR, S_GAIN_OUTER, S_GAIN_INNER, S_ROT_OUTER, S_POWER_INNER) = range(33)
-N_STATE = 33
+ S_DS_LAST_ERROR, S_GAIN_OUTER, S_GAIN_INNER, S_ROT_OUTER, S_POWER_INNER,
+ S_ACC_OK_MS, S_PEND_OK_MS, S_X_TILT_OFFSET) = range(36)
+N_STATE = 36
 
 # Rows of the prefilter coefficients FC: numerator b, denominator a (a[0] = 1), and the state of
 # the steady state for a unit input (``sensors.filters.DigitalFilter``: b, a, zi_unit).
@@ -285,6 +287,22 @@ def _correct_theta(S, F, FC, delta):
 
 
 @register_jitable
+def _reference_update(S, F, FC, err, k_theta, k_bias, gate, ok_slot, t_ms, reacquire_ms):
+    """One PI update of theta and the outer bias from a per-tick reference's innovation.
+
+    An innovation beyond ``gate`` is rejected, unless the reference has had none accepted for
+    ``reacquire_ms`` (the estimate, not the reference, is then taken to be lost). Returns the
+    change of theta and 1 if gated.
+    """
+    if abs(err) > gate and float(t_ms) - S[ok_slot] < reacquire_ms:
+        return 0.0, 1
+    _correct_theta(S, F, FC, k_theta * err)
+    S[S_BIAS_OUTER] -= k_bias * err
+    S[ok_slot] = float(t_ms)
+    return k_theta * err, 0
+
+
+@register_jitable
 def _pose_theta(P, geo, both, loaded_o, loaded_i, phi, psi_o, psi_i):
     """Outer leg angle of a robot held still, rad, and whether it is known.
 
@@ -465,6 +483,8 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
         S[S_INIT] = 1.0
         S[S_DS_HAVE_EVENT] = 0.0
         S[S_DS_ACTIVE] = 0.0
+        S[S_ACC_OK_MS] = float(t_ms)
+        S[S_PEND_OK_MS] = float(t_ms)
     else:
         fe.calibration_update(G, float(mode), Z[fe.M_GYRO_OUTER], Z[fe.M_GYRO_INNER])
         if S[S_INIT] == 0.0:
@@ -474,6 +494,8 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
             S[S_PHI] = phi_meas
             prime(FC, F, F_THETA, S[S_THETA])
             S[S_INIT] = 1.0
+            S[S_ACC_OK_MS] = float(t_ms)
+            S[S_PEND_OK_MS] = float(t_ms)
         if loaded_o or loaded_i:
             # Integrate only while a foot is on the ground (C-4).
             turn_o = dt * S[S_GAIN_OUTER] * (w_o - S[S_BIAS_OUTER])
@@ -502,6 +524,22 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
             rate_o = S[S_GAIN_OUTER] * (yw_o - S[S_BIAS_OUTER])
             rate_i = S[S_GAIN_INNER] * (yw_i - S[S_BIAS_INNER])
 
+            # Swing-leg pendulum (balance): Eq. 2 with the commanded hip torque gives the inner
+            # leg's absolute angle, sin(theta + phi) = [T - M12 th'' - M22 ph'' + m_b l b sin(phi)
+            # th'^2] / (g m_b b); minus the encoder's phi, the outer leg's.
+            pend_ok = False
+            e_pend = 0.0
+            if (P[P_USE_PEND] == 1.0 and mode == MODE_BALANCE and not loaded_i
+                    and not math.isnan(torque_raw) and not math.isnan(phi_raw)):
+                m12 = P[P_M22] - P[P_LB] * math.cos(yphi)
+                s_abs = (ytorque - m12 * acc_o - P[P_M22] * (acc_i - acc_o)
+                         + P[P_LB] * math.sin(yphi) * rate_o * rate_o) / P[P_GB]
+                if -1.0 < s_abs < 1.0:
+                    e_pend = (math.asin(s_abs) - yphi) - ytheta
+                    pend_ok = True
+                else:
+                    gated += 1
+
             # Accelerometer: gravity direction in the sensor frame after removing the hip's
             # acceleration (stance leg pinned at its foot) and the tangential and centripetal
             # terms of the mounting point.
@@ -527,43 +565,33 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
                         gated += 1
                     else:
                         e_acc = math.atan2(gam_x * c_th - gam_z * s_th, gam_x * s_th + gam_z * c_th)
-                        if abs(e_acc) > P[P_ACC_GATE]:
-                            gated += 1
-                        else:
-                            _correct_theta(S, F, FC, P[P_ACC_KP] * e_acc)
-                            ytheta += P[P_ACC_KP] * e_acc
-                            S[S_BIAS_OUTER] -= P[P_ACC_KB] * e_acc
+                        if pend_ok:
+                            # Both references: the pendulum, unbiased but noisier, holds the X
+                            # axis's tilt offset (turn-on offset, misalignment, a calibration
+                            # pose that was only assumed) through a slow low-pass of their
+                            # difference; X then carries theta above that frequency.
+                            S[S_X_TILT_OFFSET] += (dt / P[P_X_OFFSET_TAU_S]) * (e_acc - e_pend - S[S_X_TILT_OFFSET])
+                        shift, rejected = _reference_update(S, F, FC, e_acc - S[S_X_TILT_OFFSET], P[P_ACC_KP],
+                                                            P[P_ACC_KB], P[P_ACC_GATE], S_ACC_OK_MS, t_ms,
+                                                            P[P_REACQUIRE_MS])
+                        ytheta += shift
+                        gated += rejected
+                        pend_ok = False  # used through the offset
                 else:
                     # Z alone: g cos(theta) has slope -g sin(theta); the weighted inverse fades the
                     # update out near upright, where Z says nothing about the sign or size of theta.
                     floor = P[P_Z_FLOOR]
                     e_acc = -(gam_z - g * c_th) * s_th / (g * (s_th * s_th + floor * floor))
-                    if abs(e_acc) > P[P_ACC_GATE]:
-                        gated += 1
-                    else:
-                        _correct_theta(S, F, FC, P[P_ACC_KP] * e_acc)
-                        ytheta += P[P_ACC_KP] * e_acc
-                        S[S_BIAS_OUTER] -= P[P_ACC_KB] * e_acc
-
-            # Swing-leg pendulum (balance): Eq. 2 with the commanded hip torque gives the inner
-            # leg's absolute angle, sin(theta + phi) = [T - M12 th'' - M22 ph'' + m_b l b sin(phi)
-            # th'^2] / (g m_b b); minus the encoder's phi, the outer leg's. Used where the
-            # accelerometer gives no first-order tilt (no X axis).
-            if (P[P_USE_PEND] == 1.0 and mode == MODE_BALANCE and not loaded_i and not use_x
-                    and not math.isnan(torque_raw) and not math.isnan(phi_raw)):
-                m12 = P[P_M22] - P[P_LB] * math.cos(yphi)
-                s_abs = (ytorque - m12 * acc_o - P[P_M22] * (acc_i - acc_o)
-                         + P[P_LB] * math.sin(yphi) * rate_o * rate_o) / P[P_GB]
-                if -1.0 < s_abs < 1.0:
-                    e_pend = (math.asin(s_abs) - yphi) - ytheta
-                    if abs(e_pend) > P[P_PEND_GATE]:
-                        gated += 1
-                    else:
-                        _correct_theta(S, F, FC, P[P_PEND_KP] * e_pend)
-                        ytheta += P[P_PEND_KP] * e_pend
-                        S[S_BIAS_OUTER] -= P[P_PEND_KB] * e_pend
-                else:
-                    gated += 1
+                    shift, rejected = _reference_update(S, F, FC, e_acc, P[P_ACC_KP], P[P_ACC_KB],
+                                                        P[P_ACC_GATE], S_ACC_OK_MS, t_ms, P[P_REACQUIRE_MS])
+                    ytheta += shift
+                    e_pend -= shift
+                    gated += rejected
+            if pend_ok:
+                shift, rejected = _reference_update(S, F, FC, e_pend, P[P_PEND_KP], P[P_PEND_KB],
+                                                    P[P_PEND_GATE], S_PEND_OK_MS, t_ms, P[P_REACQUIRE_MS])
+                ytheta += shift
+                gated += rejected
 
             # Double stance: average the kinematic innovation over a window after the second
             # foot loads, then apply it as one update (C-3.2 with the general solver, C-4).
@@ -605,7 +633,8 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
         S[S_STANCE] = STANCE_OUTER
     S[S_PREV_MODE] = float(mode)
 
-    if P[P_RATE_FIRMWARE] == 1.0:
+    firmware_rates = P[P_RATE_SOURCE] == 1.0 or (P[P_RATE_SOURCE] == 2.0 and mode == MODE_BALANCE)
+    if firmware_rates:
         r_o = Z[fe.M_GYRO_OUTER_F]
         r_i = Z[fe.M_GYRO_INNER_F]
         if math.isnan(r_o):
