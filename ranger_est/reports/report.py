@@ -527,11 +527,20 @@ def _header(settings: BenchSettings, names: list[str], absent: list[str]) -> dic
             "scipy": scipy.__version__,
             "matplotlib": matplotlib.__version__,
         },
-        "settings": {f.name: to_jsonable(getattr(settings, f.name)) for f in fields(settings)},
+        "settings": {f.name: _plain(getattr(settings, f.name)) for f in fields(settings)},
         "estimators": {n: known[n] for n in names},
         "absent_estimators": absent,
         "paper": {"table3_after_10s": PAPER_TABLE3, "table4": PAPER_TABLE4},
     }
+
+
+def _plain(value):
+    """A settings value as plain JSON data (tuples as lists)."""
+    return [_plain(v) for v in value] if isinstance(value, tuple | list) else value
+
+
+#: The settings a log report uses (trials, datasets and the closed loop do not apply to a log).
+_LOG_SETTINGS = ("estimators", "drift_marks_s", "settle_s", "noise_window_s", "noise_fractions")
 
 
 def _dataset_provenance(data: Dataset) -> dict:
@@ -777,6 +786,8 @@ def bench_log(
     data = Dataset(truth, frames, data.metadata)
     has_truth = truth is not None
     results = _header(settings, names, absent)
+    results["settings"] = {k: results["settings"][k] for k in _LOG_SETTINGS}
+    results["settings"]["highpass_window_s"] = highpass_window_s
     results["log"] = {
         "path": os.path.basename(os.fspath(path)),
         "ticks": len(frames),
@@ -1145,7 +1156,8 @@ def _log_document(results: dict, settings: BenchSettings) -> list:
         f"Input: {inp['duplicate_timestamps']} duplicate and {inp['out_of_order_timestamps']} "
         f"out-of-order timestamps dropped, {inp['gaps']} gaps, "
         f"{inp['ticks_flagged_input_missing']} ticks flagged input missing. "
-        f"Library version {results['library_version']}."
+        + ("The log is one trial, so each table's Average and Max coincide. " if log["has_truth"] else "")
+        + f"Library version {results['library_version']}."
     )))
     b.extend(_estimator_list(results))
     if log["skipped"]:
