@@ -9,6 +9,8 @@ import numpy as np
 
 from ranger_est.records import empty_truth
 from ranger_est.sensors import (
+    COMMAND_DTYPE,
+    EXTERNAL_BACKLASH_FIELD,
     EncoderImperfections,
     EncoderNominal,
     SensorSuite,
@@ -160,13 +162,21 @@ def test_an_external_actuator_gap_replaces_the_backlash_model():
     suite = suite_with(hip_encoder=EncoderImperfections(backlash, 0.0, 0.0, 0.0))
     n = 400
     truth = truth_with(n, theta_inner=0.2)
-    commands = empty_commands(n)
+    commands = empty_commands(n, external_backlash=True)
     commands["hip_torque_cmd_nm"] = 1.0  # would press the gears to +backlash/2
     gap = np.where(np.arange(n) < 200, -0.4 * backlash, np.nan)  # the actuator decides, then not
-    commands["hip_backlash_rad"] = gap
+    commands[EXTERNAL_BACKLASH_FIELD] = gap
     run = suite.simulate(truth, 3, commands)
     np.testing.assert_array_equal(run.hidden["hip_motor_rad"][:200], 0.2 + gap[:200])
     np.testing.assert_array_equal(run.hidden["hip_motor_rad"][200:], 0.2 + backlash / 2)
     stream = suite.stream(3)
     streamed = np.array([stream.step(r, c) for r, c in zip(truth, commands, strict=True)])
     assert streamed.tobytes() == run.frames.tobytes()
+    plain = suite.stream(3, compiled=False)
+    head = np.array([plain.step(r, c) for r, c in zip(truth[:250], commands[:250], strict=True)])
+    assert head.tobytes() == run.frames[:250].tobytes()
+    # zero-filled commands of the plain dtype carry no external gap: the play model stays on
+    zeros = np.zeros(n, dtype=COMMAND_DTYPE)
+    zeros["hip_torque_cmd_nm"] = 1.0
+    pressed = suite.simulate(truth, 3, zeros).hidden["hip_motor_rad"]
+    np.testing.assert_array_equal(pressed, 0.2 + backlash / 2)

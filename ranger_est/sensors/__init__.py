@@ -29,6 +29,8 @@ from .parameters import (
 )
 from .suite import (
     COMMAND_DTYPE,
+    COMMAND_DTYPE_WITH_BACKLASH,
+    EXTERNAL_BACKLASH_FIELD,
     TRUTH_FIELDS_READ,
     SensorRealization,
     SensorRun,
@@ -41,6 +43,8 @@ from .suite import (
 
 __all__ = [
     "COMMAND_DTYPE",
+    "COMMAND_DTYPE_WITH_BACKLASH",
+    "EXTERNAL_BACKLASH_FIELD",
     "TRUTH_FIELDS_READ",
     "AccelerometerImperfections",
     "AccelerometerNominal",

@@ -23,7 +23,8 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
-from numba.extending import register_jitable
+from numba import types
+from numba.extending import overload, register_jitable
 
 from .accelerometer import accel_code, misaligned, specific_force
 from .adc import clip, round_half_up
@@ -201,6 +202,27 @@ def initial_state(params, realization) -> State:
                  np.zeros((N_FILTER_CHANNELS, params.nominal.filters.order)))
 
 
+#: Optional command field: hip motor-side angle minus phi imposed by an external actuator model.
+EXTERNAL_BACKLASH_FIELD = "hip_backlash_rad"
+
+
+def external_hip_gap(command):
+    """The command record's external hip backlash offset, rad, or NaN if its dtype has none."""
+    if EXTERNAL_BACKLASH_FIELD in command.dtype.names:
+        return command[EXTERNAL_BACKLASH_FIELD]
+    return math.nan
+
+
+@overload(external_hip_gap)
+def _external_hip_gap_compiled(command):
+    """Compiled twin of :func:`external_hip_gap`: the field's presence is decided by the dtype."""
+    if isinstance(command, types.Record):
+        if EXTERNAL_BACKLASH_FIELD in command.fields:
+            return lambda command: command.hip_backlash_rad
+        return lambda command: np.nan
+    return None
+
+
 @register_jitable(inline="always")
 def _joint_rate(k, j, c, cnt, kf, ki, sf, si):
     """The firmware rate (counts/s) of joint j this tick; records new edges in the state."""
@@ -268,7 +290,9 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
         The command record ``commands[kc]``, read only if ``commands_from_truth`` is 0.
     commands_from_truth : int
         1: commands are the truth's applied torques, hip PWM by the nominal drive mapping, robot
-        mode unknown (NaN), the suite's own hip backlash model.
+        mode unknown (NaN), the suite's own hip backlash model. Command records may carry the
+        field :data:`EXTERNAL_BACKLASH_FIELD` (the hip motor-side offset from an external
+        actuator model), which then replaces the backlash model.
     noise : (m, N_CHANNELS) array; kz : int
         This tick's standard normals are ``noise[kz]``.
     frames : structured array of FRAME_DTYPE; ko : int
@@ -301,7 +325,7 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
         ankle_inner_cmd = cm["ankle_inner_torque_cmd_nm"]
         hip_pwm = cm["hip_pwm"]
         robot_mode = cm["robot_mode"]
-        sf[S_JOINT_GAP] = cm["hip_backlash_rad"]
+        sf[S_JOINT_GAP] = external_hip_gap(cm)
 
     # Gyros (C-1.1.2): random-walk bias, white noise, cross-axis pick-up of out-of-plane rate.
     oop = kf[MISC + OOP_ALPHA] * sf[S_OOP] + kf[MISC + OOP_DRIVE] * noise[kz, Z_OOP]

@@ -15,8 +15,9 @@ Commands (:data:`COMMAND_DTYPE`) are what the controller asked of the motors thi
 PWM and torque, ankle torques, the firmware mode. They set the backlash side and are copied
 into the frames. When none are given they are taken from the applied torques in the truth
 (:func:`commands_from_truth`). A closed loop whose actuator model simulates the hip gearbox
-itself passes the resulting mesh side in ``hip_backlash_rad``; the hip encoder then reads
-phi + that offset instead of the suite's own backlash model (the field never reaches the frames).
+itself passes the resulting mesh side in the extra field :data:`EXTERNAL_BACKLASH_FIELD`
+(dtype :data:`COMMAND_DTYPE_WITH_BACKLASH`); the hip encoder then reads phi + that offset
+instead of the suite's own backlash model (the field never reaches the frames).
 """
 
 from __future__ import annotations
@@ -42,11 +43,15 @@ COMMAND_FIELDS: tuple[Field, ...] = (
     Field("ankle_outer_torque_cmd_nm", "f8", "N m", "commanded outer ankle torque (TorqueOuter)"),
     Field("ankle_inner_torque_cmd_nm", "f8", "N m", "commanded inner ankle torque (TorqueInner)"),
     Field("robot_mode", "f8", "enum", "firmware RobotMode (records.ROBOT_MODES); NaN if unknown"),
-    Field("hip_backlash_rad", "f8", "rad",
-          "true hip motor-side angle minus phi, from an external actuator model of the gearbox "
-          "(within +-backlash/2); NaN: the suite's own backlash model decides (empty_commands)"),
 )
 COMMAND_DTYPE = np.dtype([(f.name, f.dtype) for f in COMMAND_FIELDS])
+
+#: Optional extra command field (f8, rad): the true hip motor-side angle minus phi from an
+#: external actuator model of the gearbox (within +-backlash/2). Command records whose dtype has
+#: it replace the suite's hip backlash model by it (NaN in a record: the suite's model again);
+#: COMMAND_DTYPE itself lacks it, so zero-filled commands never switch the model off.
+EXTERNAL_BACKLASH_FIELD = kernel.EXTERNAL_BACKLASH_FIELD
+COMMAND_DTYPE_WITH_BACKLASH = np.dtype(COMMAND_DTYPE.descr + [(EXTERNAL_BACKLASH_FIELD, "f8")])
 
 #: Truth fields the sensor models read.
 TRUTH_FIELDS_READ = (
@@ -64,15 +69,16 @@ def hip_pwm_from_torque(torque_nm, drive: HipDriveNominal):
     return np.clip(np.floor(np.asarray(torque_nm, dtype=float) * drive.pwm_per_nm + 0.5), -limit, limit)
 
 
-def empty_commands(n_ticks: int) -> np.ndarray:
-    """Command records with zero torques and PWM, mode unknown and no external backlash (NaN).
+def empty_commands(n_ticks: int, *, external_backlash: bool = False) -> np.ndarray:
+    """Command records with zero torques and PWM and the firmware mode unknown (NaN).
 
-    Use this rather than ``np.zeros(n, COMMAND_DTYPE)``: a zero ``hip_backlash_rad`` is a valid
-    actuator state (gears centred) and would replace the suite's backlash model.
+    With ``external_backlash`` the records also carry :data:`EXTERNAL_BACKLASH_FIELD`, NaN
+    until an actuator model fills it.
     """
-    out = np.zeros(n_ticks, dtype=COMMAND_DTYPE)
+    out = np.zeros(n_ticks, dtype=COMMAND_DTYPE_WITH_BACKLASH if external_backlash else COMMAND_DTYPE)
     out["robot_mode"] = np.nan
-    out["hip_backlash_rad"] = np.nan
+    if external_backlash:
+        out[EXTERNAL_BACKLASH_FIELD] = np.nan
     return out
 
 
@@ -196,17 +202,20 @@ def _check_time_step(dt_seen: float, dt_s: float, where: str) -> None:
 
 
 def _as_commands(commands, n: int) -> np.ndarray:
-    """Commands as a contiguous COMMAND_DTYPE array; absent fields are NaN."""
+    """Commands as a contiguous COMMAND_DTYPE array (plus the external backlash field if the
+    input has it); absent fields are NaN."""
     commands = np.asarray(commands)
     if commands.dtype.names is None:
         raise ValueError("commands must be a structured array of sensors.COMMAND_DTYPE")
     if commands.shape != (n,):
         raise ValueError(f"{n} truth records but commands of shape {commands.shape}")
-    if commands.dtype == COMMAND_DTYPE and commands.flags.c_contiguous:
+    names = commands.dtype.names
+    target = COMMAND_DTYPE_WITH_BACKLASH if EXTERNAL_BACKLASH_FIELD in names else COMMAND_DTYPE
+    if commands.dtype == target and commands.flags.c_contiguous:
         return commands
-    out = np.full(n, np.nan, dtype=COMMAND_DTYPE)
-    for name in COMMAND_DTYPE.names:
-        if name in commands.dtype.names:
+    out = np.full(n, np.nan, dtype=target)
+    for name in target.names:
+        if name in names:
             out[name] = commands[name]
     return out
 
