@@ -6,7 +6,8 @@
 * Streaming: :meth:`ExtendedKalmanEstimator.step` one frame at a time (the closed loop's call).
   Target: <= 20 us per tick.
 
-The peer of both: a plain loop calling filterpy's ``ExtendedKalmanFilter.predict`` and
+Wall-clock figures depend on the machine's load (the notes give the load average and the
+figures per CPU second of this process). The peer of both: a plain loop calling filterpy's ``ExtendedKalmanFilter.predict`` and
 ``update`` each tick with the same model functions (the EKF's ``backend="filterpy"``, the
 reference the tests hold the compiled path to), on the first frames of the same data.
 """
@@ -43,20 +44,22 @@ def _frames(seconds: float) -> tuple[np.ndarray, EstimatorContext]:
     return frames, EstimatorContext(robot=robot, sensors=sensors, mode="balance")
 
 
-def _best(fn, repeats: int) -> float:
-    best = float("inf")
+def _best(fn, repeats: int) -> tuple[float, float]:
+    """Best wall-clock and best process CPU time of ``repeats`` calls, s."""
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
         best = min(best, time.perf_counter() - start)
-    return best
+        best_cpu = min(best_cpu, time.process_time() - start_cpu)
+    return best, best_cpu
 
 
 def bench_ekf(quick: bool) -> list[dict]:
     frames, context = _frames(8.5 if quick else 60.0)
     est = ExtendedKalmanEstimator(context)
     est.run(frames[:10])  # load the compiled kernels
-    batch_s = _best(lambda: est.run(frames), 2 if quick else 3)
+    batch_s, batch_cpu_s = _best(lambda: est.run(frames), 2 if quick else 3)
     n_step = 5000 if quick else 30000
 
     def stream():
@@ -66,11 +69,11 @@ def bench_ekf(quick: bool) -> list[dict]:
             step(frame)
 
     stream()
-    step_s = _best(stream, 2 if quick else 3)
+    step_s, step_cpu_s = _best(stream, 2 if quick else 3)
     peer = ExtendedKalmanEstimator(context, EKFParameters(backend="filterpy"))
     n_peer = 2000 if quick else 6000
     peer.run(frames[:10])  # compile the model pieces it calls
-    peer_s = _best(lambda: peer.run(frames[:n_peer]), 1 if quick else 2)
+    peer_s, _ = _best(lambda: peer.run(frames[:n_peer]), 1 if quick else 2)
     peer_rate = n_peer / peer_s
     per_tick_us = 1e6 * step_s / n_step
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -81,7 +84,8 @@ def bench_ekf(quick: bool) -> list[dict]:
             "ours": len(frames) / batch_s,
             "peer": peer_rate,
             "peer_name": "filterpy ExtendedKalmanFilter predict/update loop, same model",
-            "notes": f"target >= 2e5 ticks/s and >= 5x; {len(frames)} ticks; load average {load:.1f}",
+            "notes": (f"target >= 2e5 ticks/s and >= 5x; {len(frames)} ticks; load average {load:.1f}; "
+                      f"{len(frames) / batch_cpu_s:.3g} ticks per CPU second"),
         },
         {
             "name": "ekf step (streaming, per tick)",
@@ -89,7 +93,8 @@ def bench_ekf(quick: bool) -> list[dict]:
             "ours": n_step / step_s,
             "peer": peer_rate,
             "peer_name": "filterpy ExtendedKalmanFilter predict/update loop, same model",
-            "notes": f"{per_tick_us:.2f} us per step, target <= 20 us",
+            "notes": (f"{per_tick_us:.2f} us per step ({1e6 * step_cpu_s / n_step:.2f} us of CPU), "
+                      "target <= 20 us"),
         },
     ]
 

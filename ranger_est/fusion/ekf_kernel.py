@@ -299,12 +299,13 @@ def gate(P, H, r, y, h, active, threshold):
     for i in range(N_ROWS):
         if not active[i]:
             continue
+        hi = H[i]
         s_ii = r[i]
         for a in range(N_STATE):
-            if H[i, a] == 0.0:
-                continue
+            acc = 0.0
             for b in range(N_STATE):
-                s_ii += H[i, a] * P[a, b] * H[i, b]
+                acc += P[a, b] * hi[b]
+            s_ii += hi[a] * acc
         nu = y[i] - h[i]
         if nu * nu > threshold * s_ii:
             active[i] = False
@@ -323,65 +324,49 @@ def update(x, P, y, h, H, r, active, W):
 
     Each row uses the Joseph form ``P = (I - k h^T) P (I - k h^T)^T + r k k^T`` as a product:
     ``T = (I - k h^T) P = P - k v^T`` with ``v = P h``, then ``T (I - h k^T) + r k k^T =
-    T - (T h) k^T + r k k^T``, which keeps P symmetric positive semi-definite for any gain; it
-    is symmetrized against rounding at the end. ``h`` is sparse: the products with it run over
-    its nonzero columns. ``W`` is :func:`make_workspace`.
+    T - (T h) k^T + r k k^T``, which keeps P symmetric positive semi-definite for any gain. The
+    result is symmetric, so only its lower triangle is computed (T's entries on the fly) and
+    mirrored before the next row. ``W`` is the tuple of :func:`workspace_views`.
     """
-    T = W[11]
-    vec = W[12]
-    cols = W[9]
+    vec = W[11]
     x0, v, w, k = vec[0], vec[1], vec[2], vec[3]
-    any_row = False
-    for j in range(N_STATE):
+    n = N_STATE
+    for j in range(n):
         x0[j] = x[j]
     for i in range(N_ROWS):
         if not active[i]:
             continue
-        any_row = True
-        nnz = 0
-        for j in range(N_STATE):
-            if H[i, j] != 0.0:
-                cols[i, nnz] = j
-                nnz += 1
+        hi = H[i]
         nu = y[i] - h[i]
-        for c in range(nnz):
-            j = cols[i, c]
-            nu -= H[i, j] * (x[j] - x0[j])
-        for a in range(N_STATE):
-            acc = 0.0
-            for c in range(nnz):
-                j = cols[i, c]
-                acc += P[a, j] * H[i, j]
-            v[a] = acc
+        for j in range(n):
+            nu -= hi[j] * (x[j] - x0[j])
         s = r[i]
-        for c in range(nnz):
-            j = cols[i, c]
-            s += H[i, j] * v[j]
-        for a in range(N_STATE):
+        for a in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += P[a, j] * hi[j]
+            v[a] = acc
+            s += hi[a] * acc
+        for a in range(n):
             k[a] = v[a] / s
             x[a] += k[a] * nu
-        for a in range(N_STATE):
+        # w = T h with T[a, j] = P[a, j] - k[a] v[j].
+        for a in range(n):
             ka = k[a]
-            for b in range(N_STATE):
-                T[a, b] = P[a, b] - ka * v[b]
-        for a in range(N_STATE):
             acc = 0.0
-            for c in range(nnz):
-                j = cols[i, c]
-                acc += T[a, j] * H[i, j]
+            for j in range(n):
+                acc += (P[a, j] - ka * v[j]) * hi[j]
             w[a] = acc
         ri = r[i]
-        for a in range(N_STATE):
+        for a in range(n):
+            ka = k[a]
             wa = w[a]
-            rka = ri * k[a]
-            for b in range(N_STATE):
-                P[a, b] = T[a, b] - wa * k[b] + rka * k[b]
-    if any_row:
-        for a in range(N_STATE):
-            for b in range(a + 1, N_STATE):
-                sym = 0.5 * (P[a, b] + P[b, a])
-                P[a, b] = sym
-                P[b, a] = sym
+            rka = ri * ka
+            for b in range(a + 1):
+                P[a, b] = (P[a, b] - ka * v[b]) - wa * k[b] + rka * k[b]
+        for a in range(n):
+            for b in range(a + 1, n):
+                P[a, b] = P[b, a]
 
 
 #: Layout of the float scratch buffer: (name, shape) in order (:func:`workspace_views`).
@@ -399,20 +384,19 @@ _FLOAT_WORK = (
     ("vectors", (4, N_STATE)),
 )
 FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
-INT_WORK_SIZE = N_ROWS * (N_STATE + 1)
 
 
 def make_workspace():
-    """Scratch buffers of one filter (allocated once, reused every tick): floats, ints, bools."""
-    return np.zeros(FLOAT_WORK_SIZE), np.zeros(INT_WORK_SIZE, dtype=np.int64), np.zeros(N_ROWS, dtype=np.bool_)
+    """Scratch buffers of one filter (allocated once, reused every tick): floats and row flags."""
+    return np.zeros(FLOAT_WORK_SIZE), np.zeros(N_ROWS, dtype=np.bool_)
 
 
 @register_jitable
-def workspace_views(fw, iw, bw):
+def workspace_views(fw, bw):
     """The scratch arrays as views of the buffers of :func:`make_workspace`.
 
-    Returns the tuple (F, Q, prior, y, h, H, r, active, rk4, cols, A, matrix, vectors) in the
-    index order the tick functions use (``W[0]`` .. ``W[12]``).
+    Returns the tuple (F, Q, prior, y, h, H, r, active, rk4, A, matrix, vectors) in the index
+    order the tick functions use (``W[0]`` .. ``W[11]``).
     """
     n, m, nd = N_STATE, N_ROWS, N_DYNAMIC
     o = 0
@@ -437,8 +421,7 @@ def workspace_views(fw, iw, bw):
     matrix = fw[o:o + n * n].reshape((n, n))
     o += n * n
     vectors = fw[o:o + 4 * n].reshape((4, n))
-    cols = iw.reshape((m, n + 1))
-    return (F, Q, prior, y, h, H, r, bw, rk4, cols, A, matrix, vectors)
+    return (F, Q, prior, y, h, H, r, bw, rk4, A, matrix, vectors)
 
 
 @register_jitable
@@ -468,12 +451,12 @@ def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
 
 
 @register_jitable
-def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, iw, bw):
+def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw):
     """One EKF tick on a measurement vector ``z`` (module docstring), compiled path.
 
-    ``fw, iw, bw``: the scratch buffers of :func:`make_workspace`.
+    ``fw, bw``: the scratch buffers of :func:`make_workspace`.
     """
-    W = workspace_views(fw, iw, bw)
+    W = workspace_views(fw, bw)
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
     action, dt, torque_prev = tick_begin(z, G, S, K)
     if action == HOLD:
@@ -487,12 +470,12 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, iw,
     else:
         kind = int(K[K_KIND])
         process_noise(dt, kind, N, Q)
-        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W[8], W[10])
+        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W[8], W[9])
         for i in range(N_STATE):
             x[i] = xn[i]
-        predict(P, F, Q, W[11])
+        predict(P, F, Q, W[10])
     y, h, H, r, active = W[3], W[4], W[5], W[6], W[7]
-    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[10])
+    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[9])
     n_gated = gate(P, H, r, y, h, active, K[K_GATE])
     update(x, P, y, h, H, r, active, W)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
@@ -565,17 +548,17 @@ def front_batch(frames, C, U, mem, consts, Z, events):
 
 
 @numba.njit(cache=True)
-def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, cov, fw, iw, bw, out):
+def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, cov, fw, bw, out):
     """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS); output rows
     ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4)."""
     x, P, S, G, _, _, _ = memory_views(mem)
     K, Rb, N = constant_views(consts)
     for k in range(Z.shape[0]):
-        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], fw, iw, bw)
+        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], fw, bw)
 
 
 @numba.njit(cache=True)
-def step_front(frames, C, U, mem, consts, cov, fw, iw, bw, record):
+def step_front(frames, C, U, mem, consts, cov, fw, bw, record):
     """Streaming tick, fused: convert the frame and, unless a double-stance event needs the
     solver, filter it and fill ``record`` and ``cov``. Returns True when the tick is done;
     False leaves the measurement vector in memory for :func:`step_finish`."""
@@ -585,15 +568,15 @@ def step_front(frames, C, U, mem, consts, cov, fw, iw, bw, record):
     settle = K[K_SETTLE_TICKS]
     if settle > 0 and double_stance_event(D, z, settle):
         return False
-    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, cov, fw, iw, bw)
+    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, cov, fw, bw)
     write_record(out, record)
     return True
 
 
 @numba.njit(cache=True)
-def step_finish(t_ms, ds_z, ds_slope, mem, consts, cov, fw, iw, bw, record):
+def step_finish(t_ms, ds_z, ds_slope, mem, consts, cov, fw, bw, record):
     """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
     x, P, S, G, out, z, _ = memory_views(mem)
     K, Rb, N = constant_views(consts)
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, iw, bw)
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
     write_record(out, record)
