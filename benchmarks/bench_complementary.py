@@ -11,12 +11,12 @@ Throughput (``BENCHMARKS``, via ``benchmarks/run.py``):
 The peer of both is the same filter as a plain Python per-tick loop: the kernel's ``tick``
 interpreted (:meth:`ComplementaryFilter.step_interpreted`), on the first frames of the same data.
 
-Accuracy (``python benchmarks/bench_complementary.py --accuracy``): walking for ten minutes
-(after a gyro calibration at rest) against the legacy estimator, RMS of the stance and swing leg
-angles and of both absolute leg angles; the ``balance`` dataset (no calibration frames) for ten
-minutes, mean |delta theta| over seeds at 10 s and at 600 s, beside the EKF and the legacy
-estimator; and the Z-only filter with no absolute reference (calibrated at rest first), the
-honest limit. Deterministic (seeded); takes a few minutes.
+Accuracy (``python benchmarks/bench_complementary.py --accuracy``): the ``walking`` dataset for
+ten minutes against the legacy estimator (and the EKF where registered), RMS of the stance and
+swing leg angles and of both absolute leg angles; the ``balance`` dataset for ten minutes, mean
+|delta theta| over seeds at 10 s and at 600 s, beside the EKF and the legacy estimator; and the
+Z-only filter with no absolute reference (calibrated at rest first), the honest limit.
+Deterministic (seeded); takes several minutes.
 """
 
 from __future__ import annotations
@@ -38,8 +38,6 @@ from ranger_est.model.parameters import RobotParameters
 from ranger_est.records import ROBOT_MODES, balance_truth
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
 from ranger_est.sim.balance_truth import generate_balance_truth
-from ranger_est.sim.gait import walking_truth
-from ranger_est.sim.rest import rest_truth
 
 _SEED = 5
 DT = 0.001
@@ -123,25 +121,19 @@ def _rms(x) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def walking_figures(seconds: float, seeds) -> list[dict]:
-    """RMS leg-angle errors over a calibrated walk, complementary filter and legacy estimator."""
+def walking_figures(seconds: float, seeds, estimators) -> list[dict]:
+    """RMS leg-angle errors over the ``walking`` dataset (hold, ramp, walk), per estimator."""
     rows = []
     for seed in seeds:
-        rng = np.random.default_rng(seed)
-        rest = rest_truth(1.5, dt_s=DT)
-        truth = _joined(rest, walking_truth(seconds, rng, dt_s=DT))
-        run = SensorSuite().simulate(truth, rng)
-        run.frames["robot_mode"] = ROBOT_MODES["walk"]
-        run.frames["robot_mode"][: len(rest)] = ROBOT_MODES["cal_gyros"]
+        ds = scenarios.generate("walking", seed, seconds)
+        truth = ds.truth
+        context = estimator_context(ds.metadata)
         inner = truth["stance"] == 1
         stance = np.where(inner, truth["theta_inner"], truth["theta_outer"])
         swing = np.where(inner, truth["theta_outer"], truth["theta_inner"])
-        # Scored from 2 s into the walk: the truth cuts from the calibration pose to the walk's
-        # first stance (a jump no gyro sees) and the first double stance at 0.3 s resets it.
-        walk = slice(len(rest) + 2000, None)
-        for name, est in (("complementary", ComplementaryFilter(mode="walking")),
-                          ("legacy", LegacyEstimator(mode="walking"))):
-            e = est.run(run.frames)
+        walk = slice(int(round(scenarios.HOLD_S / DT)), None)  # from the end of the calibration hold
+        for name in estimators:
+            e = create(name, context).run(ds.frames)
             outer = (e["theta"] - truth["theta_outer"])[walk]
             leg_inner = (e["theta"] + e["phi"] - truth["theta_inner"])[walk]
             minutes = [_rms(outer[k:k + 60000]) for k in range(0, len(outer) - 59999, 60000)]
@@ -154,7 +146,7 @@ def walking_figures(seconds: float, seeds) -> list[dict]:
                 "swing_rms_agreeing_labels_rad": _rms((e["swing_leg_angle"] - swing)[walk][agree]),
                 "outer_rms_rad": _rms(outer), "inner_rms_rad": _rms(leg_inner),
                 "outer_rms_first_minute_rad": minutes[0], "outer_rms_last_minute_rad": minutes[-1],
-                "label_mismatch": float(np.mean(e["stance"][walk] != truth["stance"][walk])),
+                "label_mismatch": float(np.mean(~agree)),
             })
     return rows
 
@@ -206,8 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     walking_seeds = [int(s) for s in args.walking_seeds.split(",")]
     balance_seeds = [int(s) for s in args.balance_seeds.split(",")]
-    print(f"walking, {args.seconds:.0f} s after a 1.5 s calibration, seeds {walking_seeds}")
-    for row in walking_figures(args.seconds, walking_seeds):
+    fused = ["complementary", "legacy"] + (["ekf"] if "ekf" in available() else [])
+    print(f"walking dataset, {args.seconds:.0f} s, seeds {walking_seeds}")
+    for row in walking_figures(args.seconds, walking_seeds, fused):
         print("  " + ", ".join(f"{k} {v:.5f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     estimators = {"complementary": {}, "complementary (pendulum off)": {"use_pendulum": False},
                   "legacy": {}}
