@@ -1,6 +1,7 @@
 """The benchmark report: every registered estimator on every standard dataset, as a paper table.
 
-:func:`bench` generates each registered scenario for a number of seeded trials, runs every
+:func:`bench` generates each standard dataset (every registered scenario, and the
+:data:`DERIVED_DATASETS`) for a number of seeded trials, runs every
 registered estimator on the raw frames, scores the estimates against the truth with
 :mod:`ranger_est.reports.metrics`, draws :mod:`ranger_est.reports.figures` and returns a
 :class:`Report`; :func:`bench_log` does the same for one user log (with truth: errors; without:
@@ -66,7 +67,6 @@ PAPER_TABLE4 = {
 EXPECTED_ESTIMATORS = ("legacy", "complementary", "ekf")
 #: Name of the paper's estimator, whose rows carry the paper's values beside them.
 LEGACY = "legacy"
-
 
 
 @dataclass(frozen=True)
