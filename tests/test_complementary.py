@@ -352,9 +352,9 @@ def test_balance_x_axis_holds_theta_and_the_outer_bias():
     assert _rms(bias_err) < 0.003
 
 
-def test_balance_scenario_without_calibration_converges():
-    """The registered filter on the ``balance`` dataset (no cal_gyros frames: the turn-on
-    offsets are not removed at rest) finds the biases and holds theta."""
+def test_balance_dataset_through_the_registry():
+    """The registered filter on the ``balance`` dataset (calibration hold at an operator's lean,
+    then balance) removes the lean's error and holds theta."""
     from ranger_est.datasets.replay import estimator_context
     from ranger_est.datasets.scenarios import generate
 
@@ -362,6 +362,42 @@ def test_balance_scenario_without_calibration_converges():
     est = create("complementary", estimator_context(ds.metadata)).run(ds.frames)
     err = np.abs(est["theta"] - ds.truth["theta_outer"])
     assert np.mean(err[10000:]) < 0.002
+
+
+def test_balance_without_calibration_finds_the_turn_on_offsets():
+    """No cal_gyros frames: the 0.02 rad/s turn-on offsets stay in the rates until the pendulum
+    loop's integral term removes them."""
+    rng = np.random.default_rng(8)
+    truth = generate_balance_truth(40.0, rng, dt_s=DT)
+    run = SensorSuite().simulate(truth, rng)
+    run.frames["robot_mode"] = ROBOT_MODES["balance"]
+    est = ComplementaryFilter(SensorSuiteParameters(), robot=BALANCE_ROBOT, mode="balance").run(run.frames)
+    assert abs(run.realization.gyro_outer_offset_rad_s) > 0.005
+    bias_err = (est["gyro_bias_outer_rad_s"] - run.hidden["gyro_outer_bias_rad_s"])[20000:]
+    assert _rms(bias_err) < 0.003
+    assert np.mean(np.abs(est["theta"] - truth["theta_outer"])[20000:]) < 0.002
+
+
+def test_balance_x_axis_offset_is_held_by_the_pendulum():
+    """Calibrated at an assumed upright pose while the operator holds a 0.008 rad lean, the X
+    axis alone keeps that error; with the pendulum its tilt offset is found and X carries theta."""
+    from ranger_est.sim.hold import held_then_balancing
+
+    rng = np.random.default_rng(12)
+    truth = held_then_balancing(60.0, rng, x0=np.array([0.008, 0.0, 0.0, 0.0]), hold_s=2.0, dt_s=DT)
+    sensors = SensorSuiteParameters().with_x_axis()
+    run = SensorSuite(sensors).simulate(truth, rng)
+    run.frames["robot_mode"] = ROBOT_MODES["balance"]
+    run.frames["robot_mode"][:2000] = ROBOT_MODES["cal_gyros"]
+    late = slice(30000, None)
+
+    def late_error(**options):
+        params = ComplementaryParameters(**options)
+        est = ComplementaryFilter(sensors, params, BALANCE_ROBOT, mode="balance").run(run.frames)
+        return np.mean(np.abs(est["theta"] - truth["theta_outer"])[late])
+
+    assert late_error(use_pendulum=False) > 0.005
+    assert late_error() < 0.0012
 
 
 # ---------------------------------------------------------------------------------------------

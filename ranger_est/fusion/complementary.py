@@ -8,19 +8,21 @@ second-order complementary loop whose integral term tracks the gyro bias:
 * **hip encoder** (every tick): phi, and with it the inner gyro's bias relative to the outer one;
   the gearbox backlash is taken out by the side the commanded torque presses the gears to
   (C-2.2.1);
-* **accelerometer** (every tick, outer legs): the direction of gravity in the sensor frame once
+* **accelerometer** (every tick outside walk mode, outer legs): the direction of gravity in the sensor frame once
   the hip's acceleration and the mounting point's tangential and centripetal terms are removed
   with the gyro-derived rates (stance leg pinned at its foot, ``sensors.accelerometer``). With
   the optional X axis this is the tilt itself, at first order; with Z alone only
   ``g cos(theta)``, which near upright says nothing (weighted out, see ``use_accel_z``);
 * **swing-leg pendulum** (balance mode, inner feet in the air): Eq. 2 of the model with the
-  commanded hip torque is an algebraic relation for the swinging leg's absolute angle;
+  commanded hip torque is an algebraic relation for the swinging leg's absolute angle; with the X
+  axis present it holds the X axis's tilt offset instead;
 * **double stance** (both feet loaded): the general solver of
   :mod:`ranger_est.model.double_stance` (heel and toe corners included, C-4) gives the outer
   leg's absolute angle from the hip and ankle encoders; averaged over a window after the second
   foot loads and applied once per double stance.
 
-Rates come from the gyros minus the tracked biases. The filter integrates only while a foot is on
+Rates are the gyros minus the tracked biases, times tracked scale factors (C-3.3's automatic
+gain calibration in a continuous form). The filter integrates only while a foot is on
 the ground (C-4), zeroes the gyros and sets the pose while the robot is held still
 (``robot_mode == cal_gyros``), and estimates no covariance. Design, crossover reasoning and
 measured figures: ``docs/fusion.md`` ("Complementary filter"). Per-tick logic:
@@ -41,7 +43,6 @@ from ..model.feet import WalkerGeometry
 from ..model.parameters import RobotParameters
 from ..records import ROBOT_MODES
 from ..sensors.filters import DigitalFilter
-from ..sim.batch import plant_coefficients
 from . import complementary_kernel as ck
 from . import frontend as fe
 from .base import ESTIMATE_DTYPE, Estimate, Estimates, Estimator, EstimatorContext
@@ -312,8 +313,9 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[ck.P_GAIN_LIMIT] = params.gain_limit
     P[ck.P_REACQUIRE_MS] = 1000.0 * params.reacquire_s
     P[ck.P_X_OFFSET_TAU_S] = params.x_offset_time_constant_s
-    _, m22, lb, _, gb = plant_coefficients(robot)
-    P[ck.P_M22], P[ck.P_LB], P[ck.P_GB] = m22, lb, gb
+    # Eq. 2's constants (docs/model.md): M22 = I_b + m_b b^2, M12 = M22 - m_b l b cos(phi),
+    # gravity g m_b b.
+    P[ck.P_M22], P[ck.P_LB], P[ck.P_GB] = robot.I22, robot.m_b * robot.l * robot.b, robot.Mg2
     geo = params.geometry
     P[ck.P_L1], P[ck.P_L2], P[ck.P_SOLE_R] = geo.l1, geo.l2, geo.sole_radius_m
     P[ck.P_HEEL], P[ck.P_TOE] = geo.heel_angle_rad, geo.toe_angle_rad
@@ -429,6 +431,11 @@ class ComplementaryFilter(Estimator):
     def gyro_gains(self) -> tuple[float, float]:
         """(outer, inner) scale corrections applied to the gyro rates (1: nominal)."""
         return float(self._S[ck.S_GAIN_OUTER]), float(self._S[ck.S_GAIN_INNER])
+
+    @property
+    def last_double_stance_error_rad(self) -> float:
+        """Kinematic minus estimated outer leg angle at the last double stance, rad (NaN: none)."""
+        return float(self._S[ck.S_DS_LAST_ERROR])
 
     @property
     def accelerometer_offsets_m_s2(self) -> tuple[float, float]:
