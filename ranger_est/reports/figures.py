@@ -87,7 +87,8 @@ def rate_noise_histograms(
     ----------
     rate_errors : mapping name -> (theta_dot error, phi_dot error), arrays in rad/s
     bounds : mapping name -> ((p60, p90) of theta_dot, (p60, p90) of phi_dot), rad/s
-        Drawn as dashed (60 %) and dotted (90 %) lines in the estimator's colour.
+        Drawn as dashed (60 %) and dotted (90 %) lines in the estimator's colour. An estimator
+        whose errors are all zero (the truth oracle) is only named in the legend.
     title : str
     paper_bounds : ((p60, p90) theta_dot, (p60, p90) phi_dot), optional
         The paper's Table 4, drawn in black.
@@ -102,6 +103,10 @@ def rate_noise_histograms(
         edges = np.linspace(0.0, top if top > 0 else 1.0, 61)
         for i, (name, a) in enumerate(zip(rate_errors, finite, strict=True)):
             colour = f"C{i}"
+            if a.size and a.max() == 0.0:
+                # an exact estimate (the truth oracle) is a spike at 0 that would flatten the rest
+                ax.plot([], [], color=colour, label=f"{name} (all zero, not drawn)")
+                continue
             if a.size:
                 ax.hist(a, bins=edges, histtype="step", density=True, color=colour, label=name)
             p60, p90 = bounds[name][j]
