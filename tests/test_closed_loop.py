@@ -31,14 +31,17 @@ def _registered(name):
 
 
 @pytest.mark.parametrize(
-    ("estimator", "controller"),
-    [("truth", "lqr"), ("legacy", "lqr"), ("ekf", "robust"), ("legacy", "lqg")],
+    ("estimator", "controller", "engine"),
+    [("truth", "lqr", "fused"), ("legacy", "lqr", "fused"), ("ekf", "robust", "fused"),
+     ("legacy", "lqg", "fused"), ("complementary", "lqr", "fused"),
+     ("truth", "lqr-relaxed", "compiled"), ("legacy", "lqr", "compiled"),
+     ("legacy", "robust", "compiled"), ("truth", "lqg", "compiled"), ("legacy", "standby", "compiled")],
 )
-def test_fused_engine_equals_plain_engine(estimator, controller):
+def test_fast_engines_equal_the_plain_engine(estimator, controller, engine):
     if not _registered(estimator):
         pytest.skip(f"estimator {estimator} not registered")
     plain = run_trial(SHORT, estimator, controller, seed=3, engine="plain", record=True)
-    fused = run_trial(SHORT, estimator, controller, seed=3, engine="fused", record=True)
+    fused = run_trial(SHORT, estimator, controller, seed=3, engine=engine, record=True)
     p, f = plain.series, fused.series
     assert p.frames.tobytes() == f.frames.tobytes()
     np.testing.assert_array_equal(p.command_nm, f.command_nm)
@@ -132,6 +135,23 @@ def test_backlash_must_match_the_sensor_suite():
     sensors = SensorSuiteParameters.ideal()
     config = ClosedLoopConfig().with_sensors(sensors)
     assert config.actuator.backlash_rad == 0.0
+    with pytest.raises(ParameterError, match="hip_encoder"):
+        ClosedLoopConfig(hip_encoder="wrist")
+
+
+def test_hip_encoder_reads_the_actuators_motor_shaft():
+    """The hip encoder counts phi + mesh side (motor) or phi (joint encoder), tick for tick."""
+    from ranger_est.sensors.encoder import counts_to_rad
+
+    nominal = SHORT.sensors.nominal.hip_encoder
+    quantum = 1.5 / nominal.counts_per_rad  # one count plus the edge errors
+    for site in ("motor", "joint"):
+        s = run_trial(replace(SHORT, hip_encoder=site), "truth", "lqr", seed=4, record=True).series
+        phi = s.truth["theta_inner"] - s.truth["theta_outer"]
+        read = counts_to_rad(s.frames["hip_counts"], nominal)
+        expected = phi + (s.gap_rad if site == "motor" else 0.0)
+        assert np.max(np.abs(read - expected)) < quantum
+    assert np.ptp(s.gap_rad) > 0.5 * SHORT.actuator.backlash_rad  # the gears did cross
 
 
 def test_unknown_names_are_reported():

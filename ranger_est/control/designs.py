@@ -26,9 +26,9 @@ Registered designs (:func:`available`, :func:`create`):
     with the added foot mass.
 ``lqg``
     A steady-state Kalman filter on the linearized model discretized at the loop rate (states: the
-    four of x plus both gyro biases; measurements: both raw gyro rates and the hip encoder; noise
-    from :class:`MeasurementNoise`) plus the delay-aware discrete LQR of the final design's weights:
-    the EKF's linear cousin.
+    four of x plus the outer gyro's bias; measurements: the raw outer gyro rate and the
+    backlash-corrected hip encoder; noise from :class:`MeasurementNoise`) plus the delay-aware
+    discrete LQR of the final design's weights: the EKF's linear cousin.
 ``robust``
     Delay-aware discrete LQR with a torque-rate weight (frequency-shaped LQR): the model includes
     the tick of delay, and the cost adds rho * (dT/dt)^2, which puts a low-pass in the loop and
@@ -38,12 +38,15 @@ Registered designs (:func:`available`, :func:`create`):
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 import scipy.linalg
+from numba.extending import register_jitable
 
 from ..model.linear import linearize, linearized_mass_matrix
 from ..model.parameters import RobotParameters
@@ -54,6 +57,9 @@ from .outputs import state_weight
 #: factor below about 0.93 destabilizes the linearized loop, 0.8 makes the growth visible within
 #: seconds: eigenvalues 0.19 +- 2.70j 1/s).
 RELAXED_THETA_DOT_FACTOR = 0.8
+
+#: Kinds of :meth:`Controller.law`.
+LAW_STANDBY, LAW_STATIC, LAW_DELAYED, LAW_LQG = range(4)
 
 #: Measurements of the LQG Kalman filter, in order.
 LQG_MEASUREMENTS = ("gyro_outer_rad_s", "gyro_inner_rad_s", "hip_encoder_rad")
@@ -198,6 +204,13 @@ class Controller(ABC):
     def _limit(self, u: float) -> float:
         return min(max(u, -self.saturation_nm), self.saturation_nm)
 
+    def law(self) -> tuple[int, np.ndarray]:
+        """(kind, gain) of a linear law for compiled loops: :data:`LAW_STANDBY` (no torque),
+        :data:`LAW_STATIC` (c = -K[:4] x_hat), :data:`LAW_DELAYED` (c = -K [x_hat, a]) with K
+        of length 5, or :data:`LAW_LQG` (the gain is the LQR part; the filter is the
+        controller's own). The arithmetic is the same as :meth:`step`'s."""
+        raise NotImplementedError(f"controller {self.name!r} has no compiled form")
+
 
 class StateFeedback(Controller):
     """T = clip(-K x_hat): the paper's law (Eq. 9 with the sign of docs/model.md)."""
@@ -212,6 +225,9 @@ class StateFeedback(Controller):
         k0, k1, k2, k3 = self._k
         return self._limit(-(k0 * x_hat[0] + k1 * x_hat[1] + k2 * x_hat[2] + k3 * x_hat[3]))
 
+    def law(self) -> tuple[int, np.ndarray]:
+        return LAW_STATIC, np.append(self.gain, 0.0)
+
 
 class Standby(Controller):
     """No torque at all (the paper's balance standby, Section 6)."""
@@ -220,6 +236,9 @@ class Standby(Controller):
 
     def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
         return 0.0
+
+    def law(self) -> tuple[int, np.ndarray]:
+        return LAW_STANDBY, np.zeros(5)
 
 
 class DelayedFeedback(Controller):
@@ -237,6 +256,9 @@ class DelayedFeedback(Controller):
             -(k0 * x_hat[0] + k1 * x_hat[1] + k2 * x_hat[2] + k3 * x_hat[3] + k4 * applied_nm)
         )
 
+    def law(self) -> tuple[int, np.ndarray]:
+        return LAW_DELAYED, self.gain.copy()
+
 
 @dataclass(frozen=True)
 class MeasurementNoise:
@@ -249,25 +271,36 @@ class MeasurementNoise:
     gyro_bias_walk_rad_s_rts : (float, float)
         Bias random walk of each gyro, (rad/s)/sqrt(s).
     encoder_std_rad : float
-        Hip encoder error, rad (backlash taken as white noise: half-backlash / sqrt(3), plus
-        quantization).
-    torque_disturbance_std_nm : float
-        Unmodelled torque per tick on each joint (backlash, friction, model error), N m
-        (assumption of the designer: 0.3 N m, about the size of the torque lost in a backlash
-        crossing at balance torques).
+        Hip encoder error after the backlash correction, rad. The correction assumes the gears
+        pressed to the side of the applied torque; while the rotor crosses the dead band (10-30 ms
+        after each torque reversal at balance torques) the reading is off by up to the full
+        backlash. Default: 0.004 rad, about half the half-backlash (a sweep from 0.001 to 0.016
+        in the closed loop: below 0.002 the filter follows the crossings and the torque chatters
+        near 23 Hz; above 0.008 theta is held less well; docs/closed_loop.md).
+    half_backlash_rad : float
+        Half the hip gearbox backlash, rad, as the encoder calibration of C-3.1 measures it
+        (default: 0.5 deg, the sensor suite's 1 deg backlash).
+    torque_disturbance_density_nm2_s : float
+        Spectral density of the unmodelled generalized torque on each joint (backlash crossings,
+        friction, parameter error), (N m)^2 s (assumption of the designer: 1e-3, e.g. 0.3 N m
+        missing for 10 ms at each torque reversal; the EKF assumes 2.9e-4 for the ground
+        disturbance alone).
     """
 
     gyro_std_rad_s: tuple[float, float] = (0.016, 0.051)
     gyro_bias_walk_rad_s_rts: tuple[float, float] = (1.28e-3, 1.66e-3)
-    encoder_std_rad: float = 0.005
-    torque_disturbance_std_nm: float = 0.3
+    encoder_std_rad: float = 0.004
+    torque_disturbance_density_nm2_s: float = 1e-3
+    half_backlash_rad: float = math.radians(0.5)
 
     def __post_init__(self) -> None:
         if len(self.gyro_std_rad_s) != 2 or len(self.gyro_bias_walk_rad_s_rts) != 2:
             raise ValueError("MeasurementNoise gyro figures are pairs (outer, inner)")
-        positive = (*self.gyro_std_rad_s, self.encoder_std_rad, self.torque_disturbance_std_nm)
+        positive = (*self.gyro_std_rad_s, self.encoder_std_rad, self.torque_disturbance_density_nm2_s)
         if not all(np.isfinite(v) and v > 0.0 for v in positive):
             raise ValueError(f"MeasurementNoise noise levels must be positive numbers, got {self!r}")
+        if not (np.isfinite(self.half_backlash_rad) and self.half_backlash_rad >= 0.0):
+            raise ValueError(f"MeasurementNoise.half_backlash_rad must be >= 0, got {self.half_backlash_rad!r}")
         if not all(np.isfinite(v) and v >= 0.0 for v in self.gyro_bias_walk_rad_s_rts):
             raise ValueError(f"MeasurementNoise bias walks must be numbers >= 0, got {self!r}")
 
@@ -275,62 +308,152 @@ class MeasurementNoise:
 class LQGController(Controller):
     """Steady-state Kalman filter on the linearized model plus the delay-aware discrete LQR.
 
-    Filter state xi = [theta, theta_dot, phi, phi_dot, b_outer, b_inner] (gyro biases as random
-    walks); measurements y = [theta_dot + b_outer, theta_dot + phi_dot + b_inner, phi] (+ noise).
-    While the robot is held for calibration (``balancing=False``) the filter is not run; the
-    controller averages the measurements (rates are zero then: the averages are the biases and
-    the hip angle) and starts the filter from them, theta from 0 (the reference set at the
-    hand-over, Section 5), when balancing begins.
+    Filter state xi = [theta, theta_dot, phi, phi_dot, b_outer (, b_inner)] (gyro biases as random
+    walks); measurements: the outer gyro theta_dot + b_outer, the hip encoder phi after the
+    backlash correction (and, if the design uses it, the inner gyro theta_dot + phi_dot +
+    b_inner). While the robot is held for calibration (``balancing=False``) the filter is not run:
+    the controller averages the measurements (the rates are zero then, so the averages are the
+    biases and the hip angle) and starts the filter from them, theta from 0 (the reference set at
+    the hand-over, Section 5), when balancing begins.
+
+    Parameters
+    ----------
+    name : str
+    Phi, Gamma : arrays (4, 4), (4,)
+        Discrete plant model.
+    kalman_gain : (n_xi, n_y) array
+    gain : (5,) array
+        Delay-aware LQR gain of c_k = -K [x_hat_k, a_k].
+    saturation_nm : float
+    half_backlash_rad : float
+        Half the hip backlash removed from the encoder on the side the torque presses to.
+    rows : tuple of int
+        Which entries of the :data:`LQG_MEASUREMENTS` vector the filter uses.
     """
 
     uses_measurements = True
 
     def __init__(self, name: str, Phi: np.ndarray, Gamma: np.ndarray, kalman_gain: np.ndarray,
-                 gain: np.ndarray, saturation_nm: float) -> None:
+                 gain: np.ndarray, saturation_nm: float, half_backlash_rad: float,
+                 rows: tuple[int, ...]) -> None:
         self.name = name
         self.saturation_nm = saturation_nm
-        n = Phi.shape[0]
-        self.F = np.eye(n + 2)
-        self.F[:n, :n] = Phi
-        self.G = np.zeros(n + 2)
-        self.G[:n] = Gamma
-        self.H = np.array([[0.0, 1.0, 0.0, 0.0, 1.0, 0.0],
-                           [0.0, 1.0, 0.0, 1.0, 0.0, 1.0],
-                           [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
+        self.half_backlash_rad = half_backlash_rad
+        self.rows = rows
         self.L = np.asarray(kalman_gain, dtype=float)
+        n_xi = self.L.shape[0]
+        self.F = np.eye(n_xi)
+        self.F[:4, :4] = Phi
+        self.G = np.zeros(n_xi)
+        self.G[:4] = Gamma
+        self.H = lqg_measurement_matrix(rows)
         self.gain = np.asarray(gain, dtype=float)
-        # Fold the filter into one affine map per tick (the same arithmetic, fewer array calls):
         # xi_post = (I - L H) xi_prior + L y; xi_prior(next) = F xi_post + G a.
-        self._IKH = np.eye(n + 2) - self.L @ self.H
+        self._IKH = np.eye(n_xi) - self.L @ self.H
+        self._rows = np.array(rows, dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
-        self._prior: np.ndarray | None = None
-        self._sum = np.zeros(3)
-        self._count = 0
-        self.posterior = np.zeros(6)
+        self.prior = np.zeros(self.L.shape[0])
+        self.posterior = np.zeros(self.L.shape[0])
+        self.stats = np.zeros(LQG_STATS)
+        self._y = np.zeros(len(LQG_MEASUREMENTS))
 
     def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
         if measurement is None:
             raise ValueError("the lqg controller needs the measurement vector")
-        y = np.asarray(measurement, dtype=float)
-        if not balancing:
-            if np.all(np.isfinite(y)):
-                self._sum += y
-                self._count += 1
-            return 0.0
-        if self._prior is None:
-            mean = self._sum / self._count if self._count else np.zeros(3)
-            self._prior = np.array([0.0, 0.0, mean[2], 0.0, mean[0], mean[1]])
-        prior = self._prior
-        if np.all(np.isfinite(y)):
-            post = self._IKH @ prior + self.L @ y
+        self._y[:] = measurement
+        return _lqg_tick_compiled(*self.kernel_arguments(float(applied_nm), bool(balancing)))
+
+    def kernel_arguments(self, applied_nm: float, balancing: bool) -> tuple:
+        """The arguments of :func:`lqg_tick` for this tick (state arrays shared, not copied)."""
+        return (self._y, applied_nm, balancing, self.half_backlash_rad, self._rows, self._IKH,
+                self.L, self.F, self.G, self.gain, self.saturation_nm, self.prior, self.posterior,
+                self.stats)
+
+    def law(self) -> tuple[int, np.ndarray]:
+        return LAW_LQG, self.gain.copy()
+
+
+#: Length of the LQG controller's statistics array: samples, three sums, started flag.
+LQG_STATS = 5
+
+
+@register_jitable
+def lqg_tick(y, applied, balancing, half_backlash, rows, IKH, L, F, G, gain, sat, prior, post,
+             stats):
+    """One tick of :class:`LQGController` (the compiled loop runs the same function).
+
+    ``y`` (3,) is overwritten with the backlash-corrected measurements; ``prior``, ``post`` and
+    ``stats`` are the controller's state, updated in place. Returns the command, N m.
+    """
+    # The encoder is on the motor side: remove the half backlash on the side the applied torque
+    # presses the gears to (the firmware's CorrectedAngleEncoderHip, C-2.2.1).
+    if applied > 0.0:
+        y[2] -= half_backlash
+    elif applied < 0.0:
+        y[2] += half_backlash
+    finite = math.isfinite(y[0]) and math.isfinite(y[1]) and math.isfinite(y[2])
+    if not balancing:
+        if finite:
+            stats[0] += 1.0
+            for i in range(3):
+                stats[1 + i] += y[i]
+        return 0.0
+    n = prior.shape[0]
+    if stats[4] == 0.0:
+        # Start from the calibration averages: biases and hip angle; theta and rates zero.
+        stats[4] = 1.0
+        for i in range(n):
+            prior[i] = 0.0
+        if stats[0] > 0.0:
+            prior[2] = stats[3] / stats[0]
+            prior[4] = stats[1] / stats[0]
+            if n > 5:
+                prior[5] = stats[2] / stats[0]
+    used = True
+    for j in range(rows.shape[0]):
+        if not math.isfinite(y[rows[j]]):
+            used = False
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += IKH[i, j] * prior[j]
+        if used:
+            for j in range(rows.shape[0]):
+                acc += L[i, j] * y[rows[j]]
         else:
-            post = prior  # a missing reading: keep predicting
-        self.posterior = post
-        u = self._limit(-(self.gain[:4] @ post[:4] + self.gain[4] * applied_nm))
-        self._prior = self.F @ post + self.G * applied_nm
-        return u
+            acc = prior[i]  # a missing reading: keep predicting
+        post[i] = acc
+    u = gain[4] * applied
+    for i in range(4):
+        u += gain[i] * post[i]
+    u = min(max(-u, -sat), sat)
+    for i in range(n):
+        acc = G[i] * applied
+        for j in range(n):
+            acc += F[i, j] * post[j]
+        prior[i] = acc
+    return u
+
+
+_lqg_tick_compiled = numba.njit(cache=True)(lqg_tick)
+
+
+def lqg_measurement_matrix(rows: tuple[int, ...]) -> np.ndarray:
+    """H of the LQG filter for the chosen :data:`LQG_MEASUREMENTS` rows.
+
+    State [theta, theta_dot, phi, phi_dot, b_outer] plus b_inner when the inner gyro (row 1) is
+    used.
+    """
+    inner = 1 in rows
+    n_xi = 6 if inner else 5
+    full = np.zeros((3, n_xi))
+    full[0, [1, 4]] = 1.0
+    if inner:
+        full[1, [1, 3, 5]] = 1.0
+    full[2, 2] = 1.0
+    return full[list(rows)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -372,17 +495,26 @@ class RobustDesign:
 
     base: BalanceDesign = PAPER_FINAL_DESIGN
     torque_rate_weight: float = 2e-4 * PAPER_FINAL_DESIGN.R
+    swing_rate_weight: float = 0.03
 
     def __post_init__(self) -> None:
-        if not (self.torque_rate_weight >= 0.0) or not np.isfinite(self.torque_rate_weight):
-            raise ValueError(f"RobustDesign.torque_rate_weight must be >= 0, got {self.torque_rate_weight!r}")
+        for name in ("torque_rate_weight", "swing_rate_weight"):
+            value = getattr(self, name)
+            if not (value >= 0.0) or not np.isfinite(value):
+                raise ValueError(f"RobustDesign.{name} must be >= 0, got {value!r}")
+
+    def state_weight(self, robot: RobotParameters) -> np.ndarray:
+        """Q of the continuous cost: the base output's C^T C plus the swing-rate weight on phi_dot."""
+        Q = state_weight(robot, self.base.output).copy()
+        Q[3, 3] += self.swing_rate_weight
+        return Q
 
     def gain(self, params: RobotParameters, dt_s: float) -> np.ndarray:
         """Gain (5,) of c_k = -K [x_k, a_k] for the robot with the base design's foot mass."""
         robot = self.base.plant(params)
         A, B = linearize(robot)
         Phi, Gamma = zero_order_hold(A, B, dt_s)
-        Q = state_weight(robot, self.base.output) * dt_s
+        Q = self.state_weight(robot) * dt_s
         return delayed_lqr_gain(Phi, Gamma, Q, self.base.R * dt_s, self.torque_rate_weight / dt_s)
 
 
@@ -396,13 +528,25 @@ class LQGDesign:
         Output, R, foot mass, torque limit of the LQR part (default: the paper's final design).
     noise : MeasurementNoise
         Sensor noise the Kalman filter is designed for.
+    use_inner_gyro : bool
+        Whether the filter uses the inner gyro (default: no). The backlash-corrected encoder
+        measures phi to a few counts; against it, the inner gyro's gain error (2 % per unit)
+        is a state-proportional inconsistency, not white noise, and a linear filter that trusts
+        the gyro turns it into feedback that destabilizes the barely damped swing mode (measured:
+        docs/closed_loop.md). Without it phi_dot comes from the encoder through the model.
     """
 
     base: BalanceDesign = PAPER_FINAL_DESIGN
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+    use_inner_gyro: bool = False
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        """The :data:`LQG_MEASUREMENTS` entries the filter uses."""
+        return (0, 1, 2) if self.use_inner_gyro else (0, 2)
 
     def matrices(self, params: RobotParameters, dt_s: float):
-        """(Phi, Gamma, K, L): discrete model, LQR gain (5,) and steady-state Kalman gain (6, 3)."""
+        """(Phi, Gamma, K, L): discrete model, LQR gain (5,) and steady-state Kalman gain."""
         robot = self.base.plant(params)
         A, B = linearize(robot)
         Phi, Gamma = zero_order_hold(A, B, dt_s)
@@ -414,16 +558,18 @@ class LQGDesign:
         Bw[[1, 3], :] = minv
         _, Gw = zero_order_hold(A, Bw, dt_s)
         nz = self.noise
-        W = np.zeros((6, 6))
-        W[:4, :4] = nz.torque_disturbance_std_nm**2 * (Gw @ Gw.T)
+        H = lqg_measurement_matrix(self.rows)
+        n_xi = H.shape[1]
+        W = np.zeros((n_xi, n_xi))
+        # White torque of density q held over a tick has variance q / dt: W = Gw (q / dt) Gw^T.
+        W[:4, :4] = (nz.torque_disturbance_density_nm2_s / dt_s) * (Gw @ Gw.T)
         W[4, 4] = nz.gyro_bias_walk_rad_s_rts[0] ** 2 * dt_s
-        W[5, 5] = nz.gyro_bias_walk_rad_s_rts[1] ** 2 * dt_s
-        F = np.eye(6)
+        if n_xi > 5:
+            W[5, 5] = nz.gyro_bias_walk_rad_s_rts[1] ** 2 * dt_s
+        F = np.eye(n_xi)
         F[:4, :4] = Phi
-        H = np.array([[0.0, 1.0, 0.0, 0.0, 1.0, 0.0],
-                      [0.0, 1.0, 0.0, 1.0, 0.0, 1.0],
-                      [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]])
-        V = np.diag([nz.gyro_std_rad_s[0] ** 2, nz.gyro_std_rad_s[1] ** 2, nz.encoder_std_rad**2])
+        variances = np.array([nz.gyro_std_rad_s[0] ** 2, nz.gyro_std_rad_s[1] ** 2, nz.encoder_std_rad**2])
+        V = np.diag(variances[list(self.rows)])
         L, _ = steady_state_kalman_gain(F, H, W, V)
         return Phi, Gamma, K, L
 
@@ -453,7 +599,8 @@ THETA_DESIGN = replace(DEFAULT_DESIGN, foot_mass_kg=PAPER_FINAL_DESIGN.foot_mass
 def _lqg(params: RobotParameters, dt_s: float, noise: MeasurementNoise) -> Controller:
     design = LQGDesign(noise=noise)
     Phi, Gamma, K, L = design.matrices(params, dt_s)
-    return LQGController("lqg", Phi, Gamma, L, K, design.base.saturation_nm)
+    return LQGController("lqg", Phi, Gamma, L, K, design.base.saturation_nm, noise.half_backlash_rad,
+                         design.rows)
 
 
 _REGISTRY: dict[str, ControllerSpec] = {

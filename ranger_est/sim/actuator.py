@@ -234,7 +234,7 @@ def _mass_terms(ph, P):
     return m11, m12, m11 * P[P_M22] - m12 * m12
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def derivatives(th, thd, ph, phd, gap, gap_rate, mesh, motor_torque, P):
     """Time derivatives of the plant state and the torque the mesh transmits.
 
@@ -276,12 +276,12 @@ def derivatives(th, thd, ph, phd, gap, gap_rate, mesh, motor_torque, P):
     return a_th, a_ph, 0.0, drive - J * a_ph
 
 
-@numba.njit(**_JIT)
-def _rk4(X, mesh, torque, P, h):
-    """One RK4 step of the six continuous states with the mesh mode held."""
+@numba.njit(inline="always", **_JIT)
+def _rk4(X, mesh, torque, P, h, a1, b1, c1):
+    """One RK4 step of the six continuous states with the mesh mode held; (a1, b1, c1) are the
+    accelerations at the start (the first stage, already evaluated by the caller)."""
     th, thd, ph, phd, g, gd = X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE]
     hh = 0.5 * h
-    a1, b1, c1, _ = derivatives(th, thd, ph, phd, g, gd, mesh, torque, P)
     a2, b2, c2, _ = derivatives(th + hh * thd, thd + hh * a1, ph + hh * phd, phd + hh * b1,
                                 g + hh * gd, gd + hh * c1, mesh, torque, P)
     a3, b3, c3, _ = derivatives(th + hh * (thd + hh * a1), thd + hh * a2, ph + hh * (phd + hh * b1),
@@ -315,22 +315,26 @@ def _collide(X, side, P):
     X[MESH] = side
 
 
-@numba.njit(**_JIT)
-def _mode(X, torque, P):
-    """The mesh mode the next sub-step uses: engaged side, or 0 when the gears separate.
+@numba.njit(inline="always", **_JIT)
+def _start(X, torque, P):
+    """Mesh mode of the next sub-step and the derivatives at its start.
 
     An engaged mesh separates when the torque it would have to transmit changes sign (it would
-    have to pull). Without backlash (and with a rotor) the mesh is permanently engaged.
+    have to pull). Without backlash (and with a rotor) the mesh is permanently engaged; with a
+    massless motor the mode is 0 (the derivatives do not depend on it). Returns (mesh,
+    theta_ddot, phi_ddot, gap_ddot, transmitted torque).
     """
-    mesh = X[MESH]
-    if P[P_HALF] == 0.0:
-        return 1.0
-    if mesh != 0.0:
-        _, _, _, transmitted = derivatives(X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE],
-                                           mesh, torque, P)
-        if mesh * transmitted < 0.0:
-            return 0.0
-    return mesh
+    if P[P_INERTIA] == 0.0:
+        mesh = 0.0
+    elif P[P_HALF] == 0.0:
+        mesh = 1.0
+    else:
+        mesh = X[MESH]
+    a, b, c, hip = derivatives(X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE], mesh, torque, P)
+    if mesh != 0.0 and P[P_HALF] != 0.0 and mesh * hip < 0.0:
+        mesh = 0.0
+        a, b, c, hip = derivatives(X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE], mesh, torque, P)
+    return mesh, a, b, c, hip
 
 
 @numba.njit(**_JIT)
@@ -340,11 +344,11 @@ def _substep(X, torque, P, h):
     Returns the torque transmitted to the inner legs at the start of the sub-step, N m.
     """
     half = P[P_HALF]
+    mesh, a1, b1, c1, hip = _start(X, torque, P)
     if P[P_INERTIA] == 0.0:
         # Massless motor: pressed to the side its torque pushes to, dragged by the leg otherwise.
-        hip = derivatives(X[TH], X[THD], X[PH], X[PHD], X[GAP], 0.0, 0.0, torque, P)[3]
         ph_before = X[PH]
-        _rk4(X, 0.0, torque, P, h)
+        _rk4(X, 0.0, torque, P, h, a1, b1, 0.0)
         if torque > 0.0:
             X[GAP] = half
         elif torque < 0.0:
@@ -354,10 +358,8 @@ def _substep(X, torque, P, h):
         X[GAP_RATE] = 0.0
         X[MESH] = 0.0 if abs(X[GAP]) < half else math.copysign(1.0, X[GAP])
         return hip
-    mesh = _mode(X, torque, P)
     X[MESH] = mesh
-    hip = derivatives(X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE], mesh, torque, P)[3]
-    _rk4(X, mesh, torque, P, h)
+    _rk4(X, mesh, torque, P, h, a1, b1, c1)
     if mesh == 0.0 and abs(X[GAP]) >= half:
         _collide(X, math.copysign(1.0, X[GAP]), P)
     return hip
@@ -405,7 +407,5 @@ def snapshot(X, torque, P):
     if P[P_HELD] != 0.0:
         return 0.0, 0.0, 0.0
     torque = min(max(torque, -P[P_SAT]), P[P_SAT])
-    mesh = 0.0 if P[P_INERTIA] == 0.0 else _mode(X, torque, P)
-    a_th, a_ph, _, hip = derivatives(X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE], mesh,
-                                     torque, P)
+    _, a_th, a_ph, _, hip = _start(X, torque, P)
     return a_th, a_ph, hip

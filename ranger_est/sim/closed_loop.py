@@ -27,14 +27,19 @@ Each control tick k (period ``1 / loop_rate_hz`` of the sensor suite's nominal c
 A trial falls when |theta| exceeds the fall angle (:class:`ranger_est.sim.BalanceCriterion`); it
 balances when it has not fallen ``balance_s`` seconds after the release.
 
-Two engines give the same numbers (tested):
+Three engines give the same numbers (tested):
 
 ``"plain"``
     The public pieces one call at a time: :func:`actuator.advance`,
     :func:`ranger_est.records.balance_truth`, :meth:`SensorStream.step`, the estimator's ``step``.
 ``"fused"``
     Plant integration, truth record and sensor tick in one compiled call per tick (the sensor
-    kernel inlined); the estimator and controller are still called from Python.
+    kernel inlined); the estimator and controller are still called from Python, so any registered
+    estimator runs.
+``"compiled"``
+    The whole trial in one compiled loop: plant, sensors, the estimator's own per-tick kernel
+    (for :data:`COMPILED_ESTIMATORS`) and the controller's law (:meth:`Controller.law`; the LQG
+    filter is one shared kernel). ``"auto"`` (the default) picks it when it can.
 """
 
 from __future__ import annotations
@@ -45,41 +50,68 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
-from ..control.designs import Controller, MeasurementNoise
+from ..control.designs import (
+    LAW_DELAYED,
+    LAW_LQG,
+    LAW_STATIC,
+    Controller,
+    LQGController,
+    MeasurementNoise,
+    lqg_tick,
+)
 from ..control.designs import create as create_controller
 from ..control.designs import spec as controller_spec
 from ..errors import ParameterError
+from ..fusion import legacy_kernel
 from ..fusion import registry as estimators
 from ..fusion.base import STATE_NAMES, EstimatorContext, empty_estimates
-from ..fusion.frontend import M_GYRO_INNER, M_GYRO_OUTER, M_HIP, FrontEnd
+from ..fusion.frontend import (
+    M_GYRO_INNER,
+    M_GYRO_OUTER,
+    M_HIP,
+    N_MEASUREMENTS,
+    FrontEnd,
+    convert_tick,
+)
+from ..fusion.legacy import LegacyEstimator
+from ..fusion.oracle import TruthPassthrough
 from ..model.parameters import RobotParameters
 from ..records import ROBOT_MODES, TRUTH_DTYPE, balance_truth, empty_frames
 from ..sensors import kernel as sensor_kernel
 from ..sensors.parameters import SensorSuiteParameters
 from ..sensors.random_stream import draw_ticks
-from ..sensors.suite import COMMAND_DTYPE, SensorSuite, hip_pwm_from_torque
+from ..sensors.suite import (
+    EXTERNAL_BACKLASH_FIELD,
+    SensorSuite,
+    empty_commands,
+    hip_pwm_from_torque,
+)
 from . import actuator as act
 from .actuator import ActuatorParameters
 from .batch import DEFAULT_CRITERION
 
-# The fused tick inlines the sensor kernel and the actuator: drop its cache when they change.
-act.invalidate_stale_cache(__file__, [
-    Path(sensor_kernel.__file__),
-    *(Path(sensor_kernel.__file__).parent / name for name in sensor_kernel.MODEL_MODULES),
-    Path(act.__file__), Path(act.__file__).parent / "batch.py",
-])
+# The compiled loops inline the sensor kernel, the estimators' kernels, the LQG kernel and the
+# actuator: drop their on-disk cache whenever any of those packages' sources change.
+_PACKAGE = Path(__file__).resolve().parent.parent
+act.invalidate_stale_cache(__file__, sorted(
+    [*(_PACKAGE / "sensors").glob("*.py"), *(_PACKAGE / "fusion").glob("*.py"),
+     *(_PACKAGE / "model").glob("*.py"), _PACKAGE / "sim" / "actuator.py",
+     _PACKAGE / "sim" / "batch.py", _PACKAGE / "control" / "designs.py"]))
 
 #: Names accepted by ``engine=``.
-ENGINES = ("fused", "plain")
+ENGINES = ("auto", "compiled", "fused", "plain")
+#: Sites of the hip encoder (:attr:`ClosedLoopConfig.hip_encoder`).
+HIP_ENCODER_SITES = ("motor", "joint")
 #: Release modes of :class:`HandlingProcedure`.
 RELEASES = ("full", "leash")
 
 MODE_CAL_GYROS = float(ROBOT_MODES["cal_gyros"])
 MODE_BALANCE = float(ROBOT_MODES["balance"])
 
-#: Command field that carries the actuator's mesh side to the sensor suite, when it has one.
-MESH_FIELD = "hip_backlash_rad"
+#: Command field that carries the actuator's mesh side to the sensor suite.
+MESH_FIELD = EXTERNAL_BACKLASH_FIELD
 
 
 @dataclass(frozen=True)
@@ -152,7 +184,12 @@ class ClosedLoopConfig:
     delay_ticks : int
         Computation delay, ticks (>= 1; the issue: one tick).
     estimator_options : dict
-        Passed to the estimator factory (``EstimatorContext.options``).
+        Options per estimator name, passed to its factory (``EstimatorContext.options``), e.g.
+        ``{"ekf": {"hip_encoder_noise_counts": 90.0}}``.
+    hip_encoder : str
+        Where the hip encoder sits: ``"motor"`` (the robot: on the motor shaft, so it reads the
+        joint angle plus the mesh side of the gearbox) or ``"joint"`` (a hardware change: on the
+        output, reading phi itself; the backlash stays in the torque path).
     """
 
     robot: RobotParameters = field(default_factory=RobotParameters)
@@ -166,8 +203,15 @@ class ClosedLoopConfig:
     substeps: int = 10
     delay_ticks: int = 1
     estimator_options: dict = field(default_factory=dict)
+    hip_encoder: str = "motor"
 
     def __post_init__(self) -> None:
+        if self.hip_encoder not in HIP_ENCODER_SITES:
+            raise ParameterError(
+                f"ClosedLoopConfig.hip_encoder must be one of {HIP_ENCODER_SITES}, got {self.hip_encoder!r}")
+        if not isinstance(self.estimator_options, dict) or not all(
+                isinstance(v, dict) for v in self.estimator_options.values()):
+            raise ParameterError("ClosedLoopConfig.estimator_options maps estimator names to option dicts")
         if not (self.balance_s > 0.0) or not math.isfinite(self.balance_s):
             raise ParameterError(f"ClosedLoopConfig.balance_s must be a positive duration, got {self.balance_s!r}")
         if not (0.0 < self.fall_angle_rad < math.pi):
@@ -179,7 +223,7 @@ class ClosedLoopConfig:
         if not (self.foot_mass_kg >= 0.0):
             raise ParameterError(f"ClosedLoopConfig.foot_mass_kg must be >= 0, got {self.foot_mass_kg!r}")
         hip = self.sensors.hardware.hip_encoder.backlash_rad
-        if abs(self.actuator.backlash_rad - hip) > 1e-12:
+        if self.hip_encoder == "motor" and abs(self.actuator.backlash_rad - hip) > 1e-12:
             raise ParameterError(
                 f"the actuator's backlash ({self.actuator.backlash_rad!r} rad) must equal the sensor "
                 f"suite's hip-encoder backlash ({hip!r} rad): one gearbox; use "
@@ -224,7 +268,9 @@ class ClosedLoopConfig:
 
         Gyro white noise of one raw sample, ``density sqrt(f_s / 2)`` (Table 4 derivation), with
         the ADC's quantization ``LSB / sqrt(12)`` added in quadrature; bias random walks (Table 3
-        derivation); hip encoder half-backlash / sqrt(3), at least one count.
+        derivation); the hip backlash as the encoder calibration measures it, and the encoder
+        error left after correcting for it (a quarter of the backlash, at least a count; see
+        :class:`MeasurementNoise`).
         """
         hw, nom = self.sensors.hardware, self.sensors.nominal
         fs = nom.loop_rate_hz
@@ -237,8 +283,8 @@ class ClosedLoopConfig:
             gyro_std_rad_s=(gyro(hw.gyro_outer), gyro(hw.gyro_inner)),
             gyro_bias_walk_rad_s_rts=(hw.gyro_outer.bias_random_walk_rad_s_rts,
                                       hw.gyro_inner.bias_random_walk_rad_s_rts),
-            encoder_std_rad=max(0.5 * hw.hip_encoder.backlash_rad / math.sqrt(3.0),
-                                1.0 / nom.hip_encoder.counts_per_rad),
+            encoder_std_rad=max(0.25 * hw.hip_encoder.backlash_rad, 1.0 / nom.hip_encoder.counts_per_rad),
+            half_backlash_rad=0.5 * hw.hip_encoder.backlash_rad,
         )
 
 
@@ -308,12 +354,19 @@ class TrialResult:
     torque_peak_hz : float
         Dominant frequency of the applied command over balance mode (largest periodogram peak
         above 0.2 Hz of the mean-removed series), Hz; NaN when balance mode lasted under 1 s.
+    torque_hf_rms_nm : float
+        RMS of the command's content above :data:`SHAKE_BAND_HZ` (the "rapid oscillation" of
+        Section 6, well above the 0.6 Hz balance dynamics), N m.
+    torque_hf_peak_hz : float
+        Dominant frequency of the command above :data:`SHAKE_BAND_HZ`, Hz.
     theta_error_rms_rad : float
         RMS of (estimate - truth) of theta over balance mode, rad.
     theta_error_end_rad : float
         |estimate - truth| of theta at the last tick, rad.
     saturated_fraction : float
         Fraction of balance-mode ticks with the command at its limit.
+    balance_ticks : int
+        Balance-mode ticks the statistics above are over (up to the fall).
     series : TrialSeries or None
         The per-tick records, when requested.
     """
@@ -325,9 +378,12 @@ class TrialResult:
     fall_time_s: float
     torque_rms_nm: float
     torque_peak_hz: float
+    torque_hf_rms_nm: float
+    torque_hf_peak_hz: float
     theta_error_rms_rad: float
     theta_error_end_rad: float
     saturated_fraction: float
+    balance_ticks: int
     series: TrialSeries | None = None
 
     def summary(self) -> dict:
@@ -336,10 +392,27 @@ class TrialResult:
             "trial": self.trial, "estimator": self.estimator, "controller": self.controller,
             "balanced": self.balanced, "fall_time_s": self.fall_time_s,
             "torque_rms_nm": self.torque_rms_nm, "torque_peak_hz": self.torque_peak_hz,
+            "torque_hf_rms_nm": self.torque_hf_rms_nm, "torque_hf_peak_hz": self.torque_hf_peak_hz,
             "theta_error_rms_rad": self.theta_error_rms_rad,
             "theta_error_end_rad": self.theta_error_end_rad,
             "saturated_fraction": self.saturated_fraction,
+            "balance_ticks": self.balance_ticks,
         }
+
+
+#: Lower edge of the "shaking" band of the torque, Hz (assumption: 5 Hz, eight times the 0.6 Hz
+#: swing mode and above the closed loop's fastest poles, 3.3 rad/s).
+SHAKE_BAND_HZ = 5.0
+
+
+def band_rms(signal: np.ndarray, dt_s: float, min_hz: float) -> float:
+    """RMS of the content of ``signal`` at and above ``min_hz`` (FFT of the whole series)."""
+    x = np.asarray(signal, dtype=float)
+    if x.size < 2:
+        return math.nan
+    spectrum = np.fft.rfft(x)
+    spectrum[np.fft.rfftfreq(x.size, dt_s) < min_hz] = 0.0
+    return float(np.sqrt(np.mean(np.fft.irfft(spectrum, x.size) ** 2)))
 
 
 def dominant_frequency_hz(signal: np.ndarray, dt_s: float, min_hz: float = 0.2) -> float:
@@ -362,29 +435,6 @@ def dominant_frequency_hz(signal: np.ndarray, dt_s: float, min_hz: float = 0.2) 
 # ---------------------------------------------------------------------------------------------
 # per-tick pieces
 # ---------------------------------------------------------------------------------------------
-
-
-def _has_mesh_field() -> bool:
-    return MESH_FIELD in COMMAND_DTYPE.names
-
-
-def _truth_record(plant: RobotParameters, t_s: float, X: np.ndarray, applied_nm: float,
-                  P: np.ndarray) -> np.ndarray:
-    """The truth record (shape (1,)) of the plant state ``X`` at ``t_s`` (plain path)."""
-    a_th, a_ph, hip = act.snapshot(X, applied_nm, P)
-    x = X[None, :4]
-    x_dot = np.array([[X[1], a_th, X[3], a_ph]])
-    return balance_truth(plant, np.array([t_s]), x, x_dot, np.array([hip]))
-
-
-def _command_record(applied_nm: float, mode: float, gap_rad: float, drive) -> np.ndarray:
-    cmd = np.zeros(1, dtype=COMMAND_DTYPE)
-    cmd["hip_torque_cmd_nm"] = applied_nm
-    cmd["hip_pwm"] = hip_pwm_from_torque(applied_nm, drive)
-    cmd["robot_mode"] = mode
-    if MESH_FIELD in cmd.dtype.names:
-        cmd[MESH_FIELD] = gap_rad
-    return cmd
 
 
 #: Compile options of the fused tick: no floating-point contraction, so that the truth fields
@@ -451,9 +501,11 @@ class _Plant:
         self.substeps = config.substeps
         self.release_tick = config.calibration_ticks
         self.drive = config.sensors.nominal.hip_drive
+        # The encoder reads phi plus the mesh side on the motor shaft, phi itself on the joint.
+        self.mesh_scale = 1.0 if config.hip_encoder == "motor" else 0.0
         self.truth = np.zeros(n_ticks, dtype=TRUTH_DTYPE)
         self.frames = empty_frames(n_ticks)
-        self.commands = np.zeros(n_ticks, dtype=LOOP_COMMAND_DTYPE)
+        self.commands = empty_commands(n_ticks, external_backlash=True)
         self.modes = np.where(np.arange(n_ticks) < self.release_tick, MODE_CAL_GYROS, MODE_BALANCE)
         self.applied = np.zeros(n_ticks)
         self.transmitted = np.zeros(n_ticks)
@@ -468,7 +520,7 @@ class _Plant:
             self.hidden = np.zeros((1, len(sensor_kernel.HIDDEN_NAMES)))
             p = plant
             self.geometry = (p.l, p.g, p.m_a, p.a, p.m_b, p.b, p.total_mass)
-            self.pwm = (float(self.drive.pwm_per_nm), float(self.drive.pwm_limit))
+            self.pwm = (float(self.drive.pwm_per_nm), float(self.drive.pwm_limit), self.mesh_scale)
 
     def tick(self, k: int) -> None:
         """Integrate tick k - 1 (if any), then write truth, command and frame of tick k.
@@ -490,11 +542,11 @@ class _Plant:
         a_th, a_ph, hip = act.snapshot(X, applied, self.P)
         truth = balance_truth(self.plant, np.array([k * self.dt]), X[None, :4],
                               np.array([[X[1], a_th, X[3], a_ph]]), np.array([hip]))
-        cmd = np.zeros(1, dtype=LOOP_COMMAND_DTYPE)
+        cmd = empty_commands(1, external_backlash=True)
         cmd["hip_torque_cmd_nm"] = applied
         cmd["hip_pwm"] = hip_pwm_from_torque(applied, self.drive)
         cmd["robot_mode"] = self.modes[k]
-        cmd[MESH_FIELD] = X[act.GAP]
+        cmd[MESH_FIELD] = X[act.GAP] * self.mesh_scale
         self.truth[k] = truth[0]
         self.commands[k] = cmd[0]
         self.frames[k] = self.stream.step(truth[0], cmd[0])
@@ -504,15 +556,10 @@ class _Plant:
         self.transmitted[k] = act.advance(self.X, self.applied[k], self.P, self.dt, self.substeps)
 
 
-#: The loop's command records: the sensor suite's, plus the mesh side if the suite lacks it.
-LOOP_COMMAND_DTYPE = (COMMAND_DTYPE if MESH_FIELD in COMMAND_DTYPE.names
-                      else np.dtype(COMMAND_DTYPE.descr + [(MESH_FIELD, "f8")]))
-
-
-@numba.njit(**_EXACT)
-def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted, gap, geometry,
-                pwm, truth, commands, frames, noise, hidden, kernel_arrays):
-    """One compiled call per tick: integrate tick k - 1, then truth, command and frame of tick k."""
+@register_jitable
+def _plant_sense(k, X, P, dt, substeps, release_tick, applied, modes, transmitted, gap, geometry,
+                 pwm, truth, commands, frames, noise, hidden, kf, ki, fc, sf, si, fz):
+    """Integrate tick k - 1 (if any), then write truth, command and frame of tick k."""
     if k > 0:
         transmitted[k - 1] = act.advance(X, applied[k - 1], P, dt, substeps)
     if k == release_tick:
@@ -524,17 +571,103 @@ def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted
     _fill_truth(truth, k, k * dt, X, a_th, a_ph, hip, l, g, m_a, a, m_b, b, total_mass)
     cm = commands[k]
     cm["hip_torque_cmd_nm"] = a_k
-    pwm_per_nm, pwm_limit = pwm
+    pwm_per_nm, pwm_limit, mesh_scale = pwm
     cm["hip_pwm"] = min(max(np.floor(a_k * pwm_per_nm + 0.5), -pwm_limit), pwm_limit)
     cm["robot_mode"] = modes[k]
-    cm["hip_backlash_rad"] = X[act.GAP]
-    kf, ki, fc, sf, si, fz = kernel_arrays
+    cm["hip_backlash_rad"] = X[act.GAP] * mesh_scale
     sensor_kernel.tick(truth, k, commands, k, 0, noise, k, frames, k, hidden, 0, kf, ki, fc, sf, si, fz)
 
 
-def _nominal_context(config: ClosedLoopConfig) -> EstimatorContext:
+@numba.njit(**_EXACT)
+def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted, gap, geometry,
+                pwm, truth, commands, frames, noise, hidden, kernel_arrays):
+    """One compiled call per tick (fused engine): :func:`_plant_sense`."""
+    kf, ki, fc, sf, si, fz = kernel_arrays
+    _plant_sense(k, X, P, dt, substeps, release_tick, applied, modes, transmitted, gap, geometry,
+                 pwm, truth, commands, frames, noise, hidden, kf, ki, fc, sf, si, fz)
+
+
+#: Estimators the compiled engine runs inside its loop, by registry name.
+COMPILED_ESTIMATORS = ("truth", "legacy")
+_EST_TRUTH, _EST_LEGACY = range(2)
+
+
+@register_jitable
+def _truth_estimate(frames, truth, k, estimates):
+    """The ``truth`` oracle's record of tick k (as :meth:`TruthPassthrough.run_truth` writes it)."""
+    tr = truth[k]
+    out = estimates[k]
+    out["t_ms"] = frames[k]["t_ms"]
+    out["theta"] = tr["theta_outer"]
+    out["theta_dot"] = tr["theta_outer_dot"]
+    out["phi"] = tr["theta_inner"] - tr["theta_outer"]
+    out["phi_dot"] = tr["theta_inner_dot"] - tr["theta_outer_dot"]
+    out["stance"] = tr["stance"]
+    inner = tr["stance"] == 1
+    out["stance_leg_angle"] = tr["theta_inner"] if inner else tr["theta_outer"]
+    out["swing_leg_angle"] = tr["theta_outer"] if inner else tr["theta_inner"]
+
+
+@numba.njit(**_EXACT)
+def _run_compiled(est_kind, n_cal, n_total, delay, fall_angle, X, P, dt, substeps, applied, modes,
+                  transmitted, gap, geometry, pwm, truth, commands, frames, noise, hidden,
+                  kernel_arrays, estimates, legacy_state, law, gain, lqg_state, front_C, front_U,
+                  front_z, command):
+    """The whole trial in one compiled loop (compiled engine); returns the fall tick or -1.
+
+    Tick for tick the same operations as :func:`run_trial`'s Python loop with the fused tick.
+    """
+    kf, ki, fc, sf, si, fz = kernel_arrays
+    trace, lP, lV, lW, lI = legacy_state
+    y, half_backlash, rows, IKH, L, F, G, sat, prior, post, stats = lqg_state
+    fall_tick = -1
+    for k in range(n_total):
+        balancing = k >= n_cal
+        if k - delay >= n_cal:
+            applied[k] = command[k - delay]
+        _plant_sense(k, X, P, dt, substeps, n_cal, applied, modes, transmitted, gap, geometry,
+                     pwm, truth, commands, frames, noise, hidden, kf, ki, fc, sf, si, fz)
+        if balancing and not abs(X[0]) <= fall_angle:
+            fall_tick = k
+            break
+        if est_kind == _EST_TRUTH:
+            _truth_estimate(frames, truth, k, estimates)
+        else:
+            legacy_kernel.tick_compiled(frames[k:k + 1], 0, estimates, k, trace, 0, 1, lP, lV, lW, lI)
+        c_k = 0.0
+        if law == LAW_LQG:
+            convert_tick(frames[k], front_C, front_U, front_z)
+            y[0] = front_z[M_GYRO_OUTER]
+            y[1] = front_z[M_GYRO_INNER]
+            y[2] = front_z[M_HIP]
+            c_k = lqg_tick(y, applied[k], balancing, half_backlash, rows, IKH, L, F, G, gain, sat,
+                           prior, post, stats)
+            if balancing:
+                row = estimates[k]
+                row["theta"] = post[0]
+                row["theta_dot"] = post[1]
+                row["phi"] = post[2]
+                row["phi_dot"] = post[3]
+        elif balancing:
+            row = estimates[k]
+            x0, x1, x2, x3 = row["theta"], row["theta_dot"], row["phi"], row["phi_dot"]
+            if math.isfinite(x0 + x1 + x2 + x3):
+                if law == LAW_STATIC:
+                    c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3),
+                                  -sat), sat)
+                elif law == LAW_DELAYED:
+                    c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3
+                                    + gain[4] * applied[k]), -sat), sat)
+        if balancing:
+            command[k] = c_k
+    if fall_tick < 0:
+        transmitted[n_total - 1] = act.advance(X, applied[n_total - 1], P, dt, substeps)
+    return fall_tick
+
+
+def _nominal_context(config: ClosedLoopConfig, estimator: str) -> EstimatorContext:
     return EstimatorContext(robot=config.nominal_plant, sensors=config.sensors, mode="balance",
-                            options=dict(config.estimator_options))
+                            options=dict(config.estimator_options.get(estimator, {})))
 
 
 def run_trial(
@@ -544,7 +677,7 @@ def run_trial(
     seed: int,
     trial: int = 0,
     *,
-    engine: str = "fused",
+    engine: str = "auto",
     record: bool = False,
 ) -> TrialResult:
     """Run one closed-loop trial (module docstring).
@@ -561,8 +694,9 @@ def run_trial(
     seed, trial : int
         The study seed and the trial index: trial ``i`` of seed ``s`` draws the same hold pose and
         sensor realization whatever the estimator and controller (common random numbers).
-    engine : {"fused", "plain"}
-        Implementation (module docstring); both give the same result.
+    engine : {"auto", "compiled", "fused", "plain"}
+        Implementation (module docstring); all give the same result. ``"auto"``: compiled when
+        the estimator has a compiled kernel (:data:`COMPILED_ESTIMATORS`), fused otherwise.
     record : bool
         Keep the per-tick series (:class:`TrialSeries`).
 
@@ -573,33 +707,57 @@ def run_trial(
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
     controller_spec(controller)
-    model = estimators.create(estimator, _nominal_context(config))
+    model = estimators.create(estimator, _nominal_context(config, estimator))
     ctrl: Controller = create_controller(controller, config.nominal_robot, config.dt_s,
                                          config.measurement_noise())
+    compiled = _compiled_kind(model)
+    if engine == "compiled" and compiled is None:
+        raise ValueError(f"the compiled engine runs the estimators {', '.join(COMPILED_ESTIMATORS)}, "
+                         f"not {estimator!r}; use engine='fused'")
+    if engine == "auto":
+        engine = "compiled" if compiled is not None else "fused"
     seeds = TrialSeeds.draw(seed, trial, config.procedure)
     n_cal = config.calibration_ticks
     n_total = n_cal + config.balance_ticks
     plant = _Plant(config, seeds, n_total, engine)
     estimates = empty_estimates(n_total)
     command = np.zeros(n_total)
+    model.reset()
+    ctrl.reset()
+    if engine == "compiled":
+        fall_tick = _compiled_trial(config, compiled, model, ctrl, plant, estimates, command, n_cal, n_total)
+    else:
+        fall_tick = _python_trial(config, model, ctrl, plant, estimates, command, n_cal, n_total)
+    n = n_total if fall_tick < 0 else fall_tick + 1
+    return _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal,
+                   fall_tick, record)
+
+
+def _compiled_kind(model) -> int | None:
+    """Which compiled estimator kernel runs ``model``, or None."""
+    if isinstance(model, TruthPassthrough):
+        return _EST_TRUTH
+    if isinstance(model, LegacyEstimator):
+        return _EST_LEGACY
+    return None
+
+
+def _python_trial(config, model, ctrl, plant, estimates, command, n_cal, n_total) -> int:
+    """The trial loop in Python (fused and plain engines); returns the fall tick or -1."""
     applied = plant.applied
     frames, truth, X = plant.frames, plant.truth, plant.X
     needs_truth = bool(getattr(model, "needs_truth", False))
     front = FrontEnd(config.sensors) if ctrl.uses_measurements else None
-    model.reset()
-    ctrl.reset()
     estimator_step, controller_step = model.step, ctrl.step
     delay = config.delay_ticks
     fall_angle = config.fall_angle_rad
-    fall_tick = -1
     for k in range(n_total):
         balancing = k >= n_cal
         if k - delay >= n_cal:
             applied[k] = command[k - delay]
         plant.tick(k)
         if balancing and not abs(X[0]) <= fall_angle:
-            fall_tick = k
-            break
+            return k
         frame = frames[k]
         est = estimator_step(frame, truth[k]) if needs_truth else estimator_step(frame)
         rec = est.record
@@ -620,11 +778,34 @@ def run_trial(
             c_k = 0.0
         if balancing:
             command[k] = c_k
-    n = n_total if fall_tick < 0 else fall_tick + 1
-    if fall_tick < 0:
-        plant.finish(n_total - 1)
-    return _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal,
-                   fall_tick, record)
+    plant.finish(n_total - 1)
+    return -1
+
+
+def _compiled_trial(config, kind, model, ctrl, plant, estimates, command, n_cal, n_total) -> int:
+    """The trial in :func:`_run_compiled`; the estimator's and controller's state arrays are
+    handed to the kernel as they are, so the objects end in the state the Python loop leaves."""
+    if kind == _EST_LEGACY:
+        legacy_state = (model._trace, model._P, model._V, model._W, model._I)
+    else:
+        legacy_state = (np.zeros((1, 1)), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
+    law, gain = ctrl.law()
+    if isinstance(ctrl, LQGController):
+        lqg_state = (ctrl._y, ctrl.half_backlash_rad, ctrl._rows, ctrl._IKH, ctrl.L, ctrl.F, ctrl.G,
+                     float(ctrl.saturation_nm), ctrl.prior, ctrl.posterior, ctrl.stats)
+    else:
+        lqg_state = (np.zeros(3), 0.0, np.zeros(2, dtype=np.int64), np.zeros((5, 5)), np.zeros((5, 2)),
+                     np.zeros((5, 5)), np.zeros(5), float(ctrl.saturation_nm), np.zeros(5), np.zeros(5),
+                     np.zeros(5))
+    front = FrontEnd(config.sensors)
+    p = plant
+    return int(_run_compiled(
+        kind, n_cal, n_total, config.delay_ticks, float(config.fall_angle_rad), p.X, p.P, p.dt,
+        p.substeps, p.applied, p.modes, p.transmitted, p.gap, p.geometry, p.pwm, p.truth,
+        p.commands, p.frames, p.noise, p.hidden, p.kernel_arrays, estimates, legacy_state, law,
+        np.asarray(gain, dtype=float), lqg_state, front.constants, front.unwrap_state,
+        np.zeros(N_MEASUREMENTS), command,
+    ))
 
 
 def _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal, fall_tick,
@@ -650,8 +831,11 @@ def _result(config, estimator, controller, trial, plant, estimates, command, n, 
         fall_time_s=(fall_tick - n_cal) * dt if fell else math.nan,
         torque_rms_nm=float(np.sqrt(np.mean(a**2))) if a.size else math.nan,
         torque_peak_hz=dominant_frequency_hz(a, dt),
+        torque_hf_rms_nm=band_rms(a, dt, SHAKE_BAND_HZ),
+        torque_hf_peak_hz=dominant_frequency_hz(a, dt, SHAKE_BAND_HZ),
         theta_error_rms_rad=float(np.sqrt(np.mean(finite**2))) if finite.size else math.nan,
         theta_error_end_rad=float(abs(err[-1])) if err.size and np.isfinite(err[-1]) else math.nan,
         saturated_fraction=float(np.mean(np.abs(a) >= sat * (1.0 - 1e-12))) if a.size else math.nan,
+        balance_ticks=int(a.size),
         series=series,
     )

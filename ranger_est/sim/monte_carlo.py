@@ -1,0 +1,228 @@
+"""Monte Carlo over seeded closed-loop trials, on any ``concurrent.futures.Executor``.
+
+A study runs ``trials`` trials of every (estimator, controller) pair on the same seeded draws
+(trial ``i`` of seed ``s`` has the same hold pose and sensor realization for every pair: common
+random numbers, so differences between pairs are not sampling noise of the draws). Each trial is
+one task: a module-level function of picklable arguments, so it runs on a local process pool (the
+default: one worker per core), on threads, or on a Dask cluster (``client.get_executor()``).
+Results are put back in trial order, so the summary does not depend on the executor, the number
+of workers or the completion order.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+
+from .closed_loop import ClosedLoopConfig, TrialResult, run_trial
+
+Progress = Callable[[Iterable, int, str], Iterator]
+
+
+@dataclass(frozen=True)
+class PairSummary:
+    """Outcome of one (estimator, controller) pair over a study's trials.
+
+    Attributes
+    ----------
+    estimator, controller : str
+    trials : int
+    balanced_fraction : float
+        Fraction of trials that stayed up ``balance_s`` seconds after the release.
+    balanced_ci95 : (float, float)
+        Wilson 95 % interval of that fraction.
+    median_time_to_fall_s : float or None
+        Median time from release to fall over the trials that fell; None when none fell.
+    fall_times_s : tuple of float
+        Every fall time, in trial order (trials that balanced are left out).
+    torque_rms_nm : float
+        RMS of the applied hip command over all balance-mode ticks of all trials, N m.
+    torque_peak_hz : float
+        Median over trials of the dominant frequency of the command, Hz.
+    torque_hf_rms_nm : float
+        RMS of the command above ``SHAKE_BAND_HZ``, pooled like ``torque_rms_nm``, N m.
+    torque_hf_peak_hz : float
+        Median over trials of the dominant frequency above ``SHAKE_BAND_HZ``, Hz.
+    theta_error_rms_rad : float
+        RMS of the theta estimate error over all balance-mode ticks of all trials, rad.
+    saturated_fraction : float
+        Fraction of balance-mode ticks with the command at its limit.
+    """
+
+    estimator: str
+    controller: str
+    trials: int
+    balanced_fraction: float
+    balanced_ci95: tuple[float, float]
+    median_time_to_fall_s: float | None
+    fall_times_s: tuple[float, ...]
+    torque_rms_nm: float
+    torque_peak_hz: float
+    torque_hf_rms_nm: float
+    torque_hf_peak_hz: float
+    theta_error_rms_rad: float
+    saturated_fraction: float
+
+    def as_json(self) -> dict:
+        """JSON-ready dict (the ``balance --json`` document's keys first)."""
+        return {
+            "estimator": self.estimator,
+            "controller": self.controller,
+            "trials": self.trials,
+            "balanced_fraction": self.balanced_fraction,
+            "median_time_to_fall_s": self.median_time_to_fall_s,
+            "torque_rms_nm": self.torque_rms_nm,
+            "theta_error_rms_rad": self.theta_error_rms_rad,
+            "balanced_ci95": list(self.balanced_ci95),
+            "torque_peak_hz": self.torque_peak_hz,
+            "torque_hf_rms_nm": self.torque_hf_rms_nm,
+            "torque_hf_peak_hz": self.torque_hf_peak_hz,
+            "saturated_fraction": self.saturated_fraction,
+            "fall_times_s": list(self.fall_times_s),
+        }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for the default z)."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(results: Sequence[TrialResult]) -> PairSummary:
+    """Pool the trials of one pair (module docstring of :class:`PairSummary`)."""
+    if not results:
+        raise ValueError("no trials to summarize")
+    n = len(results)
+    balanced = sum(r.balanced for r in results)
+    falls = tuple(r.fall_time_s for r in results if not r.balanced)
+    ticks = np.array([r.balance_ticks for r in results], dtype=float)
+
+    def pooled_rms(values):
+        v = np.array(values, dtype=float)
+        ok = np.isfinite(v) & (ticks > 0)
+        return float(np.sqrt(np.sum(ticks[ok] * v[ok] ** 2) / np.sum(ticks[ok]))) if ok.any() else math.nan
+
+    def median(values):
+        v = np.array(values, dtype=float)
+        return float(np.nanmedian(v)) if np.isfinite(v).any() else math.nan
+
+    sat = np.array([r.saturated_fraction for r in results], dtype=float)
+    ok = np.isfinite(sat)
+    return PairSummary(
+        estimator=results[0].estimator,
+        controller=results[0].controller,
+        trials=n,
+        balanced_fraction=balanced / n,
+        balanced_ci95=wilson_interval(balanced, n),
+        median_time_to_fall_s=float(np.median(falls)) if falls else None,
+        fall_times_s=falls,
+        torque_rms_nm=pooled_rms([r.torque_rms_nm for r in results]),
+        torque_peak_hz=median([r.torque_peak_hz for r in results]),
+        torque_hf_rms_nm=pooled_rms([r.torque_hf_rms_nm for r in results]),
+        torque_hf_peak_hz=median([r.torque_hf_peak_hz for r in results]),
+        theta_error_rms_rad=pooled_rms([r.theta_error_rms_rad for r in results]),
+        saturated_fraction=float(np.sum(ticks[ok] * sat[ok]) / np.sum(ticks[ok])) if ok.any() else math.nan,
+    )
+
+
+def _trial_task(config: ClosedLoopConfig, estimator: str, controller: str, seed: int, trial: int,
+                engine: str) -> TrialResult:
+    """One trial (module level, so that it pickles for process pools and Dask)."""
+    return run_trial(config, estimator, controller, seed, trial, engine=engine)
+
+
+def default_workers() -> int:
+    """Worker processes of the default pool: the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - platforms without sched_getaffinity
+        return max(1, os.cpu_count() or 1)
+
+
+def run_study(
+    config: ClosedLoopConfig,
+    pairs: Sequence[tuple[str, str]],
+    seed: int,
+    trials: int,
+    *,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    engine: str = "auto",
+) -> dict[tuple[str, str], list[TrialResult]]:
+    """Run ``trials`` seeded trials of every (estimator, controller) pair.
+
+    Parameters
+    ----------
+    config : ClosedLoopConfig
+    pairs : sequence of (estimator, controller)
+    seed : int
+        Study seed; trial ``i`` of every pair uses the draws of (seed, i).
+    trials : int
+        Trials per pair (>= 1).
+    executor : concurrent.futures.Executor, optional
+        Where the trials run (e.g. a Dask ``client.get_executor()``). Default: a process pool of
+        ``workers`` processes, created and shut down here.
+    workers : int, optional
+        Size of the default pool (default: the cores available); 1 runs in this process.
+    progress : callable, optional
+        ``progress(iterable, total, label)`` wrapper (``cli.common.progress``).
+    engine : {"auto", "compiled", "fused", "plain"}
+
+    Returns
+    -------
+    dict mapping (estimator, controller) to its list of TrialResult in trial order.
+    """
+    if not (isinstance(trials, int) and trials >= 1):
+        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+    if not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    pairs = [tuple(p) for p in pairs]
+    if not pairs:
+        raise ValueError("no (estimator, controller) pair to run")
+    if len(set(pairs)) != len(pairs):
+        raise ValueError("an (estimator, controller) pair is listed twice")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    tasks = [(est, ctrl, i) for i in range(trials) for est, ctrl in pairs]
+    results: dict[tuple[str, str], list[TrialResult | None]] = {p: [None] * trials for p in pairs}
+    total = len(tasks)
+    if executor is None and (workers or default_workers()) == 1:
+        done: Iterable = (
+            (est, ctrl, i, _trial_task(config, est, ctrl, seed, i, engine)) for est, ctrl, i in tasks
+        )
+        if progress is not None:
+            done = progress(done, total, "balance")
+        for est, ctrl, i, result in done:
+            results[(est, ctrl)][i] = result
+        return {p: list(r) for p, r in results.items()}
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
+                                       mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = {
+            executor.submit(_trial_task, config, est, ctrl, seed, i, engine): (est, ctrl, i)
+            for est, ctrl, i in tasks
+        }
+        finished: Iterable = as_completed(futures)
+        if progress is not None:
+            finished = progress(finished, total, "balance")
+        for future in finished:
+            est, ctrl, i = futures[future]
+            results[(est, ctrl)][i] = future.result()
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+    return {p: list(r) for p, r in results.items()}
