@@ -132,6 +132,9 @@ class ComplementaryParameters:
     double_stance_window_s : float
         Length of the sampling window, s (assumption: 25 ms; both raw contacts are loaded for
         about 44 ms of the 60 ms double stance of ``sim.gait``).
+    double_stance_repeat_s : float
+        Standing on both feet longer than one window, the window is opened again after this
+        pause, s (assumption: 0.5 s; a held or standing robot keeps its reference).
     double_stance_max_interval_s : float
         A double stance longer than this after the previous one resets the angle instead of
         updating the bias, s (assumption: 3 s, five steps).
@@ -199,6 +202,7 @@ class ComplementaryParameters:
     reacquire_s: float = 1.0
     double_stance_settle_s: float = 0.005
     double_stance_window_s: float = 0.025
+    double_stance_repeat_s: float = 0.5
     double_stance_max_interval_s: float = 3.0
     track_gains: bool = True
     gain_fraction: float = 0.3
@@ -226,7 +230,7 @@ class ComplementaryParameters:
         for name in ("accel_crossover_hz", "pendulum_crossover_hz", "double_stance_crossover_hz",
                      "hip_crossover_hz", "accel_z_floor_rad", "accel_gate_rad", "pendulum_gate_rad",
                      "double_stance_gate_rad", "specific_force_tolerance_m_s2", "double_stance_settle_s",
-                     "double_stance_window_s", "half_backlash_rad", "ankle_half_backlash_rad",
+                     "double_stance_window_s", "double_stance_repeat_s", "half_backlash_rad", "ankle_half_backlash_rad",
                      "ankle_compliance_rad_per_nm", "gain_fraction", "gain_min_rotation_rad",
                      "gain_rate_floor_rad_s", "gain_limit", "reacquire_s"):
             if getattr(self, name) < 0.0:
@@ -294,6 +298,7 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[ck.P_DS_MAX_INTERVAL_MS] = 1000.0 * params.double_stance_max_interval_s
     P[ck.P_DS_SETTLE_MS] = 1000.0 * params.double_stance_settle_s
     P[ck.P_DS_WINDOW_MS] = 1000.0 * params.double_stance_window_s
+    P[ck.P_DS_REPEAT_MS] = 1000.0 * params.double_stance_repeat_s
     P[ck.P_HALF_BACKLASH_HIP] = params.half_backlash_rad
     P[ck.P_HALF_BACKLASH_ANKLE] = params.ankle_half_backlash_rad
     P[ck.P_ANKLE_COMPLIANCE] = params.ankle_compliance_rad_per_nm

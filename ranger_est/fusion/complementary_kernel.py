@@ -65,10 +65,10 @@ STANCE_OUTER, STANCE_INNER = 0, 1
  P_CONTACT_THRESHOLD, P_BALANCE_REF, P_DEFAULT_MODE, P_RATE_SOURCE, P_USED_MASK,
  P_TORQUE_LIMIT, P_ACCEL_WALKING,
  P_GAIN_TRACKING, P_GAIN_FRACTION, P_GAIN_MIN_ROTATION, P_GAIN_TAU_S, P_GAIN_RATE_FLOOR, P_GAIN_LIMIT,
- P_REACQUIRE_MS, P_X_OFFSET_TAU_S,
+ P_REACQUIRE_MS, P_X_OFFSET_TAU_S, P_DS_REPEAT_MS,
  P_M22, P_LB, P_GB,
- P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(51)
-N_PARAMS = 51
+ P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(52)
+N_PARAMS = 52
 
 # ---------------------------------------------------------------------------------------------
 # Filter state (slots of S)
@@ -602,8 +602,15 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
                     S[S_DS_T0_MS] = float(t_ms)
                     S[S_DS_N] = 0.0
                     S[S_DS_SUM] = 0.0
+                age = float(t_ms) - S[S_DS_T0_MS]
+                if S[S_DS_DONE] == 1.0 and age >= P[P_DS_SETTLE_MS] + P[P_DS_WINDOW_MS] + P[P_DS_REPEAT_MS]:
+                    # Standing on both feet: sample the kinematic angle again.
+                    S[S_DS_DONE] = 0.0
+                    S[S_DS_T0_MS] = float(t_ms) - P[P_DS_SETTLE_MS]
+                    S[S_DS_N] = 0.0
+                    S[S_DS_SUM] = 0.0
+                    age = P[P_DS_SETTLE_MS]
                 if S[S_DS_DONE] == 0.0:
-                    age = float(t_ms) - S[S_DS_T0_MS]
                     if (age >= P[P_DS_SETTLE_MS] and not math.isnan(phi_raw)
                             and not math.isnan(psi_o) and not math.isnan(psi_i)):
                         theta_kin, ok = solve_outer_resting(geo, phi_raw, psi_o, psi_i)
