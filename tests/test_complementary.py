@@ -299,6 +299,18 @@ def test_heel_corner_landings_are_solved():
     assert _rms(est["theta"][after] - truth["theta_outer"][after]) < 0.004
 
 
+def test_standing_on_both_feet_keeps_resampling_the_kinematic_angle():
+    """The encoder-calibration routine (C-3.1) holds the robot on both feet for seconds while it
+    drives the hip and ankles: the double-stance reference is taken again every half second."""
+    from ranger_est.datasets.replay import estimator_context
+    from ranger_est.datasets.scenarios import generate
+
+    ds = generate("encoder-calibration", 2, 12.0)
+    est = create("complementary", estimator_context(ds.metadata)).run(ds.frames)
+    assert est["reset_applied"].sum() >= 15
+    assert _rms(est["theta"] - ds.truth["theta_outer"]) < 0.005
+
+
 def test_corrupt_double_stance_is_gated_and_counted(walk):
     truth, run, n0 = walk
     frames = run.frames[: n0 + 20000].copy()
