@@ -451,8 +451,10 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     yfx = prefilter(FC, F, F_FX, fx)
     ytorque = prefilter(FC, F, F_TORQUE, torque)
     yphi = prefilter(FC, F, F_PHI, phi_meas)
-    acc_o = (yw_o - S[S_PREV_YW_OUTER]) / dt  # filtered theta_ddot (outer), rad/s^2
-    acc_i = (yw_i - S[S_PREV_YW_INNER]) / dt  # filtered absolute inner-leg acceleration
+    # Prefiltered angular accelerations of the outer legs (theta_ddot) and of the inner legs
+    # (absolute), rad/s^2, with the gyros' scale corrections.
+    acc_o = S[S_GAIN_OUTER] * (yw_o - S[S_PREV_YW_OUTER]) / dt
+    acc_i = S[S_GAIN_INNER] * (yw_i - S[S_PREV_YW_INNER]) / dt
     S[S_PREV_YW_OUTER] = yw_o
     S[S_PREV_YW_INNER] = yw_i
 
