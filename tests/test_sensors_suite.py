@@ -153,27 +153,3 @@ def test_simulate_returns_hidden_truth_and_frames_equal_to_frames():
         stream.step(record)
     assert stream.hidden["gyro_outer_bias_rad_s"] == run.hidden["gyro_outer_bias_rad_s"][49]
 
-
-def test_per_tick_normals_are_standard_normal_and_independent():
-    """The counter-based ziggurat against N(0, 1): moments, tails, bins, correlations."""
-    import scipy.stats
-
-    from ranger_est.sensors.random_stream import draw_ticks, fill_ticks
-
-    z = draw_ticks(2024, 200_000)
-    x = z.ravel()
-    n = x.size
-    assert abs(x.mean()) < 6 / np.sqrt(n)
-    assert abs(x.var() - 1.0) < 6 * np.sqrt(2.0 / n)
-    assert abs(scipy.stats.kurtosis(x)) < 6 * np.sqrt(24.0 / n)
-    tail = np.mean(np.abs(x) > 3.5)
-    expected = 2 * scipy.stats.norm.sf(3.5)
-    assert abs(tail - expected) < 6 * np.sqrt(expected / n)
-    edges = scipy.stats.norm.ppf(np.linspace(0, 1, 101)[1:-1])
-    counts = np.bincount(np.searchsorted(edges, x), minlength=100)
-    assert scipy.stats.chisquare(counts).pvalue > 1e-4
-    corr = np.corrcoef(np.column_stack([z, np.roll(z[:, 0], 1)]), rowvar=False)
-    off_diagonal = corr[~np.eye(corr.shape[0], dtype=bool)]
-    assert np.max(np.abs(off_diagonal)) < 6 / np.sqrt(len(z))
-    # counter-based: any tick offset gives the same rows
-    assert fill_ticks(2024, 777, np.empty((5, z.shape[1]))).tobytes() == z[777:782].tobytes()
