@@ -136,8 +136,14 @@ class EKFParameters:
     gate_threshold : float
         Innovation gate on nu^2 / S per row (assumption: 25, i.e. 5 sigma; a chi-square(1) tail
         of 6e-7, about one false rejection per gyro in 10 minutes at 1 kHz).
-    theta0_rad, theta_std_rad : float
-        Prior of theta at a start, rad (assumption: upright within 0.1 rad, 6 deg).
+    theta0_rad : float
+        Prior mean of theta at a start, rad (assumption: 0, upright).
+    theta_std_rad : float or None
+        Prior spread of theta at a start, rad. None: 0.03 with the dynamic model (assumption: an
+        operator holds the robot upright within about 2 deg; a wider prior lets the first
+        encoder and gyro readings swing the estimate by several centiradians for some tens of
+        milliseconds) and 0.3 with the kinematic one (the legs may be anywhere in a stride;
+        the first double stance must pass the gate).
     rate_std_rad_s : float
         Prior spread of the rates at a start, rad/s (assumption: 0.05, robot nearly at rest).
     phi_std_rad : float
@@ -177,7 +183,7 @@ class EKFParameters:
     double_stance_settle_s: float = 0.01
     gate_threshold: float = 25.0
     theta0_rad: float = 0.0
-    theta_std_rad: float = 0.1
+    theta_std_rad: float | None = None
     rate_std_rad_s: float = 0.05
     phi_std_rad: float = 0.02
     geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
@@ -226,7 +232,10 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     K[kern.K_USE_ACCEL_X] = 1.0 if (accel and params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
     K[kern.K_DT_S] = nominal.dt_s
     K[kern.K_THETA0] = params.theta0_rad
-    K[kern.K_SD_THETA] = params.theta_std_rad
+    if params.theta_std_rad is not None:
+        K[kern.K_SD_THETA] = params.theta_std_rad
+    else:
+        K[kern.K_SD_THETA] = 0.03 if kind == models.DYNAMIC else 0.3
     K[kern.K_SD_RATE] = params.rate_std_rad_s
     K[kern.K_SD_PHI] = params.phi_std_rad
     K[kern.K_SD_BIAS] = params.gyro_bias_std_rad_s

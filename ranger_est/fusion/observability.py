@@ -185,7 +185,7 @@ def linearization(case: SensorCase, robot: RobotParameters | None = None, sensor
         rows.append(models.Y_DOUBLE_STANCE)
         r.append(K[kern.K_R_DOUBLE_STANCE] * step_period_s / dt)
     prior = np.zeros(models.N_STATE)
-    prior[models.X_THETA] = params.theta_std_rad
+    prior[models.X_THETA] = K[kern.K_SD_THETA]
     prior[models.X_THETA_DOT] = prior[models.X_PHI_DOT] = params.rate_std_rad_s
     prior[models.X_PHI] = params.phi_std_rad
     prior[models.X_BIAS_OUTER] = prior[models.X_BIAS_INNER] = params.gyro_bias_std_rad_s
