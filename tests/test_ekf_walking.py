@@ -87,7 +87,7 @@ def test_double_stance_is_measured_once_per_step(walk):
     Z = np.empty((len(frames), frontend.N_MEASUREMENTS))
     events = np.zeros(len(frames), dtype=bool)
     est.reset()
-    ekf_kernel.front_batch(frames, est.frontend.constants, est.frontend.unwrap_state, est.memory, est.consts, Z, events)
+    ekf_kernel.front_batch(frames, est.memory, est.consts, Z, events)
     assert events.sum() == expected and expected > 60
 
 

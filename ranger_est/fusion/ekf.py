@@ -43,6 +43,9 @@ from . import frontend as fe
 from .base import ESTIMATE_DTYPE, ESTIMATE_FIELDS, Estimate, Estimates, Estimator, EstimatorContext
 from .registry import register
 
+#: Estimate records and covariances allocated at a time by ``step``.
+_OUTPUT_BLOCK = 4096
+
 #: Process models by name.
 PROCESS_MODELS = {"dynamic": models.DYNAMIC, "kinematic": models.KINEMATIC}
 BACKENDS = ("compiled", "filterpy")
@@ -318,7 +321,13 @@ class ExtendedKalmanEstimator(Estimator):
     def __init__(self, context: EstimatorContext, params: EKFParameters | None = None) -> None:
         self.params = params or EKFParameters.from_options(dict(context.options))
         self.robot = context.robot or RobotParameters()
-        self.frontend = fe.FrontEnd(context.sensors)
+        # One buffer for the mutable filter memory (one argument for the compiled calls); the
+        # names below are views of it.
+        self.memory = np.zeros(kern.MEMORY_SIZE)
+        (self.x, self.P, self.scalars, cal_state, self._out, self._z, self.ds_ticks, unwrap_state,
+         _) = kern.memory_views(self.memory)
+        self.frontend = fe.FrontEnd(context.sensors, unwrap_state)
+        self.calibration = fe.GyroCalibration(cal_state)
         nominal = self.frontend.nominal
         model = self.params.process_model
         if model == "auto":
@@ -329,14 +338,11 @@ class ExtendedKalmanEstimator(Estimator):
         self.robot_constants = models.pack_robot(self.robot, nominal.accelerometer)
         self.noise = pack_process_noise(self.params)
         self.settle_ticks = int(self.settings[kern.K_SETTLE_TICKS])
-        self.consts = np.concatenate([self.settings, self.robot_constants, self.noise])
-        # One buffer for the mutable filter memory (one argument for the compiled calls); the
-        # names below are views of it.
-        self.memory = np.zeros(kern.MEMORY_SIZE)
-        self.x, self.P, self.scalars, cal_state, self._out, self._z, self.ds_ticks = (
-            kern.memory_views(self.memory))
-        self.calibration = fe.GyroCalibration(cal_state)
-        self._work = kern.make_workspace()
+        self.consts = np.concatenate([self.settings, self.robot_constants, self.noise, self.frontend.constants])
+        self._active = np.zeros(models.N_ROWS, dtype=np.bool_)
+        self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
+        self._covs = np.empty((_OUTPUT_BLOCK, 4, 4))
+        self._next = 0
         self._work_A = np.empty((4, models.N_DYNAMIC))
         self._filterpy: ModelEKF | None = None
         self.reset()
@@ -427,21 +433,26 @@ class ExtendedKalmanEstimator(Estimator):
         frames = np.asarray(frame).reshape(1)
         if frames.dtype != FRAME_DTYPE:
             frames = fe._as_frames(frames)
-        cov = np.empty((4, 4))
-        record = np.empty(1, dtype=ESTIMATE_DTYPE)
+        # Estimates are views into blocks that are never rewritten (a full block is replaced).
+        if self._next == _OUTPUT_BLOCK:
+            self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
+            self._covs = np.empty((_OUTPUT_BLOCK, 4, 4))
+            self._next = 0
+        i = self._next
+        self._next += 1
+        records, covs = self._records, self._covs
         if self._filterpy is None:
-            if not kern.step_front(frames, self.frontend.constants, self.frontend.unwrap_state, self.memory,
-                                   self.consts, cov, *self._work, record):
+            if not kern.step_front(frames, self.memory, self.consts, self._active, covs, records, i):
                 ds_z, ds_slope = self._double_stance_at(frames, 0, self._z)
-                kern.step_finish(float(frames["t_ms"][0]), ds_z, ds_slope, self.memory, self.consts, cov,
-                                 *self._work, record)
-            return Estimate(record[0], cov)
+                kern.step_finish(float(frames["t_ms"][0]), ds_z, ds_slope, self.memory, self.consts,
+                                 self._active, covs, records, i)
+            return Estimate(records[i], covs[i])
         z = self.frontend.step(frames)
         event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks)
         ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
-        self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, cov)
-        record[0] = tuple(self._out.tolist())
-        return Estimate(record[0], cov)
+        self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
+        records[i] = tuple(self._out.tolist())
+        return Estimate(records[i], covs[i])
 
     def run(self, frames: np.ndarray) -> Estimates:
         self.reset()
@@ -449,8 +460,7 @@ class ExtendedKalmanEstimator(Estimator):
         n = len(frames)
         Z = np.empty((n, fe.N_MEASUREMENTS))
         events = np.zeros(n, dtype=np.bool_)
-        kern.front_batch(frames, self.frontend.constants, self.frontend.unwrap_state, self.memory, self.consts,
-                         Z, events)
+        kern.front_batch(frames, self.memory, self.consts, Z, events)
         ds_z = np.full(n, math.nan)
         ds_slope = np.full(n, math.nan)
         for k in np.flatnonzero(events):
@@ -459,7 +469,7 @@ class ExtendedKalmanEstimator(Estimator):
         out = np.empty((n, kern.N_OUT))
         cov = np.empty((n, 4, 4))
         if self._filterpy is None:
-            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.memory, self.consts, cov, *self._work, out)
+            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.memory, self.consts, self._active, cov, out)
         else:
             for k in range(n):
                 self._filterpy_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], out[k], cov[k])

@@ -11,7 +11,7 @@ One tick (:func:`filter_tick`) is
 4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior;
 5. :func:`update`: the joint update of the accepted rows, Joseph form, evaluated row by row
    (equal to filterpy's joint update for rows linearized at the prior; no allocation: the
-   kernel reuses the buffers of :func:`make_workspace`);
+   kernel reuses scratch kept in the filter memory, :func:`workspace_views`);
 6. :func:`write_estimate`.
 
 The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
@@ -386,14 +386,10 @@ _FLOAT_WORK = (
 FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
 
 
-def make_workspace():
-    """Scratch buffers of one filter (allocated once, reused every tick): floats and row flags."""
-    return np.zeros(FLOAT_WORK_SIZE), np.zeros(N_ROWS, dtype=np.bool_)
-
-
 @register_jitable
 def workspace_views(fw, bw):
-    """The scratch arrays as views of the buffers of :func:`make_workspace`.
+    """The scratch arrays as views of the float scratch ``fw`` (FLOAT_WORK_SIZE, the tail of the
+    filter memory, :func:`memory_views`) and the row flags ``bw`` (N_ROWS bools).
 
     Returns the tuple (F, Q, prior, y, h, H, r, active, rk4, A, matrix, vectors) in the index
     order the tick functions use (``W[0]`` .. ``W[11]``).
@@ -454,7 +450,7 @@ def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
 def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw):
     """One EKF tick on a measurement vector ``z`` (module docstring), compiled path.
 
-    ``fw, bw``: the scratch buffers of :func:`make_workspace`.
+    ``fw, bw``: the float scratch and row flags of :func:`workspace_views`.
     """
     W = workspace_views(fw, bw)
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
@@ -482,14 +478,15 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
 
 
 # Layout of a filter's mutable memory (:func:`memory_views`) and constants (:func:`constant_views`).
-MEMORY_SIZE = N_STATE + N_STATE * N_STATE + N_SCALARS + fe.N_CALIBRATION + N_OUT + fe.N_MEASUREMENTS + 1
-CONSTANTS_SIZE = N_SETTINGS + N_ROBOT + N_PROCESS
+MEMORY_SIZE = (N_STATE + N_STATE * N_STATE + N_SCALARS + fe.N_CALIBRATION + N_OUT + fe.N_MEASUREMENTS + 1
+               + 9 + FLOAT_WORK_SIZE)
+CONSTANTS_SIZE = N_SETTINGS + N_ROBOT + N_PROCESS + fe.N_CONSTANTS
 
 
 @register_jitable
 def memory_views(mem):
-    """(x, P, scalars, calibration, out row, measurement vector, double-stance counter) as views
-    of one float buffer of MEMORY_SIZE."""
+    """(x, P, scalars, calibration, out row, measurement vector, double-stance counter, counter
+    unwrapping state, float scratch) as views of one float buffer of MEMORY_SIZE."""
     n = N_STATE
     o = 0
     x = mem[o:o + n]
@@ -505,22 +502,32 @@ def memory_views(mem):
     z = mem[o:o + fe.N_MEASUREMENTS]
     o += fe.N_MEASUREMENTS
     D = mem[o:o + 1]
-    return x, P, S, G, out, z, D
+    o += 1
+    U = mem[o:o + 9].reshape((3, 3))
+    o += 9
+    fw = mem[o:o + FLOAT_WORK_SIZE]
+    return x, P, S, G, out, z, D, U, fw
 
 
 @register_jitable
 def constant_views(consts):
-    """(settings K, robot constants, process-noise parameters) as views of one buffer."""
-    K = consts[:N_SETTINGS]
-    Rb = consts[N_SETTINGS:N_SETTINGS + N_ROBOT]
-    N = consts[N_SETTINGS + N_ROBOT:]
-    return K, Rb, N
+    """(settings K, robot constants, process-noise parameters, front-end conversion constants)
+    as views of one buffer of CONSTANTS_SIZE."""
+    o = 0
+    K = consts[o:o + N_SETTINGS]
+    o += N_SETTINGS
+    Rb = consts[o:o + N_ROBOT]
+    o += N_ROBOT
+    N = consts[o:o + N_PROCESS]
+    o += N_PROCESS
+    C = consts[o:o + fe.N_CONSTANTS]
+    return K, Rb, N, C
 
 
 @register_jitable
-def write_record(out, record):
-    """Copy an output row into a one-element array of ESTIMATE_DTYPE."""
-    rec = record[0]
+def write_record(out, records, i):
+    """Copy an output row into record ``i`` of an array of ESTIMATE_DTYPE."""
+    rec = records[i]
     rec.t_ms = np.int64(out[O_T_MS])
     rec.theta = out[O_THETA]
     rec.theta_dot = out[O_THETA_DOT]
@@ -537,10 +544,10 @@ def write_record(out, record):
 
 
 @numba.njit(cache=True)
-def front_batch(frames, C, U, mem, consts, Z, events):
+def front_batch(frames, mem, consts, Z, events):
     """Convert a frame array and mark the double-stance events (one pass, compiled)."""
-    K, _, _ = constant_views(consts)
-    D = memory_views(mem)[6]
+    K, _, _, C = constant_views(consts)
+    _, _, _, _, _, _, D, U, _ = memory_views(mem)
     settle = K[K_SETTLE_TICKS]
     for k in range(frames.shape[0]):
         fe.convert_tick(frames[k], C, U, Z[k])
@@ -548,35 +555,35 @@ def front_batch(frames, C, U, mem, consts, Z, events):
 
 
 @numba.njit(cache=True)
-def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, cov, fw, bw, out):
+def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out):
     """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS); output rows
     ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4)."""
-    x, P, S, G, _, _, _ = memory_views(mem)
-    K, Rb, N = constant_views(consts)
+    x, P, S, G, _, _, _, _, fw = memory_views(mem)
+    K, Rb, N, _ = constant_views(consts)
     for k in range(Z.shape[0]):
         filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], fw, bw)
 
 
 @numba.njit(cache=True)
-def step_front(frames, C, U, mem, consts, cov, fw, bw, record):
+def step_front(frames, mem, consts, bw, covs, records, i):
     """Streaming tick, fused: convert the frame and, unless a double-stance event needs the
-    solver, filter it and fill ``record`` and ``cov``. Returns True when the tick is done;
-    False leaves the measurement vector in memory for :func:`step_finish`."""
-    x, P, S, G, out, z, D = memory_views(mem)
-    K, Rb, N = constant_views(consts)
+    solver, filter it and fill ``records[i]`` and ``covs[i]``. Returns True when the tick is
+    done; False leaves the measurement vector in memory for :func:`step_finish`."""
+    x, P, S, G, out, z, D, U, fw = memory_views(mem)
+    K, Rb, N, C = constant_views(consts)
     fe.convert_tick(frames[0], C, U, z)
     settle = K[K_SETTLE_TICKS]
     if settle > 0 and double_stance_event(D, z, settle):
         return False
-    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, cov, fw, bw)
-    write_record(out, record)
+    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, covs[i], fw, bw)
+    write_record(out, records, i)
     return True
 
 
 @numba.njit(cache=True)
-def step_finish(t_ms, ds_z, ds_slope, mem, consts, cov, fw, bw, record):
+def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i):
     """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
-    x, P, S, G, out, z, _ = memory_views(mem)
-    K, Rb, N = constant_views(consts)
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
-    write_record(out, record)
+    x, P, S, G, out, z, _, _, fw = memory_views(mem)
+    K, Rb, N, _ = constant_views(consts)
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, covs[i], fw, bw)
+    write_record(out, records, i)

@@ -248,6 +248,9 @@ class FrontEnd:
     ----------
     sensors : SensorSuiteParameters, NominalConstants or None
         ``EstimatorContext.sensors``; only the nominal constants are read.
+    unwrap_state : (3, 3) float array, optional
+        Where to keep the counter unwrapping state (e.g. a view into a filter's memory);
+        default: a new array.
 
     Attributes
     ----------
@@ -258,12 +261,12 @@ class FrontEnd:
         Bits of the channels the hardware has; a NaN outside it is absence by design.
     """
 
-    def __init__(self, sensors=None) -> None:
+    def __init__(self, sensors=None, unwrap_state: np.ndarray | None = None) -> None:
         self.nominal = nominal_constants(sensors)
         self.constants = pack_constants(self.nominal)
         absent = 0 if self.nominal.accelerometer.x_axis_enabled else (B_ACCEL_X | B_ACCEL_X_F)
         self.expected_mask = ((1 << (M_MODE - 1)) - 1) & ~absent
-        self.unwrap_state = np.zeros((3, 3))
+        self.unwrap_state = np.zeros((3, 3)) if unwrap_state is None else unwrap_state
         self._row = np.empty(N_MEASUREMENTS)
 
     def reset(self) -> None:
