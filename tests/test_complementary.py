@@ -354,6 +354,20 @@ def test_balance_z_only_without_pendulum_drifts_as_the_legacy_estimator(balance)
     assert abs(ours[-1] - theirs[-1]) < 0.3 * abs(theirs[-1])
 
 
+def test_pendulum_reference_rests_on_the_applied_hip_torque(balance):
+    """The pendulum reads the gravity torque through the commanded hip torque: a friction model
+    the (frictionless) drive does not have biases it by about friction / (g m_b b)."""
+    truth, run, n0 = balance
+    late = slice(n0 + 10000, None)
+
+    def mean_error(**options):
+        cf = ComplementaryFilter(SensorSuiteParameters(), ComplementaryParameters(**options), BALANCE_ROBOT,
+                                 mode="balance")
+        return np.mean(np.abs(cf.run(run.frames)["theta"] - truth["theta_outer"])[late])
+
+    assert mean_error(hip_friction_nm=0.66, hip_friction_ratio=0.1) > 4 * mean_error()
+
+
 def test_balance_x_axis_holds_theta_and_the_outer_bias():
     sensors = SensorSuiteParameters().with_x_axis()
     truth, run, n0 = _balance(40.0, 6, sensors)

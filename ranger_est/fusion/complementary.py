@@ -174,6 +174,13 @@ class ComplementaryParameters:
         ``"auto"``: filtered in balance mode, raw otherwise (measured: in balance the filter's
         11 ms lag costs nothing and the rate error falls from 0.016 to 0.004 rad/s rms; in
         walking the lag costs 0.06 rad/s). The angles always integrate the raw codes.
+    hip_friction_nm, hip_friction_ratio : float
+        Friction of the hip drive at the joint taken off the commanded torque for the pendulum
+        reference: Coulomb part, N m, and part proportional to |torque| (0 and 0: the simulated
+        drive's default; hardware facts: 0.01 N m x 66 = 0.66 and 0.1).
+    hip_friction_rate_rad_s : float
+        Joint rate over which the friction's sign is smoothed, ``tanh(phi_dot / rate)``, rad/s
+        (assumption: 0.05, the gyro difference's noise per sample).
     hip_torque_limit_nm : float
         Commanded torque is clipped to this for the pendulum reference, N m (paper 4.2: 5).
     geometry : WalkerGeometry
@@ -216,6 +223,9 @@ class ComplementaryParameters:
     contact_threshold_raw: float | None = None
     balance_reference_theta_rad: float = 0.0
     rate_source: str = "auto"
+    hip_friction_nm: float = 0.0
+    hip_friction_ratio: float = 0.0
+    hip_friction_rate_rad_s: float = 0.05
     hip_torque_limit_nm: float = 5.0
     geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
 
@@ -232,10 +242,12 @@ class ComplementaryParameters:
                      "double_stance_gate_rad", "specific_force_tolerance_m_s2", "double_stance_settle_s",
                      "double_stance_window_s", "double_stance_repeat_s", "half_backlash_rad", "ankle_half_backlash_rad",
                      "ankle_compliance_rad_per_nm", "gain_fraction", "gain_min_rotation_rad",
-                     "gain_rate_floor_rad_s", "gain_limit", "reacquire_s"):
+                     "gain_rate_floor_rad_s", "gain_limit", "reacquire_s", "hip_friction_nm",
+                     "hip_friction_ratio"):
             if getattr(self, name) < 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("damping_ratio", "hip_damping_ratio", "reference_filter_hz", "inner_gain_time_constant_s",
+                     "hip_friction_rate_rad_s",
                      "x_offset_time_constant_s", "double_stance_max_interval_s", "hip_torque_limit_nm"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be > 0, got {getattr(self, name)!r}")
@@ -309,6 +321,9 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[ck.P_RATE_SOURCE] = {"raw": 0.0, "firmware": 1.0, "auto": 2.0}[params.rate_source]
     P[ck.P_USED_MASK] = used_mask
     P[ck.P_TORQUE_LIMIT] = params.hip_torque_limit_nm
+    P[ck.P_FRICTION_NM] = params.hip_friction_nm
+    P[ck.P_FRICTION_RATIO] = params.hip_friction_ratio
+    P[ck.P_FRICTION_RATE] = params.hip_friction_rate_rad_s
     P[ck.P_ACCEL_WALKING] = 1.0 if params.accel_in_walking else 0.0
     P[ck.P_GAIN_TRACKING] = 1.0 if params.track_gains else 0.0
     P[ck.P_GAIN_FRACTION] = params.gain_fraction

@@ -65,10 +65,10 @@ STANCE_OUTER, STANCE_INNER = 0, 1
  P_CONTACT_THRESHOLD, P_BALANCE_REF, P_DEFAULT_MODE, P_RATE_SOURCE, P_USED_MASK,
  P_TORQUE_LIMIT, P_ACCEL_WALKING,
  P_GAIN_TRACKING, P_GAIN_FRACTION, P_GAIN_MIN_ROTATION, P_GAIN_TAU_S, P_GAIN_RATE_FLOOR, P_GAIN_LIMIT,
- P_REACQUIRE_MS, P_X_OFFSET_TAU_S, P_DS_REPEAT_MS,
+ P_REACQUIRE_MS, P_X_OFFSET_TAU_S, P_DS_REPEAT_MS, P_FRICTION_NM, P_FRICTION_RATIO, P_FRICTION_RATE,
  P_M22, P_LB, P_GB,
- P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(52)
-N_PARAMS = 52
+ P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(55)
+N_PARAMS = 55
 
 # ---------------------------------------------------------------------------------------------
 # Filter state (slots of S)
@@ -412,6 +412,11 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     torque_raw = Z[fe.M_TORQUE]
     torque = _held(torque_raw, S, S_HELD_TORQUE)
     torque = min(max(torque, -P[P_TORQUE_LIMIT]), P[P_TORQUE_LIMIT])
+    # Torque that reaches the inner legs: the hip drive's friction opposes the joint's rate
+    # (Coulomb plus a part proportional to the motor torque, hardware facts), sign smoothed.
+    hip_rate = S[S_GAIN_INNER] * (w_i - S[S_BIAS_INNER]) - S[S_GAIN_OUTER] * (w_o - S[S_BIAS_OUTER])
+    torque -= ((P[P_FRICTION_NM] + P[P_FRICTION_RATIO] * abs(torque))
+               * math.tanh(hip_rate / P[P_FRICTION_RATE]))
     # Backlash: a commanded torque presses the gears to its side (C-2.2.1); cable stretch of
     # the ankles: Corrected = Encoder - stiffness * torque (C-2.2.3).
     phi_raw = Z[fe.M_HIP]
