@@ -35,6 +35,7 @@ def _registered(name):
     [("truth", "lqr", "fused"), ("legacy", "lqr", "fused"), ("ekf", "robust", "fused"),
      ("legacy", "lqg", "fused"), ("complementary", "lqr", "fused"),
      ("truth", "lqr-relaxed", "compiled"), ("legacy", "lqr", "compiled"),
+     ("ekf", "lqr", "compiled"), ("complementary", "robust", "compiled"), ("ekf", "lqg", "compiled"),
      ("legacy", "robust", "compiled"), ("truth", "lqg", "compiled"), ("legacy", "standby", "compiled")],
 )
 def test_fast_engines_equal_the_plain_engine(estimator, controller, engine):

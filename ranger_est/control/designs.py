@@ -38,6 +38,7 @@ Registered designs (:func:`available`, :func:`create`):
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -463,34 +464,41 @@ def lqg_measurement_matrix(rows: tuple[int, ...]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RobustDesign:
-    """Delay-aware, torque-rate-weighted discrete LQR (the ``robust`` controller).
+    """Delay-aware discrete LQR with swing damping and a torque-rate weight (``robust``).
 
     Why this one. Section 7 diagnoses the robot's failure as sensor noise amplified by the damping
     gain, through lag (filtering), discrete time, delay and backlash, "rendering the controller
-    completely ineffective", and the paper's LQR as "not particularly suited to making the closed
-    loop stable in the presence of uncertainties like sensor noise". The paper's own design
-    ignores the tick of delay and has a nearly undamped slow pair; its gain on theta_dot turns the
-    gyro noise directly into torque at every frequency up to the loop rate. This design attacks
-    exactly those two: it is solved for the sampled loop *with* the tick of delay in the model
-    (so the phase the delay costs is paid for in the gains, not discovered on the robot), and its
-    cost penalizes the rate of change of torque, J = sum x^T Q x + R T^2 + rho (dT/dt)^2, which
-    makes the optimal law a first-order low-pass on top of state feedback: torque no longer
-    follows the noise at high frequency, and the backlash is crossed less often. It keeps the
-    final design's output and weights (Q, R), so the comparison isolates the two changes.
+    completely ineffective", and calls the paper's LQR "not particularly suited to making the
+    closed loop stable in the presence of uncertainties like sensor noise". Three properties of the
+    paper's final design make it fragile, and this design changes exactly those, keeping its
+    output (centre of mass), R and foot mass so that the comparison isolates them:
 
-    An H-infinity or loop-transfer-recovery design would also do; they need a noise/uncertainty
-    model we would have to invent, while this one has one physical knob (the torque bandwidth)
-    whose effect is measurable in the loop (docs/closed_loop.md).
+    * it ignores the tick of computation delay: here the LQR is solved for the sampled loop with
+      the delay in the model (state [x_k, a_k]), so the phase the delay costs is paid for in the
+      gains instead of being discovered on the robot;
+    * its slow pair, the inner legs' pendulum swing (-0.024 +- 3.71j 1/s), is almost undamped,
+      because the centre-of-mass cost hardly sees that mode: any lag or gain error in the loop
+      (a 4 % gyro scale error is enough, docs/closed_loop.md) tips it unstable. A weight on
+      phi_dot^2 damps it (-0.27 1/s with the default weight) at a 6 % larger theta gain;
+    * its theta_dot gain passes the gyro noise straight to the motor at every frequency: the cost
+      adds rho (dT/dt)^2, which makes the optimal law a first-order low-pass on top of state
+      feedback, so the torque follows the noise less and reverses (crosses the backlash) less.
+
+    H-infinity or loop-transfer recovery would need an uncertainty model we would have to invent;
+    these weights have physical meanings (a damping, a torque bandwidth) whose effects are
+    measured in the loop.
 
     Attributes
     ----------
     base : BalanceDesign
         Output, R, foot mass and torque limit (default: the paper's final design).
     torque_rate_weight : float
-        rho, weight on (dT/dt)^2 relative to the continuous cost of ``base``, s^2 R units
-        (assumption: 2e-4 x R: a torque bandwidth of roughly sqrt(R / rho) / (2 pi) = 11 Hz, well
-        above the 0.6 Hz balance mode and below the noise band; docs/closed_loop.md shows the
-        sweep that chose it).
+        rho, weight on (dT/dt)^2 in the continuous cost, in R's units times s^2 (assumption:
+        2e-4 R, a torque bandwidth sqrt(R / rho) / (2 pi) = 11 Hz: far above the 0.6 Hz swing
+        mode, below the band where the gyro noise dominates).
+    swing_rate_weight : float
+        Weight on phi_dot^2 added to Q = C^T C, (m/(rad/s))^2 like the output's (assumption:
+        0.03, which puts the swing pair at -0.27 +- 3.70j 1/s, damping ratio 0.07).
     """
 
     base: BalanceDesign = PAPER_FINAL_DESIGN
@@ -596,9 +604,32 @@ THETA_DESIGN = replace(DEFAULT_DESIGN, foot_mass_kg=PAPER_FINAL_DESIGN.foot_mass
 """The paper's first design (theta output, R = 0.03) for the robot with the added foot mass."""
 
 
+@functools.lru_cache(maxsize=64)
+def _gain(design: BalanceDesign, params: RobotParameters) -> np.ndarray:
+    """A design's LQR gain, computed once per (design, robot) in a process (trials reuse it)."""
+    K = design.gain(params)
+    K.flags.writeable = False
+    return K
+
+
+@functools.lru_cache(maxsize=64)
+def _robust_gain(design: RobustDesign, params: RobotParameters, dt_s: float) -> np.ndarray:
+    K = design.gain(params, dt_s)
+    K.flags.writeable = False
+    return K
+
+
+@functools.lru_cache(maxsize=64)
+def _lqg_matrices(design: LQGDesign, params: RobotParameters, dt_s: float) -> tuple:
+    matrices = design.matrices(params, dt_s)
+    for m in matrices:
+        m.flags.writeable = False
+    return matrices
+
+
 def _lqg(params: RobotParameters, dt_s: float, noise: MeasurementNoise) -> Controller:
     design = LQGDesign(noise=noise)
-    Phi, Gamma, K, L = design.matrices(params, dt_s)
+    Phi, Gamma, K, L = _lqg_matrices(design, params, dt_s)
     return LQGController("lqg", Phi, Gamma, L, K, design.base.saturation_nm, noise.half_backlash_rad,
                          design.rows)
 
@@ -612,33 +643,34 @@ _REGISTRY: dict[str, ControllerSpec] = {
         ),
         ControllerSpec(
             "lqr",
-            lambda p, dt, nz: StateFeedback("lqr", PAPER_FINAL_DESIGN.gain(p), PAPER_FINAL_DESIGN.saturation_nm),
+            lambda p, dt, nz: StateFeedback("lqr", _gain(PAPER_FINAL_DESIGN, p), PAPER_FINAL_DESIGN.saturation_nm),
             "paper's final LQR (com output, R = 0.3, dm2 = 0.2 kg), as run on the robot",
             PAPER_FINAL_DESIGN,
         ),
         ControllerSpec(
             "lqr-relaxed",
-            lambda p, dt, nz: StateFeedback("lqr-relaxed", relaxed_gain(PAPER_FINAL_DESIGN, p),
-                                            PAPER_FINAL_DESIGN.saturation_nm),
+            lambda p, dt, nz: StateFeedback(
+                "lqr-relaxed", _gain(PAPER_FINAL_DESIGN, p) * np.array([1.0, RELAXED_THETA_DOT_FACTOR, 1.0, 1.0]),
+                PAPER_FINAL_DESIGN.saturation_nm),
             f"the final LQR with the theta_dot gain x {RELAXED_THETA_DOT_FACTOR} (Section 6)",
             PAPER_FINAL_DESIGN,
         ),
         ControllerSpec(
             "lqr-theta",
-            lambda p, dt, nz: StateFeedback("lqr-theta", THETA_DESIGN.gain(p), THETA_DESIGN.saturation_nm),
+            lambda p, dt, nz: StateFeedback("lqr-theta", _gain(THETA_DESIGN, p), THETA_DESIGN.saturation_nm),
             "paper's first LQR (theta output, R = 0.03) for the robot with dm2 = 0.2 kg",
             THETA_DESIGN,
         ),
         ControllerSpec(
             "lqg", _lqg,
-            "steady-state Kalman filter (gyros + hip encoder, bias states) + delay-aware LQR",
+            "steady-state Kalman filter (outer gyro + corrected hip encoder) + delay-aware LQR",
             PAPER_FINAL_DESIGN,
         ),
         ControllerSpec(
             "robust",
-            lambda p, dt, nz: DelayedFeedback("robust", RobustDesign().gain(p, dt),
+            lambda p, dt, nz: DelayedFeedback("robust", _robust_gain(RobustDesign(), p, dt),
                                               PAPER_FINAL_DESIGN.saturation_nm),
-            "delay-aware discrete LQR with a torque-rate weight (final design's Q, R)",
+            "delay-aware discrete LQR, torque-rate and swing-damping weights (final design's output, R)",
             PAPER_FINAL_DESIGN,
         ),
     )

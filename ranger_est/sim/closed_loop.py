@@ -45,6 +45,7 @@ Three engines give the same numbers (tested):
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -64,9 +65,11 @@ from ..control.designs import (
 from ..control.designs import create as create_controller
 from ..control.designs import spec as controller_spec
 from ..errors import ParameterError
-from ..fusion import legacy_kernel
+from ..fusion import complementary_kernel, ekf_kernel, legacy_kernel
 from ..fusion import registry as estimators
 from ..fusion.base import STATE_NAMES, EstimatorContext, empty_estimates
+from ..fusion.complementary import ComplementaryFilter
+from ..fusion.ekf import ExtendedKalmanEstimator
 from ..fusion.frontend import (
     M_GYRO_INNER,
     M_GYRO_OUTER,
@@ -588,8 +591,8 @@ def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted
 
 
 #: Estimators the compiled engine runs inside its loop, by registry name.
-COMPILED_ESTIMATORS = ("truth", "legacy")
-_EST_TRUTH, _EST_LEGACY = range(2)
+COMPILED_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
+_EST_TRUTH, _EST_LEGACY, _EST_COMPLEMENTARY, _EST_EKF = range(4)
 
 
 @register_jitable
@@ -608,61 +611,105 @@ def _truth_estimate(frames, truth, k, estimates):
     out["swing_leg_angle"] = tr["theta_outer"] if inner else tr["theta_inner"]
 
 
-@numba.njit(**_EXACT)
-def _run_compiled(est_kind, n_cal, n_total, delay, fall_angle, X, P, dt, substeps, applied, modes,
-                  transmitted, gap, geometry, pwm, truth, commands, frames, noise, hidden,
-                  kernel_arrays, estimates, legacy_state, law, gain, lqg_state, front_C, front_U,
-                  front_z, command):
-    """The whole trial in one compiled loop (compiled engine); returns the fall tick or -1.
+@register_jitable
+def _begin_tick(k, n_cal, delay, fall_angle, command, plant):
+    """Apply the delayed command, integrate to tick k and sense it; True when the robot fell."""
+    (X, P, dt, substeps, applied, modes, transmitted, gap, geometry, pwm, truth, commands, frames,
+     noise, hidden, kf, ki, fc, sf, si, fz) = plant
+    if k - delay >= n_cal:
+        applied[k] = command[k - delay]
+    _plant_sense(k, X, P, dt, substeps, n_cal, applied, modes, transmitted, gap, geometry, pwm,
+                 truth, commands, frames, noise, hidden, kf, ki, fc, sf, si, fz)
+    return k >= n_cal and not abs(X[0]) <= fall_angle
 
-    Tick for tick the same operations as :func:`run_trial`'s Python loop with the fused tick.
-    """
-    kf, ki, fc, sf, si, fz = kernel_arrays
-    trace, lP, lV, lW, lI = legacy_state
+
+@register_jitable
+def _control(k, balancing, law, gain, estimates, lqg_state, front, command, plant):
+    """The controller's command at tick k, from the estimate (or, for LQG, its own filter)."""
+    applied, frames = plant[4], plant[12]
     y, half_backlash, rows, IKH, L, F, G, sat, prior, post, stats = lqg_state
-    fall_tick = -1
+    front_C, front_U, front_z = front
+    c_k = 0.0
+    if law == LAW_LQG:
+        convert_tick(frames[k], front_C, front_U, front_z)
+        y[0] = front_z[M_GYRO_OUTER]
+        y[1] = front_z[M_GYRO_INNER]
+        y[2] = front_z[M_HIP]
+        c_k = lqg_tick(y, applied[k], balancing, half_backlash, rows, IKH, L, F, G, gain, sat,
+                       prior, post, stats)
+        if balancing:
+            row = estimates[k]
+            row["theta"] = post[0]
+            row["theta_dot"] = post[1]
+            row["phi"] = post[2]
+            row["phi_dot"] = post[3]
+    elif balancing:
+        row = estimates[k]
+        x0, x1, x2, x3 = row["theta"], row["theta_dot"], row["phi"], row["phi_dot"]
+        if math.isfinite(x0 + x1 + x2 + x3):
+            if law == LAW_STATIC:
+                c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3), -sat), sat)
+            elif law == LAW_DELAYED:
+                c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3
+                                + gain[4] * applied[k]), -sat), sat)
+    if balancing:
+        command[k] = c_k
+
+
+@register_jitable
+def _finish(fall_tick, n_total, plant):
+    X, P, dt, substeps, applied, transmitted = plant[0], plant[1], plant[2], plant[3], plant[4], plant[6]
+    if fall_tick < 0:
+        transmitted[n_total - 1] = act.advance(X, applied[n_total - 1], P, dt, substeps)
+    return fall_tick
+
+
+# One compiled loop per estimator kernel: tick for tick the operations of run_trial's Python loop
+# with the fused tick. Each returns the fall tick, -1 (balanced) or -2 (the estimator needed a
+# step the compiled engine cannot take).
+
+
+@numba.njit(**_EXACT)
+def _loop_truth_legacy(est_kind, n_cal, n_total, delay, fall_angle, plant, estimates, legacy,
+                       law, gain, lqg_state, front, command):
+    trace, lP, lV, lW, lI = legacy
+    truth, frames = plant[10], plant[12]
     for k in range(n_total):
-        balancing = k >= n_cal
-        if k - delay >= n_cal:
-            applied[k] = command[k - delay]
-        _plant_sense(k, X, P, dt, substeps, n_cal, applied, modes, transmitted, gap, geometry,
-                     pwm, truth, commands, frames, noise, hidden, kf, ki, fc, sf, si, fz)
-        if balancing and not abs(X[0]) <= fall_angle:
-            fall_tick = k
-            break
+        if _begin_tick(k, n_cal, delay, fall_angle, command, plant):
+            return k
         if est_kind == _EST_TRUTH:
             _truth_estimate(frames, truth, k, estimates)
         else:
             legacy_kernel.tick_compiled(frames[k:k + 1], 0, estimates, k, trace, 0, 1, lP, lV, lW, lI)
-        c_k = 0.0
-        if law == LAW_LQG:
-            convert_tick(frames[k], front_C, front_U, front_z)
-            y[0] = front_z[M_GYRO_OUTER]
-            y[1] = front_z[M_GYRO_INNER]
-            y[2] = front_z[M_HIP]
-            c_k = lqg_tick(y, applied[k], balancing, half_backlash, rows, IKH, L, F, G, gain, sat,
-                           prior, post, stats)
-            if balancing:
-                row = estimates[k]
-                row["theta"] = post[0]
-                row["theta_dot"] = post[1]
-                row["phi"] = post[2]
-                row["phi_dot"] = post[3]
-        elif balancing:
-            row = estimates[k]
-            x0, x1, x2, x3 = row["theta"], row["theta_dot"], row["phi"], row["phi_dot"]
-            if math.isfinite(x0 + x1 + x2 + x3):
-                if law == LAW_STATIC:
-                    c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3),
-                                  -sat), sat)
-                elif law == LAW_DELAYED:
-                    c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3
-                                    + gain[4] * applied[k]), -sat), sat)
-        if balancing:
-            command[k] = c_k
-    if fall_tick < 0:
-        transmitted[n_total - 1] = act.advance(X, applied[n_total - 1], P, dt, substeps)
-    return fall_tick
+        _control(k, k >= n_cal, law, gain, estimates, lqg_state, front, command, plant)
+    return _finish(-1, n_total, plant)
+
+
+@numba.njit(**_EXACT)
+def _loop_complementary(n_cal, n_total, delay, fall_angle, plant, estimates, state, law, gain,
+                        lqg_state, front, command):
+    cP, cC, cU, cS, cF, cFC, cG, cZ = state
+    frames = plant[12]
+    for k in range(n_total):
+        if _begin_tick(k, n_cal, delay, fall_angle, command, plant):
+            return k
+        complementary_kernel.step_kernel(frames[k:k + 1], estimates, k, cP, cC, cU, cS, cF, cFC, cG, cZ)
+        _control(k, k >= n_cal, law, gain, estimates, lqg_state, front, command, plant)
+    return _finish(-1, n_total, plant)
+
+
+@numba.njit(**_EXACT)
+def _loop_ekf(n_cal, n_total, delay, fall_angle, plant, estimates, state, law, gain, lqg_state,
+              front, command):
+    memory, consts, active, covs = state
+    frames = plant[12]
+    for k in range(n_total):
+        if _begin_tick(k, n_cal, delay, fall_angle, command, plant):
+            return k
+        if not ekf_kernel.step_front(frames[k:k + 1], memory, consts, active, covs, estimates, k):
+            return -2
+        _control(k, k >= n_cal, law, gain, estimates, lqg_state, front, command, plant)
+    return _finish(-1, n_total, plant)
 
 
 def _nominal_context(config: ClosedLoopConfig, estimator: str) -> EstimatorContext:
@@ -714,7 +761,8 @@ def run_trial(
     if engine == "compiled" and compiled is None:
         raise ValueError(f"the compiled engine runs the estimators {', '.join(COMPILED_ESTIMATORS)}, "
                          f"not {estimator!r}; use engine='fused'")
-    if engine == "auto":
+    auto = engine == "auto"
+    if auto:
         engine = "compiled" if compiled is not None else "fused"
     seeds = TrialSeeds.draw(seed, trial, config.procedure)
     n_cal = config.calibration_ticks
@@ -725,12 +773,32 @@ def run_trial(
     model.reset()
     ctrl.reset()
     if engine == "compiled":
-        fall_tick = _compiled_trial(config, compiled, model, ctrl, plant, estimates, command, n_cal, n_total)
+        try:
+            fall_tick = _compiled_trial(config, compiled, model, ctrl, plant, estimates, command, n_cal,
+                                        n_total)
+        except (AttributeError, numba.core.errors.TypingError) as exc:
+            # The estimator's internals no longer match its compiled adapter (they changed):
+            # nothing has run yet, so the fused engine can take over with fresh objects.
+            if not auto:
+                raise
+            _warn_fallback(estimator, exc)
+            return run_trial(config, estimator, controller, seed, trial, engine="fused", record=record)
     else:
         fall_tick = _python_trial(config, model, ctrl, plant, estimates, command, n_cal, n_total)
     n = n_total if fall_tick < 0 else fall_tick + 1
     return _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal,
                    fall_tick, record)
+
+
+_FALLBACK_WARNED: set[str] = set()
+
+
+def _warn_fallback(estimator: str, exc: Exception) -> None:
+    if estimator not in _FALLBACK_WARNED:
+        _FALLBACK_WARNED.add(estimator)
+        warnings.warn(f"the compiled closed loop cannot run the {estimator!r} estimator "
+                      f"({type(exc).__name__}: {str(exc).splitlines()[0]}); using the fused engine",
+                      RuntimeWarning, stacklevel=3)
 
 
 def _compiled_kind(model) -> int | None:
@@ -739,6 +807,11 @@ def _compiled_kind(model) -> int | None:
         return _EST_TRUTH
     if isinstance(model, LegacyEstimator):
         return _EST_LEGACY
+    if isinstance(model, ComplementaryFilter) and hasattr(complementary_kernel, "step_kernel"):
+        return _EST_COMPLEMENTARY
+    if (isinstance(model, ExtendedKalmanEstimator) and getattr(model, "_filterpy", None) is None
+            and hasattr(ekf_kernel, "step_front")):
+        return _EST_EKF
     return None
 
 
@@ -783,12 +856,9 @@ def _python_trial(config, model, ctrl, plant, estimates, command, n_cal, n_total
 
 
 def _compiled_trial(config, kind, model, ctrl, plant, estimates, command, n_cal, n_total) -> int:
-    """The trial in :func:`_run_compiled`; the estimator's and controller's state arrays are
-    handed to the kernel as they are, so the objects end in the state the Python loop leaves."""
-    if kind == _EST_LEGACY:
-        legacy_state = (model._trace, model._P, model._V, model._W, model._I)
-    else:
-        legacy_state = (np.zeros((1, 1)), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
+    """The trial in the compiled loop of the estimator's kernel; the estimator's and controller's
+    state arrays are handed to the kernel as they are (so the objects end in the state the Python
+    loop leaves them in)."""
     law, gain = ctrl.law()
     if isinstance(ctrl, LQGController):
         lqg_state = (ctrl._y, ctrl.half_backlash_rad, ctrl._rows, ctrl._IKH, ctrl.L, ctrl.F, ctrl.G,
@@ -797,15 +867,32 @@ def _compiled_trial(config, kind, model, ctrl, plant, estimates, command, n_cal,
         lqg_state = (np.zeros(3), 0.0, np.zeros(2, dtype=np.int64), np.zeros((5, 5)), np.zeros((5, 2)),
                      np.zeros((5, 5)), np.zeros(5), float(ctrl.saturation_nm), np.zeros(5), np.zeros(5),
                      np.zeros(5))
-    front = FrontEnd(config.sensors)
+    fe = FrontEnd(config.sensors)
+    front = (fe.constants, fe.unwrap_state, np.zeros(N_MEASUREMENTS))
     p = plant
-    return int(_run_compiled(
-        kind, n_cal, n_total, config.delay_ticks, float(config.fall_angle_rad), p.X, p.P, p.dt,
-        p.substeps, p.applied, p.modes, p.transmitted, p.gap, p.geometry, p.pwm, p.truth,
-        p.commands, p.frames, p.noise, p.hidden, p.kernel_arrays, estimates, legacy_state, law,
-        np.asarray(gain, dtype=float), lqg_state, front.constants, front.unwrap_state,
-        np.zeros(N_MEASUREMENTS), command,
-    ))
+    kf, ki, fc, sf, si, fz = p.kernel_arrays
+    plant_args = (p.X, p.P, p.dt, p.substeps, p.applied, p.modes, p.transmitted, p.gap, p.geometry,
+                  p.pwm, p.truth, p.commands, p.frames, p.noise, p.hidden, kf, ki, fc, sf, si, fz)
+    gain = np.asarray(gain, dtype=float)
+    head = (n_cal, n_total, config.delay_ticks, float(config.fall_angle_rad), plant_args, estimates)
+    tail = (law, gain, lqg_state, front, command)
+    if kind in (_EST_TRUTH, _EST_LEGACY):
+        if kind == _EST_LEGACY:
+            legacy = (model._trace, model._P, model._V, model._W, model._I)
+        else:
+            legacy = (np.zeros((1, 1)), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
+        fall_tick = _loop_truth_legacy(kind, *head, legacy, *tail)
+    elif kind == _EST_COMPLEMENTARY:
+        m = model
+        fall_tick = _loop_complementary(*head, (m._P, m._C, m._U, m._S, m._F, m._FC, m._G, m._Z), *tail)
+    else:
+        m = model
+        state = (m.memory, m.consts, m._active, np.empty((n_total, 4, 4)))
+        fall_tick = _loop_ekf(*head, state, *tail)
+    if fall_tick == -2:
+        raise RuntimeError("the EKF met a double-stance event, which the compiled engine cannot solve; "
+                           "use engine='fused'")
+    return int(fall_tick)
 
 
 def _result(config, estimator, controller, trial, plant, estimates, command, n, n_cal, fall_tick,

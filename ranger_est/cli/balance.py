@@ -1,0 +1,156 @@
+"""``ranger-est balance``: closed-loop balance with an estimator in the loop, seeded Monte Carlo.
+
+    ranger-est balance --estimator ekf --controller robust --trials 20 --json
+    ranger-est balance --compare --out results/balance
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import replace
+
+from ..control.designs import available as controllers_available
+from ..fusion.registry import available as estimators_available
+from ..sim.closed_loop import RELEASES, ClosedLoopConfig, HandlingProcedure
+from ..sim.monte_carlo import compare, run_study, summarize, write_comparison
+from .common import print_json, progress
+
+#: Estimators and controllers ``--compare`` runs when they are registered.
+COMPARE_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
+COMPARE_CONTROLLERS = ("standby", "lqr", "lqr-relaxed", "lqr-theta", "lqg", "robust")
+
+
+def register(subparsers) -> None:
+    """Add the ``balance`` command."""
+    p = subparsers.add_parser(
+        "balance",
+        help="closed-loop balance trials with an estimator in the loop (Monte Carlo)",
+        description=(
+            "Simulate the paper's procedure (hold for gyro calibration, balance mode, release) with "
+            "the nonlinear plant, hip actuator (saturation, backlash), sensor suite, estimator and "
+            "controller in the loop, over seeded trials. Estimators: " + ", ".join(estimators_available())
+            + ". Controllers: " + ", ".join(controllers_available()) + "."
+        ),
+    )
+    p.add_argument("--estimator", help="estimator in the loop (required unless --compare)")
+    p.add_argument("--controller", default="lqr", help="controller (default: lqr, the paper's final design)")
+    p.add_argument("--compare", action="store_true",
+                   help="every estimator x controller on the same trials; writes tables, figures, a log")
+    p.add_argument("--out", help="output directory of --compare")
+    p.add_argument("--force", action="store_true", help="overwrite existing --compare outputs")
+    p.add_argument("--trials", type=int, default=None,
+                   help="trials per pair (default: 20; --compare: 16)")
+    p.add_argument("--seconds", type=float, default=60.0,
+                   help="time a trial must stay up after the release to count as balanced, s (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: the cores available; 1 runs in this process)")
+    p.add_argument("--release", choices=RELEASES, default="full",
+                   help="fully released, or retained by the leash (default: full)")
+    p.add_argument("--hip-encoder", choices=("motor", "joint"), default="motor",
+                   help="hip encoder on the motor shaft (the robot) or on the joint (hardware change)")
+    p.add_argument("--x-axis", action="store_true",
+                   help="add the accelerometer's second (X) axis (hardware change)")
+    p.add_argument("--estimator-options", default=None, metavar="JSON",
+                   help='options of the estimator in the loop, e.g. \'{"hip_encoder_noise_counts": 90}\'')
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_balance)
+
+
+def _config(args: argparse.Namespace) -> ClosedLoopConfig:
+    if not (args.seconds > 0.0) or not math.isfinite(args.seconds):
+        raise ValueError(f"--seconds must be a positive duration, got {args.seconds!r}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
+    config = ClosedLoopConfig(balance_s=args.seconds, procedure=HandlingProcedure(release=args.release),
+                              hip_encoder=args.hip_encoder)
+    if args.x_axis:
+        config = config.with_sensors(config.sensors.with_x_axis())
+    if args.estimator_options is not None:
+        try:
+            options = json.loads(args.estimator_options)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--estimator-options is not valid JSON ({exc})") from None
+        if not isinstance(options, dict):
+            raise ValueError("--estimator-options must be a JSON object of option names and values")
+        if args.compare or not args.estimator:
+            raise ValueError("--estimator-options applies to the one --estimator, not to --compare")
+        config = replace(config, estimator_options={args.estimator: options})
+    return config
+
+
+def _check_names(estimators, controllers) -> None:
+    known_e, known_c = estimators_available(), controllers_available()
+    for name in estimators:
+        if name not in known_e:
+            raise ValueError(f"unknown estimator {name!r}; registered: {', '.join(known_e)}")
+    for name in controllers:
+        if name not in known_c:
+            raise ValueError(f"unknown controller {name!r}; registered: {', '.join(known_c)}")
+
+
+def _balance(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+    if args.compare:
+        return _compare(args)
+    if not args.estimator:
+        raise ValueError("give --estimator NAME (or --compare --out DIR)")
+    trials = 20 if args.trials is None else args.trials
+    if trials < 1:
+        raise ValueError(f"--trials must be a positive integer, got {trials}")
+    _check_names([args.estimator], [args.controller])
+    config = _config(args)
+    pair = (args.estimator, args.controller)
+    start = time.perf_counter()
+    results = run_study(config, [pair], args.seed, trials, workers=args.workers, progress=progress)[pair]
+    summary = summarize(results).as_json()
+    if args.json:
+        summary["seed"] = args.seed
+        summary["balance_s"] = config.balance_s
+        print_json(summary)
+        return 0
+    print(f"{trials} trials of {args.estimator} + {args.controller}, {config.balance_s:g} s after "
+          f"the release ({args.release} release), seed {args.seed}, {time.perf_counter() - start:.1f} s")
+    lo, hi = summary["balanced_ci95"]
+    median = summary["median_time_to_fall_s"]
+    print(f"  balanced            {100 * summary['balanced_fraction']:.0f} % (95 % CI {100 * lo:.0f}-{100 * hi:.0f} %)")
+    print(f"  median time to fall {'-' if median is None else f'{median:.2f} s'}")
+    print(f"  torque RMS          {summary['torque_rms_nm']:.3f} N m "
+          f"(above 5 Hz: {summary['torque_hf_rms_nm']:.3f} N m, peak {summary['torque_hf_peak_hz']:.1f} Hz)")
+    print(f"  theta error RMS     {summary['theta_error_rms_rad']:.4f} rad")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    if not args.out:
+        raise ValueError("--compare needs --out DIR")
+    if args.estimator:
+        raise ValueError("--compare runs every estimator; drop --estimator")
+    trials = 16 if args.trials is None else args.trials
+    if trials < 1:
+        raise ValueError(f"--trials must be a positive integer, got {trials}")
+    registered = estimators_available()
+    estimators = [e for e in COMPARE_ESTIMATORS if e in registered]
+    missing = [e for e in COMPARE_ESTIMATORS if e not in registered]
+    controllers = list(COMPARE_CONTROLLERS)
+    config = _config(args)
+    start = time.perf_counter()
+    comparison = compare(config, estimators, controllers, args.seed, trials, workers=args.workers,
+                         progress=progress)
+    written = write_comparison(args.out, comparison, force=args.force)
+    doc = comparison.as_json()
+    doc.pop("config")
+    doc["missing_estimators"] = missing
+    doc["files"] = written
+    if args.json:
+        print_json(doc)
+        return 0
+    print(comparison.markdown(), end="")
+    if missing:
+        print(f"not registered (left out): {', '.join(missing)}")
+    print(f"wrote {', '.join(sorted(written))} to {args.out} in {time.perf_counter() - start:.0f} s")
+    return 0
