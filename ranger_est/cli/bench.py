@@ -30,7 +30,7 @@ def register(subparsers) -> None:
         ),
     )
     p.add_argument("--out", required=True, help="output directory (created if missing)")
-    p.add_argument("--datasets", default=None, help="comma-separated scenario names (default: all)")
+    p.add_argument("--datasets", default=None, help="comma-separated datasets: registered scenarios and rest-standby (default: all)")
     p.add_argument("--estimators", default=None, help="comma-separated estimator names (default: all)")
     p.add_argument("--log", default=None, help="report on this .mcap log instead of the datasets")
     p.add_argument("--quick", action="store_true", help="3 trials of 12 s, closed loop 2 trials of 5 s (< 1 min)")
