@@ -1,0 +1,143 @@
+"""Monte Carlo over closed-loop trials: executors (process pool, threads, Dask), summaries, CLI."""
+
+import json
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ranger_est.cli.main import main
+from ranger_est.sim.closed_loop import ClosedLoopConfig, HandlingProcedure, run_trial
+from ranger_est.sim.monte_carlo import (
+    compare,
+    run_study,
+    summarize,
+    wilson_interval,
+    write_comparison,
+)
+
+CONFIG = ClosedLoopConfig(balance_s=2.5, procedure=HandlingProcedure(calibration_s=0.2))
+PAIRS = [("truth", "lqr"), ("legacy", "lqr"), ("truth", "standby")]
+
+
+def _outcomes(results):
+    """Every trial's scalar outcome, NaN written as a string so that equal means identical."""
+    return {pair: [{k: "nan" if isinstance(v, float) and math.isnan(v) else v
+                    for k, v in r.summary().items()} for r in trials]
+            for pair, trials in results.items()}
+
+
+@pytest.fixture(scope="module")
+def in_process():
+    return run_study(CONFIG, PAIRS, seed=5, trials=3, workers=1)
+
+
+def test_results_in_trial_order_and_equal_to_single_trials(in_process):
+    for (est, ctrl), trials in in_process.items():
+        assert [r.trial for r in trials] == [0, 1, 2]
+        direct = run_trial(CONFIG, est, ctrl, 5, 2)
+        assert _outcomes({0: [trials[2]]}) == _outcomes({0: [direct]})
+
+
+def test_default_process_pool_gives_the_same_numbers(in_process):
+    pooled = run_study(CONFIG, PAIRS, seed=5, trials=3, workers=2)
+    assert _outcomes(pooled) == _outcomes(in_process)
+
+
+def test_any_executor_gives_the_same_numbers(in_process):
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        threaded = run_study(CONFIG, PAIRS, seed=5, trials=3, executor=pool)
+    assert _outcomes(threaded) == _outcomes(in_process)
+
+
+def test_dask_local_cluster_executor(in_process):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        results = run_study(CONFIG, PAIRS, seed=5, trials=3, executor=client.get_executor())
+    assert _outcomes(results) == _outcomes(in_process)
+
+
+def test_summary_pools_trials(in_process):
+    standby = summarize(in_process[("truth", "standby")])
+    assert standby.balanced_fraction == 0.0 and len(standby.fall_times_s) == 3
+    assert standby.median_time_to_fall_s == pytest.approx(np.median(standby.fall_times_s))
+    assert standby.torque_rms_nm == 0.0
+    oracle = summarize(in_process[("truth", "lqr")])
+    assert oracle.balanced_fraction == 1.0 and oracle.median_time_to_fall_s is None
+    ticks = np.array([r.balance_ticks for r in in_process[("truth", "lqr")]])
+    rms = np.array([r.torque_rms_nm for r in in_process[("truth", "lqr")]])
+    assert oracle.torque_rms_nm == pytest.approx(math.sqrt(np.sum(ticks * rms**2) / ticks.sum()))
+
+
+def test_wilson_interval_against_the_closed_form():
+    lo, hi = wilson_interval(19, 20)
+    assert (lo, hi) == pytest.approx((0.7639, 0.9911), abs=1e-4)  # the textbook values for 19/20
+    assert wilson_interval(0, 10)[0] == 0.0
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+def test_bad_study_arguments():
+    with pytest.raises(ValueError, match="trials"):
+        run_study(CONFIG, PAIRS, seed=0, trials=0)
+    with pytest.raises(ValueError, match="twice"):
+        run_study(CONFIG, PAIRS + PAIRS[:1], seed=0, trials=1)
+    with pytest.raises(ValueError, match="seed"):
+        run_study(CONFIG, PAIRS, seed=-1, trials=1)
+
+
+def test_comparison_outputs_are_complete_deterministic_and_not_overwritten(tmp_path):
+    config = replace(CONFIG, balance_s=0.5)  # standby does not fall yet: legacy + lqr wins on torque
+    comparison = compare(config, ["truth", "legacy"], ["standby", "lqr"], seed=1, trials=2, workers=1)
+    first = write_comparison(tmp_path / "a", comparison)
+    second = write_comparison(tmp_path / "b", comparison)
+    assert sorted(first) == sorted(second) == sorted(
+        ["balance_table.md", "balance_table.json", "typical_trial_lqr.png", "typical_trial_best.png",
+         "time_to_fall.png", "best_trial.mcap"])
+    for name in first:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    doc = json.loads((tmp_path / "a" / "balance_table.json").read_text())
+    assert len(doc["results"]) == 4 and doc["best_pair"]["estimator"] == "legacy"
+    with pytest.raises(ValueError, match="exists"):
+        write_comparison(tmp_path / "a", comparison)
+    from ranger_est.datasets.dataset import read_dataset
+
+    log = read_dataset(tmp_path / "a" / "best_trial.mcap")
+    assert log.metadata.scenario == "balance-closed-loop" and len(log.frames) == len(log.truth)
+
+
+def test_cli_json_document(capsys):
+    code = main(["balance", "--estimator", "truth", "--controller", "standby", "--trials", "2",
+                 "--seconds", "3", "--workers", "1", "--json"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    for key in ("estimator", "controller", "trials", "balanced_fraction", "median_time_to_fall_s",
+                "torque_rms_nm", "theta_error_rms_rad"):
+        assert key in doc
+    assert doc["trials"] == 2 and doc["balanced_fraction"] == 0.0
+    assert doc["median_time_to_fall_s"] == pytest.approx(np.median(doc["fall_times_s"]))
+
+
+def test_cli_null_median_when_none_fell(capsys):
+    assert main(["balance", "--estimator", "truth", "--trials", "1", "--seconds", "1",
+                 "--workers", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["median_time_to_fall_s"] is None
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["balance"], "--estimator"),
+        (["balance", "--estimator", "nope"], "unknown estimator"),
+        (["balance", "--estimator", "truth", "--controller", "nope"], "unknown controller"),
+        (["balance", "--estimator", "truth", "--seconds", "-1"], "--seconds"),
+        (["balance", "--compare"], "--out"),
+        (["balance", "--estimator", "ekf", "--estimator-options", "{bad"], "JSON"),
+    ],
+)
+def test_cli_bad_input_is_one_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
