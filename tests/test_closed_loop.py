@@ -179,3 +179,23 @@ def test_relaxed_theta_dot_gain_destabilizes_the_linear_loop():
     full = np.linalg.eigvals(A - np.outer(B, PAPER_FINAL_DESIGN.gain(p)))
     relaxed = np.linalg.eigvals(A - np.outer(B, designs.relaxed_gain(PAPER_FINAL_DESIGN, p)))
     assert full.real.max() < 0 < relaxed.real.max()
+
+
+def test_balance_closed_loop_scenario_replays(tmp_path):
+    """The registered scenario is a closed-loop trial whose log replays through ranger-est replay."""
+    from ranger_est.cli.main import main
+    from ranger_est.datasets.dataset import write_dataset
+    from ranger_est.datasets.scenarios import available, generate
+
+    assert "balance-closed-loop" in available()
+    data = generate("balance-closed-loop", 2, 1.0)
+    again = generate("balance-closed-loop", 2, 1.0)
+    assert data.frames.tobytes() == again.frames.tobytes()
+    assert len(data.frames) == 1001 and data.metadata.scenario == "balance-closed-loop"
+    modes = data.frames["robot_mode"]
+    assert modes[0] == ROBOT_MODES["cal_gyros"] and modes[-1] == ROBOT_MODES["balance"]
+    assert np.any(data.frames["hip_torque_cmd_nm"] != 0.0)
+    log = tmp_path / "cl.mcap"
+    write_dataset(log, data)
+    assert main(["replay", str(log), "--estimators", "truth,legacy", "--out", str(tmp_path / "r.mcap"),
+                 "--json"]) == 0

@@ -16,6 +16,8 @@ rest        :func:`ranger_est.sim.rest.rest_truth`                cal_gyros
 encoder-    :func:`ranger_est.sim.encoder_calibration.            standby, cal_encoders
 calibration encoder_calibration_truth` (with its commands)        (per tick)
 walking     :func:`ranger_est.sim.hold.held_then_walking`         cal_gyros, walk
+balance-    :func:`ranger_est.sim.closed_loop.run_trial`: sensors, cal_gyros, balance
+closed-loop estimator and controller in the loop (:data:`CLOSED_LOOP_PAIR`)
 =========== ===================================================== ==================
 
 ``balance`` and ``walking`` begin with the operator's hold (:mod:`ranger_est.sim.hold`): the robot
@@ -171,6 +173,48 @@ def _walking(seed: int, seconds: float) -> Dataset:
     )
 
 
+#: Estimator and controller in the loop of ``balance-closed-loop``: the LQG controller, which runs
+#: its own Kalman filter on the raw measurements (the estimator named here runs beside it and is
+#: not logged). Its trials balanced in every seeded test (docs/closed_loop.md).
+CLOSED_LOOP_PAIR = ("truth", "lqg")
+
+
+def _balance_closed_loop(seed: int, seconds: float) -> Dataset:
+    """The closed loop of :mod:`ranger_est.sim.closed_loop`: hold, balance mode, full release.
+
+    The frames are what the robot logs with the controller acting on its own sensors, so
+    estimators replayed on them see the torques and backlash crossings of a real balance attempt.
+    The log ends at the fall, if the robot falls.
+    """
+    from ..sim.closed_loop import ClosedLoopConfig, HandlingProcedure, run_trial
+
+    base = ClosedLoopConfig()
+    dt = base.dt_s
+    hold_s, _ = _hold_and_ramp_s(seconds)
+    n_hold = int(round(hold_s / dt))
+    n_total = int(round(seconds / dt)) + 1
+    config = ClosedLoopConfig(procedure=HandlingProcedure(calibration_s=n_hold * dt),
+                              balance_s=max(1, n_total - n_hold) * dt)
+    estimator, controller = CLOSED_LOOP_PAIR
+    result = run_trial(config, estimator, controller, seed, 0, record=True)
+    series = result.series
+    metadata = LogMetadata(
+        source="scenario",
+        scenario="balance-closed-loop",
+        seed=seed,
+        seconds=seconds,
+        mode="balance",
+        tick_period_ms=1000.0 * dt,
+        robot=config.plant,
+        sensors=config.sensors,
+        nominal_robot=config.nominal_plant,
+        scenario_parameters={"controller": controller, "config": config, "balanced": result.balanced,
+                             "fall_time_s": result.fall_time_s},
+        library_version=__version__,
+    )
+    return Dataset(series.truth, series.frames, metadata)
+
+
 _SCENARIOS: dict[str, Scenario] = {
     s.name: s
     for s in (
@@ -182,6 +226,8 @@ _SCENARIOS: dict[str, Scenario] = {
             "C-3.1 routine: four 500 ms phases of hip PWM and ankle torque (sim.encoder_calibration)",
         ),
         Scenario("balance", _balance, "held still, then LQR balance on the true state, disturbances and pushes"),
+        Scenario("balance-closed-loop", _balance_closed_loop,
+                 "held still, then balance with sensors, LQG controller and hip backlash in the loop"),
     )
 }
 
