@@ -341,14 +341,14 @@ class LQGController(Controller):
         self.saturation_nm = saturation_nm
         self.half_backlash_rad = half_backlash_rad
         self.rows = rows
-        self.L = np.asarray(kalman_gain, dtype=float)
+        self.L = np.array(kalman_gain, dtype=float, order="C")  # own writable C copy: one compiled signature
         n_xi = self.L.shape[0]
         self.F = np.eye(n_xi)
         self.F[:4, :4] = Phi
         self.G = np.zeros(n_xi)
         self.G[:4] = Gamma
         self.H = lqg_measurement_matrix(rows)
-        self.gain = np.asarray(gain, dtype=float)
+        self.gain = np.array(gain, dtype=float)
         # xi_post = (I - L H) xi_prior + L y; xi_prior(next) = F xi_post + G a.
         self._IKH = np.eye(n_xi) - self.L @ self.H
         self._rows = np.array(rows, dtype=np.int64)
