@@ -26,6 +26,7 @@ import sys
 import time
 
 import numpy as np
+from timing import estimator_rows
 
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.datasets import scenarios
@@ -47,15 +48,6 @@ def _frames(quick: bool) -> np.ndarray:
     return scenarios.generate("walking", seed=_SEED, seconds=10.0 if quick else 60.0).frames
 
 
-def _best(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
-
-
 def _peer_ticks_per_s(frames: np.ndarray, n: int) -> float:
     est = ComplementaryFilter()
     step = est.step_interpreted
@@ -67,40 +59,13 @@ def _peer_ticks_per_s(frames: np.ndarray, n: int) -> float:
 
 def bench_complementary(quick: bool) -> list[dict]:
     frames = _frames(quick)
-    est = ComplementaryFilter()
-    est.run(frames[:10])  # load the compiled kernels
-    tiled = np.concatenate([frames] * (10 if quick else 20))
-    batch_s = _best(lambda: est.run(tiled), 2 if quick else 3)
-    n_step = len(frames) if quick else 4 * len(frames) // 6
-
-    def stream():
-        est.reset()
-        step = est.step
-        for frame in frames[:n_step]:
-            step(frame)
-
-    stream()
-    step_s = _best(stream, 2 if quick else 3)
-    peer = _peer_ticks_per_s(frames, 500 if quick else 3000)
-    per_tick_us = 1e6 * step_s / n_step
-    return [
-        {
-            "name": "complementary run (batch, in-memory frames)",
-            "unit": "ticks/s",
-            "ours": len(tiled) / batch_s,
-            "peer": peer,
-            "peer_name": "same filter, plain Python per-tick loop",
-            "notes": f"target >= 1e6 ticks/s; {len(tiled)} ticks",
-        },
-        {
-            "name": "complementary step (streaming, per tick)",
-            "unit": "ticks/s",
-            "ours": n_step / step_s,
-            "peer": peer,
-            "peer_name": "same filter, plain Python per-tick loop",
-            "notes": f"{per_tick_us:.2f} us per step, target <= 20 us",
-        },
-    ]
+    return estimator_rows(
+        "complementary", ComplementaryFilter(), frames, quick=quick,
+        n_step=len(frames) if quick else 4 * len(frames) // 6,
+        peer_ticks_per_s=_peer_ticks_per_s(frames, 500 if quick else 3000),
+        peer_name="same filter, plain Python per-tick loop",
+        batch_target=">= 1e6 ticks/s", step_target_us=20.0, tile=10 if quick else 20,
+    )
 
 
 BENCHMARKS = [bench_complementary]

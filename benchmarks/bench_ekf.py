@@ -14,10 +14,8 @@ reference the tests hold the compiled path to), on the first frames of the same 
 
 from __future__ import annotations
 
-import os
-import time
-
 import numpy as np
+from timing import best_of, estimator_rows
 
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.fusion.base import EstimatorContext
@@ -44,59 +42,18 @@ def _frames(seconds: float) -> tuple[np.ndarray, EstimatorContext]:
     return frames, EstimatorContext(robot=robot, sensors=sensors, mode="balance")
 
 
-def _best(fn, repeats: int) -> tuple[float, float]:
-    """Best wall-clock and best process CPU time of ``repeats`` calls, s."""
-    best, best_cpu = float("inf"), float("inf")
-    for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        fn()
-        best = min(best, time.perf_counter() - start)
-        best_cpu = min(best_cpu, time.process_time() - start_cpu)
-    return best, best_cpu
-
-
 def bench_ekf(quick: bool) -> list[dict]:
     frames, context = _frames(8.5 if quick else 60.0)
-    est = ExtendedKalmanEstimator(context)
-    est.run(frames[:10])  # load the compiled kernels
-    batch_s, batch_cpu_s = _best(lambda: est.run(frames), 2 if quick else 3)
-    n_step = 5000 if quick else 30000
-
-    def stream():
-        est.reset()
-        step = est.step
-        for frame in frames[:n_step]:
-            step(frame)
-
-    stream()
-    step_s, step_cpu_s = _best(stream, 2 if quick else 3)
     peer = ExtendedKalmanEstimator(context, EKFParameters(backend="filterpy"))
     n_peer = 2000 if quick else 6000
     peer.run(frames[:10])  # compile the model pieces it calls
-    peer_s, _ = _best(lambda: peer.run(frames[:n_peer]), 1 if quick else 2)
-    peer_rate = n_peer / peer_s
-    per_tick_us = 1e6 * step_s / n_step
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return [
-        {
-            "name": "ekf run (batch, balance, dynamic model)",
-            "unit": "ticks/s",
-            "ours": len(frames) / batch_s,
-            "peer": peer_rate,
-            "peer_name": "filterpy ExtendedKalmanFilter predict/update loop, same model",
-            "notes": (f"target >= 2e5 ticks/s and >= 5x; {len(frames)} ticks; load average {load:.1f}; "
-                      f"{len(frames) / batch_cpu_s:.3g} ticks per CPU second"),
-        },
-        {
-            "name": "ekf step (streaming, per tick)",
-            "unit": "ticks/s",
-            "ours": n_step / step_s,
-            "peer": peer_rate,
-            "peer_name": "filterpy ExtendedKalmanFilter predict/update loop, same model",
-            "notes": (f"{per_tick_us:.2f} us per step ({1e6 * step_cpu_s / n_step:.2f} us of CPU), "
-                      "target <= 20 us"),
-        },
-    ]
+    peer_s, _ = best_of(lambda: peer.run(frames[:n_peer]), 1 if quick else 2)
+    return estimator_rows(
+        "ekf", ExtendedKalmanEstimator(context), frames, quick=quick,
+        n_step=5000 if quick else 30000, peer_ticks_per_s=n_peer / peer_s,
+        peer_name="filterpy ExtendedKalmanFilter predict/update loop, same model",
+        batch_target=">= 2e5 ticks/s and >= 5x the peer", step_target_us=20.0,
+    )
 
 
 BENCHMARKS = [bench_ekf]
