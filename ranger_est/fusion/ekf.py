@@ -13,7 +13,9 @@ from three places:
   the optional X axis at first order;
 * **the double-stance kinematics** (walking): the general solver of
   :mod:`ranger_est.model.double_stance` (heel and toe corners included, each foot resting on its
-  lowest part) gives the outer leg angle from the hip and ankle encoders, once per double stance.
+  lowest part) gives the outer leg angle from the hip and ankle encoders, once per double stance
+  and every ``double_stance_repeat_s`` while the robot stands on both feet (in any mode; the
+  end of a gyro calibration standing re-initializes from it).
 
 State, models and equations: :mod:`.ekf_models`; per-tick logic and the compiled path:
 :mod:`.ekf_kernel`; design, tuning and measured figures: ``docs/fusion.md``.
@@ -136,6 +138,13 @@ class EKFParameters:
     double_stance_settle_s : float
         Both contacts must be set this long before the double-stance measurement is taken, s
         (assumption: 10 ms, past the contact filter's chatter at touchdown).
+    double_stance_repeat_s : float
+        While both contacts stay set, the double-stance measurement is taken again every this
+        long, s; 0 takes it once per double stance (assumption: 0.2 s. Longer than the 60 ms
+        double stance of a walking step, so walking keeps one measurement per step; a robot
+        standing on both feet in standby or cal_gyros has no other absolute reference in the
+        kinematic model, and 5 solves a second, about 1 ms each in numpy, cost the streaming
+        loop under 1 %, docs/fusion.md).
     gate_threshold : float
         Innovation gate on nu^2 / S per row (assumption: 25, i.e. 5 sigma; a chi-square(1) tail
         of 6e-7, about one false rejection per gyro in 10 minutes at 1 kHz).
@@ -184,6 +193,7 @@ class EKFParameters:
     ankle_half_backlash_rad: float = math.radians(0.5)
     double_stance_std_rad: float = 0.002
     double_stance_settle_s: float = 0.01
+    double_stance_repeat_s: float = 0.2
     gate_threshold: float = 25.0
     theta0_rad: float = 0.0
     theta_std_rad: float | None = None
@@ -249,6 +259,7 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     K[kern.K_SD_BACKLASH] = params.half_backlash_std_rad
     K[kern.K_SD_SCALE] = params.gyro_scale_std
     K[kern.K_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
+    K[kern.K_REPEAT_TICKS] = int(round(params.double_stance_repeat_s * fs))
     return K
 
 
@@ -277,6 +288,8 @@ _gate = numba.njit(cache=True)(kern.gate)
 _write_estimate = numba.njit(cache=True)(kern.write_estimate)
 _transition = numba.njit(cache=True)(models.transition)
 _double_stance_event = numba.njit(cache=True)(kern.double_stance_event)
+_double_stance_input = numba.njit(cache=True)(kern.double_stance_input)
+_hold_rows = numba.njit(cache=True)(kern.hold_rows)
 _process_noise = numba.njit(cache=True)(models.process_noise)
 
 
@@ -338,6 +351,7 @@ class ExtendedKalmanEstimator(Estimator):
         self.robot_constants = models.pack_robot(self.robot, nominal.accelerometer)
         self.noise = pack_process_noise(self.params)
         self.settle_ticks = int(self.settings[kern.K_SETTLE_TICKS])
+        self.repeat_ticks = int(self.settings[kern.K_REPEAT_TICKS])
         self.consts = np.concatenate([self.settings, self.robot_constants, self.noise, self.frontend.constants])
         self._active = np.zeros(models.N_ROWS, dtype=np.bool_)
         self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
@@ -357,6 +371,8 @@ class ExtendedKalmanEstimator(Estimator):
         self.memory[:] = 0.0
         self.scalars[kern.S_T_PREV] = math.nan
         self.scalars[kern.S_TORQUE_PREV] = math.nan
+        self.scalars[kern.S_DS_Z] = math.nan
+        self.scalars[kern.S_DS_SLOPE] = math.nan
         if self.params.backend == "filterpy":
             self._filterpy = ModelEKF(self.kind, self.robot_constants, self.noise)
 
@@ -396,33 +412,46 @@ class ExtendedKalmanEstimator(Estimator):
         """The reference tick: our pieces around filterpy's predict and update."""
         kf = self._filterpy
         S, G, K = self.scalars, self.calibration.state, self.settings
-        _update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
+        _update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
         action, dt, torque_prev = _tick_begin(z, G, S, K)
+        ds_z, ds_slope = _double_stance_input(z, ds_z, ds_slope, S, action)
+        y = np.empty(models.N_ROWS)
+        h = np.empty(models.N_ROWS)
+        H = np.empty((models.N_ROWS, models.N_STATE))
+        r = np.empty(models.N_ROWS)
+        active = np.zeros(models.N_ROWS, dtype=np.bool_)
         if action == kern.HOLD:
             _initialize(z, G, K, self.noise, kf.x, kf.P)
+            n_gated = 0
+            if not math.isnan(ds_z):
+                _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
+                              self._work_A)
+                _hold_rows(active)
+                n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
+                self._filterpy_update(y, h, H, r, active)
             self.x[:] = kf.x
             self.P[:] = kf.P
-            _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, 0, False, False)
+            _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, False, False)
             return
         if action == kern.INITIALIZE:
             _initialize(z, G, K, self.noise, kf.x, kf.P)
         else:
             _process_noise(dt, self.kind, self.noise, kf.Q)
             kf.predict(u=(torque_prev, dt))
-        y = np.empty(models.N_ROWS)
-        h = np.empty(models.N_ROWS)
-        H = np.empty((models.N_ROWS, models.N_STATE))
-        r = np.empty(models.N_ROWS)
-        active = np.zeros(models.N_ROWS, dtype=np.bool_)
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
                                 self._work_A)
         n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
-        if active.any():
-            H_sel, h_sel = H[active], h[active]
-            kf.update(y[active], HJacobian=lambda _x: H_sel, Hx=lambda _x: h_sel, R=np.diag(r[active]))
+        self._filterpy_update(y, h, H, r, active)
         self.x[:] = kf.x
         self.P[:] = kf.P
         _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, missing, action == kern.INITIALIZE)
+
+    def _filterpy_update(self, y, h, H, r, active) -> None:
+        """filterpy's joint update with the accepted rows (none: no update)."""
+        if active.any():
+            H_sel, h_sel = H[active], h[active]
+            self._filterpy.update(y[active], HJacobian=lambda _x: H_sel, Hx=lambda _x: h_sel,
+                                  R=np.diag(r[active]))
 
     # ---------------------------------------------------------------------------------------
     def _double_stance_at(self, frames: np.ndarray, k: int, z: np.ndarray) -> tuple[float, float]:
@@ -448,7 +477,8 @@ class ExtendedKalmanEstimator(Estimator):
                                  self._active, covs, records, i)
             return Estimate(records[i], covs[i])
         z = self.frontend.step(frames)
-        event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks)
+        event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks,
+                                                               float(self.repeat_ticks))
         ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
         self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
         records[i] = tuple(self._out.tolist())

@@ -64,13 +64,13 @@ from .ekf_models import (
 (K_KIND, K_GATE, K_R_GYRO_OUTER, K_R_GYRO_INNER, K_R_HIP, K_R_HIP_PLAY, K_R_ACCEL, K_R_ACCEL_WALK,
  K_R_DOUBLE_STANCE, K_USE_ACCEL_Z, K_USE_ACCEL_X, K_DT_S, K_THETA0, K_SD_THETA, K_SD_RATE,
  K_SD_PHI, K_SD_BIAS, K_Q_BIAS_OUTER, K_Q_BIAS_INNER, K_SD_ACCEL_OFFSET, K_BACKLASH0,
- K_SD_BACKLASH, K_SETTLE_TICKS, K_SD_SCALE) = range(24)
-N_SETTINGS = 24
+ K_SD_BACKLASH, K_SETTLE_TICKS, K_SD_SCALE, K_REPEAT_TICKS) = range(25)
+N_SETTINGS = 25
 
 # Scalar filter state.
 (S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
- S_CONTACT_INNER_PREV) = range(6)
-N_SCALARS = 6
+ S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE) = range(8)
+N_SCALARS = 8
 
 #: Actions of :func:`tick_begin`.
 HOLD, INITIALIZE, RUN = 0, 1, 2
@@ -92,9 +92,12 @@ def torque_sign(torque):
 
 
 @register_jitable
-def update_stance(S, contact_outer, contact_inner):
+def update_stance(S, contact_outer, contact_inner, phi_enc):
     """Stance leg (0 outer, 1 inner) from the contact bits; a leg that touches down while the
-    other is on the ground becomes the stance leg (heel-strike, C-2.1). Updates S in place."""
+    other is on the ground becomes the stance leg (heel-strike, C-2.1). Both feet coming down
+    together (or already down at the first frame: a robot put down or standing) make the front
+    foot the stance foot, as a heel-strike would (C-2.2.4): the inner one when the hip encoder
+    reads ``phi_enc > 0``. Updates S in place."""
     c_o = contact_outer > 0.5
     c_i = contact_inner > 0.5
     if c_o and not c_i:
@@ -102,10 +105,14 @@ def update_stance(S, contact_outer, contact_inner):
     elif c_i and not c_o:
         S[S_STANCE] = 1.0
     elif c_o and c_i:
-        if S[S_CONTACT_OUTER_PREV] < 0.5 and S[S_CONTACT_INNER_PREV] > 0.5:
+        prev_o = S[S_CONTACT_OUTER_PREV] > 0.5
+        prev_i = S[S_CONTACT_INNER_PREV] > 0.5
+        if not prev_o and prev_i:
             S[S_STANCE] = 0.0
-        elif S[S_CONTACT_INNER_PREV] < 0.5 and S[S_CONTACT_OUTER_PREV] > 0.5:
+        elif not prev_i and prev_o:
             S[S_STANCE] = 1.0
+        elif not prev_o and not prev_i and not math.isnan(phi_enc):
+            S[S_STANCE] = 1.0 if phi_enc > 0.0 else 0.0
     if not math.isnan(contact_outer):
         S[S_CONTACT_OUTER_PREV] = contact_outer
     if not math.isnan(contact_inner):
@@ -113,20 +120,52 @@ def update_stance(S, contact_outer, contact_inner):
 
 
 @register_jitable
-def double_stance_event(D, z, settle_ticks):
-    """True on the tick at which both contacts have been set for ``settle_ticks`` ticks.
+def double_stance_event(D, z, settle_ticks, repeat_ticks):
+    """True on the tick at which both contacts have been set for ``settle_ticks`` ticks, and
+    then every ``repeat_ticks`` ticks while they stay set (0: never again).
 
     ``D`` (1,) counts the ticks of the current double stance (updated in place).
 
-    One absolute-angle measurement per double stance: its errors (ankle backlash and cable
-    stretch, sole geometry) are the same for every tick of one double stance, so repeating it
-    each tick would count one error many times.
+    One absolute-angle measurement per walking double stance (60 ms, shorter than the repeat
+    period): its errors (ankle backlash and cable stretch, sole geometry) are the same for every
+    tick of one double stance, so repeating it each tick would count one error many times and
+    cost a solve per tick. A robot standing on both feet (standby, cal_gyros, a long pause) has
+    no other absolute reference in the kinematic model, so the measurement is repeated at a low
+    rate: it keeps theta and, through it, the gyro biases observable (``docs/fusion.md``).
     """
     if z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5:
         D[0] += 1.0
     else:
         D[0] = 0.0
-    return D[0] == settle_ticks
+        return False
+    n = D[0] - settle_ticks
+    if n == 0.0:
+        return True
+    return repeat_ticks > 0 and n > 0.0 and n % repeat_ticks == 0.0
+
+
+@register_jitable
+def double_stance_input(z, ds_z, ds_slope, S, action):
+    """The double-stance row (z_ds, slope) a tick uses, NaNs for none; keeps the last solution.
+
+    A fresh solution is used and remembered (``S_DS_Z``, ``S_DS_SLOPE``) while both contacts
+    stay set; leaving double stance forgets it. The ticks that start from a prior (INITIALIZE at
+    the end of the gyro calibration, HOLD during it) reuse the remembered solution when the feet
+    are still both down: the absolute angles of a robot calibrated standing on both feet then
+    come from the double-stance geometry from the first tick on (C-2.2.2's initialisation).
+    """
+    both = z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5
+    if not both:
+        S[S_DS_Z] = math.nan
+        S[S_DS_SLOPE] = math.nan
+        return math.nan, math.nan
+    if not math.isnan(ds_z):
+        S[S_DS_Z] = ds_z
+        S[S_DS_SLOPE] = ds_slope
+        return ds_z, ds_slope
+    if action != RUN:
+        return S[S_DS_Z], S[S_DS_SLOPE]
+    return math.nan, math.nan
 
 
 @register_jitable
@@ -265,6 +304,14 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
     use_accel_z = K[K_USE_ACCEL_Z] > 0.0
     use_accel_x = K[K_USE_ACCEL_X] > 0.0
     if kind == KINEMATIC:
+        if z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5:
+            # Standing on both feet the rates are nearly zero and their estimates are gyro
+            # noise: the scale columns (the rate estimates) would correlate the scale errors
+            # with that noise and walk them away (measured: -0.94 after 60 s standing), which
+            # takes the gyros' hold on the rates with them. The scales are learnt while the
+            # legs swing, and held here.
+            H[Y_GYRO_OUTER, X_SCALE_OUTER] = 0.0
+            H[Y_GYRO_INNER, X_SCALE_INNER] = 0.0
         single_outer = z[fe.M_CONTACT_OUTER] > 0.5 and not z[fe.M_CONTACT_INNER] > 0.5
         if not single_outer:
             use_accel_z = False
@@ -286,6 +333,14 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
     if kind != KINEMATIC and math.isnan(z[fe.M_TORQUE]):
         missing = True
     return missing
+
+
+@register_jitable
+def hold_rows(active):
+    """Keep only the double-stance row (a HOLD tick: the prior plus the standing geometry)."""
+    for i in range(N_ROWS):
+        if i != Y_DOUBLE_STANCE:
+            active[i] = False
 
 
 @register_jitable
@@ -453,12 +508,21 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
     ``fw, bw``: the float scratch and row flags of :func:`workspace_views`.
     """
     W = workspace_views(fw, bw)
-    update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER])
+    update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
     action, dt, torque_prev = tick_begin(z, G, S, K)
+    ds_z, ds_slope = double_stance_input(z, ds_z, ds_slope, S, action)
+    y, h, H, r, active = W[3], W[4], W[5], W[6], W[7]
     if action == HOLD:
-        # Held in cal_gyros: report the prior a fresh start would have.
+        # Held in cal_gyros: report the prior a fresh start would have, set by the double
+        # stance when the robot stands on both feet.
         initialize(z, G, K, N, x, P)
-        write_estimate(out, t_ms, x, P, cov, S, G, 0, False, False)
+        n_gated = 0
+        if not math.isnan(ds_z):
+            measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[9])
+            hold_rows(active)
+            n_gated = gate(P, H, r, y, h, active, K[K_GATE])
+            update(x, P, y, h, H, r, active, W)
+        write_estimate(out, t_ms, x, P, cov, S, G, n_gated, False, False)
         return
     F, Q, xn = W[0], W[1], W[2]
     if action == INITIALIZE:
@@ -470,7 +534,6 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
         for i in range(N_STATE):
             x[i] = xn[i]
         predict(P, F, Q, W[10])
-    y, h, H, r, active = W[3], W[4], W[5], W[6], W[7]
     missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[9])
     n_gated = gate(P, H, r, y, h, active, K[K_GATE])
     update(x, P, y, h, H, r, active, W)
@@ -549,9 +612,10 @@ def front_batch(frames, mem, consts, Z, events):
     K, _, _, C = constant_views(consts)
     _, _, _, _, _, _, D, U, _ = memory_views(mem)
     settle = K[K_SETTLE_TICKS]
+    repeat = K[K_REPEAT_TICKS]
     for k in range(frames.shape[0]):
         fe.convert_tick(frames[k], C, U, Z[k])
-        events[k] = double_stance_event(D, Z[k], settle) if settle > 0 else False
+        events[k] = double_stance_event(D, Z[k], settle, repeat) if settle > 0 else False
 
 
 @numba.njit(cache=True)
@@ -573,7 +637,7 @@ def step_front(frames, mem, consts, bw, covs, records, i):
     K, Rb, N, C = constant_views(consts)
     fe.convert_tick(frames[0], C, U, z)
     settle = K[K_SETTLE_TICKS]
-    if settle > 0 and double_stance_event(D, z, settle):
+    if settle > 0 and double_stance_event(D, z, settle, K[K_REPEAT_TICKS]):
         return False
     filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, covs[i], fw, bw)
     write_record(out, records, i)
