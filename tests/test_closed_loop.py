@@ -199,3 +199,38 @@ def test_balance_closed_loop_scenario_replays(tmp_path):
     write_dataset(log, data)
     assert main(["replay", str(log), "--estimators", "truth,legacy", "--out", str(tmp_path / "r.mcap"),
                  "--json"]) == 0
+
+
+def test_model_error_perturbs_the_plant_per_trial_not_the_model():
+    from ranger_est.sim.closed_loop import ModelError
+
+    config = replace(SHORT, model_error=ModelError(mass_fraction=0.1, com_offset_m=0.01))
+    plants = [config.trial_plant(TrialSeeds.draw(1, t, config.procedure)) for t in range(40)]
+    base = RobotParameters()
+    ratio_a = np.array([p.m_a for p in plants]) / base.m_a
+    assert np.all(np.abs(ratio_a - 1.0) <= 0.1) and np.ptp(ratio_a) > 0.1
+    foot = RobotParameters().with_foot_mass(0.2)
+    assert all(abs(p.a - base.a) <= 0.01 for p in plants)
+    assert config.nominal_plant == foot
+    # Same draws whatever the pair (common random numbers), none without a model error.
+    assert SHORT.trial_plant(TrialSeeds.draw(1, 3, SHORT.procedure)) == foot
+    a = run_trial(config, "truth", "lqr", seed=1, trial=3, record=True).series
+    b = run_trial(config, "truth", "robust", seed=1, trial=3, record=True).series
+    n = a.release_tick
+    assert a.truth[: n + 1].tobytes() == b.truth[: n + 1].tobytes()
+    # The truth's foot load is the perturbed robot's weight.
+    plant = config.trial_plant(TrialSeeds.draw(1, 3, config.procedure))
+    assert a.truth["load_outer_n"][0] == pytest.approx(plant.total_mass * plant.g)
+
+
+def test_scaled_gyros_scale_noise_and_walk_only():
+    from ranger_est.sim.monte_carlo import scaled_gyros
+
+    sensors = SensorSuiteParameters()
+    scaled = scaled_gyros(sensors, 0.1, 0.0)
+    g0, g1 = sensors.hardware.gyro_outer, scaled.hardware.gyro_outer
+    assert g1.noise_density_rad_s_rthz == pytest.approx(0.1 * g0.noise_density_rad_s_rthz)
+    assert g1.bias_random_walk_rad_s_rts == 0.0
+    assert g1.turn_on_offset_std_rad_s == g0.turn_on_offset_std_rad_s
+    assert scaled.hardware.gyro_inner.noise_density_rad_s_rthz == pytest.approx(
+        0.1 * sensors.hardware.gyro_inner.noise_density_rad_s_rthz)

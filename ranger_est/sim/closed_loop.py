@@ -160,6 +160,41 @@ class HandlingProcedure:
 
 
 @dataclass(frozen=True)
+class ModelError:
+    """Per-trial error of the true plant against the model the estimator and controller use.
+
+    Each trial draws, uniformly and independently, the two leg-pair masses within
+    ``+-mass_fraction`` of nominal (their inertias about their own centres of mass scale with
+    them: the same shapes) and the two centre-of-mass distances ``a``, ``b`` within
+    ``+-com_offset_m``. The issue's study: +-10 %, +-1 cm. Default: none.
+
+    Attributes
+    ----------
+    mass_fraction : float
+        Largest relative mass error.
+    com_offset_m : float
+        Largest centre-of-mass position error, m.
+    """
+
+    mass_fraction: float = 0.0
+    com_offset_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.mass_fraction < 1.0):
+            raise ParameterError(f"ModelError.mass_fraction must lie in [0, 1), got {self.mass_fraction!r}")
+        if not (0.0 <= self.com_offset_m < 0.2):
+            raise ParameterError(f"ModelError.com_offset_m must lie in [0, 0.2) m, got {self.com_offset_m!r}")
+
+    def apply(self, robot: RobotParameters, unit: np.ndarray) -> RobotParameters:
+        """``robot`` perturbed by the draws ``unit`` (4,) in [-1, 1]: m_a, m_b, a, b."""
+        fa = 1.0 + self.mass_fraction * unit[0]
+        fb = 1.0 + self.mass_fraction * unit[1]
+        return replace(robot, m_a=robot.m_a * fa, I_a=robot.I_a * fa, m_b=robot.m_b * fb,
+                       I_b=robot.I_b * fb, a=robot.a + self.com_offset_m * unit[2],
+                       b=robot.b + self.com_offset_m * unit[3])
+
+
+@dataclass(frozen=True)
 class ClosedLoopConfig:
     """Everything one closed-loop trial needs except the estimator, controller and seed.
 
@@ -193,6 +228,8 @@ class ClosedLoopConfig:
         Where the hip encoder sits: ``"motor"`` (the robot: on the motor shaft, so it reads the
         joint angle plus the mesh side of the gearbox) or ``"joint"`` (a hardware change: on the
         output, reading phi itself; the backlash stays in the torque path).
+    model_error : ModelError
+        Per-trial error of the true plant (``robot``) against ``nominal_robot`` (default: none).
     """
 
     robot: RobotParameters = field(default_factory=RobotParameters)
@@ -207,6 +244,7 @@ class ClosedLoopConfig:
     delay_ticks: int = 1
     estimator_options: dict = field(default_factory=dict)
     hip_encoder: str = "motor"
+    model_error: ModelError = field(default_factory=ModelError)
 
     def __post_init__(self) -> None:
         if self.hip_encoder not in HIP_ENCODER_SITES:
@@ -240,8 +278,12 @@ class ClosedLoopConfig:
 
     @property
     def plant(self) -> RobotParameters:
-        """The true robot with the foot mass."""
+        """The true robot with the foot mass (without any per-trial model error)."""
         return self.robot.with_foot_mass(self.foot_mass_kg)
+
+    def trial_plant(self, seeds: TrialSeeds) -> RobotParameters:
+        """The true robot of one trial: ``robot`` with its model error draws, then the foot mass."""
+        return self.model_error.apply(self.robot, seeds.model_error_unit).with_foot_mass(self.foot_mass_kg)
 
     @property
     def nominal_plant(self) -> RobotParameters:
@@ -298,14 +340,20 @@ class TrialSeeds:
     hold_theta_rad: float
     hold_phi_rad: float
     sensor_seed: np.random.SeedSequence
+    model_error_unit: np.ndarray
 
     @classmethod
     def draw(cls, seed: int, trial: int, procedure: HandlingProcedure) -> TrialSeeds:
-        """Trial ``trial`` of the study seeded ``seed`` (independent streams per trial)."""
-        hold, sensors = np.random.SeedSequence([int(seed), int(trial)]).spawn(2)
+        """Trial ``trial`` of the study seeded ``seed`` (independent streams per trial).
+
+        Streams: the hold pose, the sensor realization, the model error draws (4 uniforms in
+        [-1, 1], drawn whether or not a model error is configured).
+        """
+        hold, sensors, model = np.random.SeedSequence([int(seed), int(trial)]).spawn(3)
         z = np.random.default_rng(hold).standard_normal(2)
+        unit = np.random.default_rng(model).uniform(-1.0, 1.0, 4)
         return cls(float(procedure.hold_theta_std_rad * z[0]), float(procedure.hold_phi_std_rad * z[1]),
-                   sensors)
+                   sensors, unit)
 
 
 @dataclass(frozen=True)
@@ -486,7 +534,7 @@ class _Plant:
     def __init__(self, config: ClosedLoopConfig, seeds: TrialSeeds, n_ticks: int, engine: str) -> None:
         self.config = config
         self.engine = engine
-        self.plant = plant = config.plant
+        self.plant = plant = config.trial_plant(seeds)
         proc = config.procedure
         leash = proc.release == "leash"
         self.P = act.pack_parameters(

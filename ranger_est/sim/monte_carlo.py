@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .closed_loop import ClosedLoopConfig, TrialResult, run_trial
+from .closed_loop import ClosedLoopConfig, TrialResult, TrialSeeds, run_trial
 
 Progress = Callable[[Iterable, int, str], Iterator]
 
@@ -238,6 +238,63 @@ def run_study(
         if own:
             executor.shutdown(cancel_futures=True)
     return {p: list(r) for p, r in results.items()}
+
+
+def run_variants(
+    variants: dict,
+    pairs: Sequence[tuple[str, str]],
+    seed: int,
+    trials: int,
+    *,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> dict:
+    """:func:`run_study` for several loop configurations (a sweep), on one pool.
+
+    Parameters
+    ----------
+    variants : dict key -> ClosedLoopConfig
+        The configurations (e.g. one per gyro noise level); every one runs the same seeded
+        trials of every pair.
+
+    Returns
+    -------
+    dict key -> dict (estimator, controller) -> PairSummary
+    """
+    own = executor is None and (workers or default_workers()) > 1
+    if own:
+        for config in variants.values():
+            _warm_up(config, pairs, "auto")
+            break
+        executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
+                                       mp_context=multiprocessing.get_context("spawn"))
+    try:
+        out = {}
+        items = progress(variants.items(), len(variants), "variants") if progress is not None else variants.items()
+        for key, config in items:
+            results = run_study(config, pairs, seed, trials, executor=executor,
+                                workers=1 if executor is None else None)
+            out[key] = {pair: summarize(r) for pair, r in results.items()}
+        return out
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+
+
+def scaled_gyros(sensors, noise_scale: float, walk_scale: float):
+    """The sensor suite with both gyros' white noise and bias random walk scaled.
+
+    The sensor-requirement study: what gyro the legacy estimator would have needed. Turn-on
+    offsets (removed by the calibration at rest) and gain errors are kept.
+    """
+    hw = sensors.hardware
+
+    def scale(g):
+        return replace(g, noise_density_rad_s_rthz=g.noise_density_rad_s_rthz * noise_scale,
+                       bias_random_walk_rad_s_rts=g.bias_random_walk_rad_s_rts * walk_scale)
+
+    return replace(sensors, hardware=replace(hw, gyro_outer=scale(hw.gyro_outer), gyro_inner=scale(hw.gyro_inner)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -478,7 +535,8 @@ def _write_trial_log(path, result: TrialResult, config: ClosedLoopConfig, seed: 
     metadata = LogMetadata(
         source="scenario", scenario="balance-closed-loop", seed=seed,
         seconds=len(s.truth) * config.dt_s, mode="balance", tick_period_ms=1000.0 * config.dt_s,
-        robot=config.plant, sensors=config.sensors, nominal_robot=config.nominal_plant,
+        robot=config.trial_plant(TrialSeeds.draw(seed, result.trial, config.procedure)),
+        sensors=config.sensors, nominal_robot=config.nominal_plant,
         scenario_parameters={"estimator": result.estimator, "controller": result.controller,
                              "trial": result.trial, "config": config},
     )
