@@ -94,11 +94,11 @@ def test_comparison_outputs_are_complete_deterministic_and_not_overwritten(tmp_p
     first = write_comparison(tmp_path / "a", comparison)
     second = write_comparison(tmp_path / "b", comparison)
     assert sorted(first) == sorted(second) == sorted(
-        ["balance_table.md", "balance_table.json", "typical_trial_lqr.png", "typical_trial_best.png",
+        ["compare.md", "compare.json", "typical_trial_lqr.png", "typical_trial_best.png",
          "time_to_fall.png", "best_trial.mcap"])
     for name in first:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
-    doc = json.loads((tmp_path / "a" / "balance_table.json").read_text())
+    doc = json.loads((tmp_path / "a" / "compare.json").read_text())
     assert len(doc["results"]) == 4 and doc["best_pair"]["estimator"] == "legacy"
     with pytest.raises(ValueError, match="exists"):
         write_comparison(tmp_path / "a", comparison)

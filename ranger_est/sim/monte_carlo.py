@@ -404,7 +404,7 @@ def compare(
 
 
 #: Files :func:`write_comparison` writes into its directory.
-COMPARISON_FILES = ("balance_table.md", "balance_table.json", "typical_trial_lqr.png",
+COMPARISON_FILES = ("compare.md", "compare.json", "typical_trial_lqr.png",
                     "typical_trial_best.png", "time_to_fall.png", "best_trial.mcap")
 
 
@@ -440,8 +440,8 @@ def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) ->
             f.write(data)
         written[name] = str(out / name)
 
-    put("balance_table.md", comparison.markdown().encode())
-    put("balance_table.json", (json.dumps(comparison.as_json(), indent=2, sort_keys=True) + "\n").encode())
+    put("compare.md", comparison.markdown().encode())
+    put("compare.json", (json.dumps(comparison.as_json(), indent=2, sort_keys=True) + "\n").encode())
     config, seed = comparison.config, comparison.seed
     best = comparison.best_pair()
     recorded = {}
