@@ -234,3 +234,53 @@ def test_scaled_gyros_scale_noise_and_walk_only():
     assert g1.turn_on_offset_std_rad_s == g0.turn_on_offset_std_rad_s
     assert scaled.hardware.gyro_inner.noise_density_rad_s_rthz == pytest.approx(
         0.1 * sensors.hardware.gyro_inner.noise_density_rad_s_rthz)
+
+
+def test_relaxed_gain_oscillation_grows_at_the_linear_rate_in_the_loop():
+    """Section 6 in the loop (oracle, ideal sensors and actuator): a small lean oscillates and
+    grows at the real part of the relaxed design's eigenvalue (0.185 1/s), within 3 %."""
+    from scipy.signal import find_peaks
+
+    from ranger_est.model import linearize
+
+    config = ClosedLoopConfig(
+        balance_s=12.0, sensors=SensorSuiteParameters.ideal(), actuator=ActuatorParameters.ideal(),
+        procedure=HandlingProcedure(calibration_s=0.01, hold_theta_std_rad=0.001, hold_phi_std_rad=0.0))
+    s = run_trial(config, "truth", "lqr-relaxed", seed=3, record=True).series
+    p = RobotParameters()
+    A, B = linearize(PAPER_FINAL_DESIGN.plant(p))
+    rate = np.linalg.eigvals(A - np.outer(B, designs.relaxed_gain(PAPER_FINAL_DESIGN, p))).real.max()
+    theta = np.abs(s.truth["theta_outer"][s.release_tick:])
+    t = np.arange(theta.size) * config.dt_s
+    peaks, _ = find_peaks(theta)
+    keep = (t[peaks] > 3.0) & (t[peaks] < 10.0)
+    growth = np.polyfit(t[peaks][keep], np.log(theta[peaks][keep]), 1)[0]
+    assert growth == pytest.approx(rate, rel=0.03)
+
+
+def test_paper_result_legacy_estimate_falls_within_seconds_and_shakes():
+    """Section 6 reproduced: the final LQR on the legacy (Table 2) estimate falls within seconds
+    of the release (every one of 8 trials, median under 20 s; docs/closed_loop.md: 0 of 50
+    balanced, median 10.4 s), and its torque carries far more high-frequency content than the
+    same controller on the true state."""
+    from ranger_est.sim.monte_carlo import run_study, summarize
+
+    config = replace(ClosedLoopConfig(), balance_s=30.0)
+    results = run_study(config, [("legacy", "lqr"), ("truth", "lqr")], seed=21, trials=8, workers=1)
+    legacy, oracle = summarize(results[("legacy", "lqr")]), summarize(results[("truth", "lqr")])
+    assert legacy.balanced_fraction == 0.0 and legacy.median_time_to_fall_s < 20.0
+    assert oracle.balanced_fraction == 1.0
+    assert legacy.torque_hf_rms_nm > 5.0 * oracle.torque_hf_rms_nm
+
+
+def test_fused_estimator_balances_where_the_legacy_one_falls():
+    """The fix: the complementary filter in the loop keeps the robot up on the same trials."""
+    from ranger_est.sim.monte_carlo import run_study, summarize
+
+    if not _registered("complementary"):
+        pytest.skip("complementary filter not registered")
+    config = replace(ClosedLoopConfig(), balance_s=20.0)
+    results = run_study(config, [("complementary", "robust"), ("complementary", "lqr")], seed=21,
+                        trials=4, workers=1)
+    for trials in results.values():
+        assert summarize(trials).balanced_fraction == 1.0
