@@ -17,7 +17,7 @@ NAMES = list(scenarios.available())
 
 def test_registry_names():
     assert set(NAMES) >= {"walking", "rest", "balance"}
-    assert set(NAMES) <= {"walking", "rest", "encoder-calibration", "balance"}
+    assert set(NAMES) <= {"walking", "rest", "encoder-calibration", "balance", "balance-closed-loop"}
 
 
 @pytest.mark.parametrize("name", NAMES)

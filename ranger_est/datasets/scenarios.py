@@ -55,6 +55,11 @@ HOLD_S = DEFAULT_HOLD_S
 HOLD_LEAN_STD_RAD = (0.005, 0.02)
 
 
+def _none_if_nan(value: float) -> float | None:
+    """A float for the metadata record, with NaN ("did not happen") as null so it round-trips."""
+    return None if value != value else float(value)
+
+
 def _hold_and_ramp_s(seconds: float) -> tuple[float, float]:
     """Hold and walking ramp for a log of ``seconds``: the defaults, or a quarter of it each."""
     return min(HOLD_S, 0.25 * seconds), min(DEFAULT_RAMP_S, 0.25 * seconds)
@@ -209,7 +214,7 @@ def _balance_closed_loop(seed: int, seconds: float) -> Dataset:
         sensors=config.sensors,
         nominal_robot=config.nominal_plant,
         scenario_parameters={"controller": controller, "config": config, "balanced": result.balanced,
-                             "fall_time_s": result.fall_time_s},
+                             "fall_time_s": _none_if_nan(result.fall_time_s)},
         library_version=__version__,
     )
     return Dataset(series.truth, series.frames, metadata)
