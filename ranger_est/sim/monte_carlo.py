@@ -142,15 +142,24 @@ def _trial_task(config: ClosedLoopConfig, estimator: str, controller: str, seed:
     return run_trial(config, estimator, controller, seed, trial, engine=engine)
 
 
-def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine: str) -> None:
-    """Compile (and cache on disk) each estimator's loop here, once, before the pool starts.
-
-    Freshly spawned workers then load the compiled code instead of all compiling it at once.
+def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine: str,
+             executor: Executor) -> None:
+    """Compile (and cache on disk) each estimator's loop once, one estimator per worker, before
+    the trials start: the workers then load the compiled code instead of each compiling every
+    loop (the loops of different estimators are separate functions, so they compile in parallel).
     """
     tiny = replace(config, balance_s=2 * config.dt_s,
                    procedure=replace(config.procedure, calibration_s=2 * config.dt_s))
-    for estimator, controller in {est: (est, ctrl) for est, ctrl in pairs}.values():
-        run_trial(tiny, estimator, controller, 0, 0, engine=engine)
+    # One task per compiled loop (truth and legacy share one), the slowest to compile first.
+    loops: dict[str, tuple[str, str]] = {}
+    for est, ctrl in sorted(pairs, key=lambda p: _COMPILE_ORDER.get(p[0], len(_COMPILE_ORDER))):
+        loops.setdefault("truth-legacy" if est in ("truth", "legacy") else est, (est, ctrl))
+    for future in [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine) for est, ctrl in loops.values()]:
+        future.result()
+
+
+#: Estimators by how long their compiled loop takes to compile, longest first.
+_COMPILE_ORDER = {"ekf": 0, "complementary": 1, "legacy": 2, "truth": 3}
 
 
 def default_workers() -> int:
@@ -220,9 +229,9 @@ def run_study(
         return {p: list(r) for p, r in results.items()}
     own = executor is None
     if own:
-        _warm_up(config, pairs, engine)
         executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
                                        mp_context=multiprocessing.get_context("spawn"))
+        _warm_up(config, pairs, engine, executor)
     try:
         futures = {
             executor.submit(_trial_task, config, est, ctrl, seed, i, engine): (est, ctrl, i)
@@ -264,11 +273,9 @@ def run_variants(
     """
     own = executor is None and (workers or default_workers()) > 1
     if own:
-        for config in variants.values():
-            _warm_up(config, pairs, "auto")
-            break
         executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
                                        mp_context=multiprocessing.get_context("spawn"))
+        _warm_up(next(iter(variants.values())), pairs, "auto", executor)
     try:
         out = {}
         items = progress(variants.items(), len(variants), "variants") if progress is not None else variants.items()
