@@ -25,7 +25,10 @@ Each control tick k (period ``1 / loop_rate_hz`` of the sensor suite's nominal c
   computation delay by default).
 
 A trial falls when |theta| exceeds the fall angle (:class:`ranger_est.sim.BalanceCriterion`); it
-balances when it has not fallen ``balance_s`` seconds after the release.
+balances when it has not fallen ``balance_s`` seconds after the release. Options: a per-trial
+error of the true plant against the model (:class:`ModelError`), the hip encoder on the joint
+instead of the motor shaft (:attr:`ClosedLoopConfig.hip_encoder`), the loop rate, the delay.
+Results and the reasoning behind every default: ``docs/closed_loop.md``.
 
 Three engines give the same numbers (tested):
 
@@ -488,8 +491,10 @@ def dominant_frequency_hz(signal: np.ndarray, dt_s: float, min_hz: float = 0.2) 
 # ---------------------------------------------------------------------------------------------
 
 
-#: Compile options of the fused tick: no floating-point contraction, so that the truth fields
-#: and the inlined sensor kernel round exactly as the plain path's numpy and kernel calls do.
+#: Compile options of the fused tick and the compiled loops: numba's defaults (no fastmath
+#: contraction, the Python error model). With them the truth fields and the inlined sensor,
+#: estimator and LQG kernels round exactly as the plain path's numpy and kernel calls do; with
+#: ``error_model="numpy"`` the firmware filters' outputs measurably differed in the last bit.
 _EXACT = dict(cache=True)
 
 
