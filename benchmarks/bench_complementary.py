@@ -23,10 +23,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
-from timing import estimator_rows
+from timing import estimator_rows, interpreted_ticks_per_s
 
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.datasets import scenarios
@@ -48,21 +47,12 @@ def _frames(quick: bool) -> np.ndarray:
     return scenarios.generate("walking", seed=_SEED, seconds=10.0 if quick else 60.0).frames
 
 
-def _peer_ticks_per_s(frames: np.ndarray, n: int) -> float:
-    est = ComplementaryFilter()
-    step = est.step_interpreted
-    start = time.perf_counter()
-    for frame in frames[:n]:
-        step(frame)
-    return n / (time.perf_counter() - start)
-
-
 def bench_complementary(quick: bool) -> list[dict]:
     frames = _frames(quick)
     return estimator_rows(
         "complementary", ComplementaryFilter(), frames, quick=quick,
         n_step=len(frames) if quick else 4 * len(frames) // 6,
-        peer_ticks_per_s=_peer_ticks_per_s(frames, 500 if quick else 3000),
+        peer_ticks_per_s=interpreted_ticks_per_s(ComplementaryFilter().step_interpreted, frames, 500 if quick else 3000),
         peer_name="same filter, plain Python per-tick loop",
         batch_target=">= 1e6 ticks/s", step_target_us=20.0, tile=10 if quick else 20,
     )

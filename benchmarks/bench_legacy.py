@@ -11,10 +11,8 @@ interpreted (:meth:`LegacyEstimator.step_interpreted`), on the first frames of t
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
-from timing import estimator_rows
+from timing import estimator_rows, interpreted_ticks_per_s
 
 from ranger_est.datasets import scenarios
 from ranger_est.fusion.legacy import LegacyEstimator
@@ -26,22 +24,12 @@ def _frames(quick: bool) -> np.ndarray:
     return scenarios.generate("walking", seed=_SEED, seconds=10.0 if quick else 60.0).frames
 
 
-def _peer_ticks_per_s(frames: np.ndarray, n: int) -> float:
-    est = LegacyEstimator()
-    subset = frames[:n]
-    step = est.step_interpreted
-    start = time.perf_counter()
-    for frame in subset:
-        step(frame)
-    return n / (time.perf_counter() - start)
-
-
 def bench_legacy(quick: bool) -> list[dict]:
     frames = _frames(quick)
     return estimator_rows(
         "legacy", LegacyEstimator(), frames, quick=quick,
         n_step=len(frames) if quick else 4 * len(frames) // 6,
-        peer_ticks_per_s=_peer_ticks_per_s(frames, 1000 if quick else 5000),
+        peer_ticks_per_s=interpreted_ticks_per_s(LegacyEstimator().step_interpreted, frames, 1000 if quick else 5000),
         peer_name="same tick logic, plain Python loop",
         batch_target=">= 1e6 ticks/s", step_target_us=10.0, tile=10 if quick else 20,
     )

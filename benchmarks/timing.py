@@ -20,6 +20,15 @@ def best_of(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
     return best, best_cpu
 
 
+def interpreted_ticks_per_s(step: Callable[[np.void], object], frames: np.ndarray, n: int) -> float:
+    """Ticks/s of a plain per-tick loop calling ``step`` on the first ``n`` frames (the peer)."""
+    subset = frames[:n]
+    start = time.perf_counter()
+    for frame in subset:
+        step(frame)
+    return len(subset) / (time.perf_counter() - start)
+
+
 def load_average() -> float:
     """The one-minute load average (NaN where the platform has none)."""
     return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
