@@ -47,7 +47,9 @@ def register(subparsers) -> None:
         choices=("csv", "ranger-daq", "mcap"),
         help="csv, ranger-daq (lab telemetry text), or mcap (with --salvage: a clean copy)",
     )
-    p.add_argument("--channel-table", help="channel table CSV (ranger-daq only)")
+    p.add_argument("--channel-table", metavar="CSV",
+                   help="the lab's channel table naming the ids (ranger-daq only; default: the "
+                        "built-in ids of the 2015 firmware)")
     p.add_argument("--out", required=True, help="output .mcap")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--salvage", action="store_true", help="mcap: recover every intact chunk")
@@ -140,15 +142,14 @@ def _import(args: argparse.Namespace) -> int:
         doc = csv_log.import_csv(args.file, args.out, force=args.force)
         text = f"wrote {args.out}: {doc['ticks']} ticks" + (" with truth" if doc["truth"] else "")
     elif args.format == "ranger-daq":
-        if not args.channel_table:
-            raise ValueError("--format ranger-daq needs --channel-table PATH (the lab's channel table CSV)")
         from ..datasets import ranger_daq  # imports the sensor models for the unit conversions
 
-        doc = ranger_daq.import_daq(args.file, args.channel_table, args.out, force=args.force)
+        doc = ranger_daq.import_daq(args.file, args.out, channel_table=args.channel_table,
+                                    force=args.force)
         text = (
-            f"wrote {args.out}: {doc['ticks']} frames from {doc['readings']} readings; "
-            f"{len(doc['extra_channels'])} extra channel(s); frame fields left empty: "
-            f"{', '.join(doc['empty_frame_fields']) or 'none'}"
+            f"wrote {args.out}: {doc['ticks']} frames from {doc['readings']} readings "
+            f"(channel table: {doc['channel_table']}); {len(doc['extra_channels'])} extra "
+            f"channel(s); frame fields left empty: {', '.join(doc['empty_frame_fields']) or 'none'}"
         )
     else:
         if not args.salvage:

@@ -4,7 +4,10 @@ Format (hardware facts, "Telemetry format"): one reading per line, tab-separated
 ``channel id``, ``value``, ``millisecond timestamp``. Channel names come from the lab's channel
 table CSV: ``#`` lines are comments, every other non-empty line defines one channel, and a
 channel's id is its position among those lines counting from 0 (columns: name, default value,
-source board, destination board(s), comment).
+source board, destination board(s), comment). Without a table the import uses
+:data:`BUILTIN_CHANNELS`, the ids of the 2015 firmware (:data:`BUILTIN_TABLE_SOURCE`) for the
+channels it maps and the IMU's other channels; a user's table is read by
+:func:`read_channel_table`.
 
 Readings are grouped by timestamp (consecutive lines with the same timestamp): each timestamp
 that carries a reading of a mapped channel becomes one frame. A frame field that no reading
@@ -67,6 +70,43 @@ def read_channel_table(path: str | os.PathLike) -> dict[int, ChannelDef]:
     if not table:
         raise LogError(f"{path}: the channel table defines no channel")
     return table
+
+
+#: Where :data:`BUILTIN_CHANNELS` comes from.
+BUILTIN_TABLE_SOURCE = "ranger-can-table-2015-09-27.csv, the Ruina lab's channel table"
+
+#: Channel id -> name in the 2015 firmware (:data:`BUILTIN_TABLE_SOURCE`; ids are positions
+#: among its non-comment lines): every channel :data:`MAPPING` reads, plus the timestamp and the
+#: IMU's channels without a frame field (kept as extra channels under these names).
+BUILTIN_CHANNELS: dict[int, str] = {
+    0: "TIMESTAMP",
+    14: "MCH_ANGLE",
+    18: "MCH_COMMAND_CURRENT",
+    21: "MCH_ANG_RATE",
+    37: "MCFO_RIGHT_ANKLE_ANGLE",
+    45: "MCFO_COMMAND_CURRENT",
+    49: "MCFO_LEFT_HEEL_SENSE",
+    50: "MCFO_RIGHT_HEEL_SENSE",
+    59: "MCFO_RIGHT_ANKLE_RATE",
+    65: "MCFI_MID_ANKLE_ANGLE",
+    73: "MCFI_COMMAND_CURRENT",
+    77: "MCFI_LEFT_HEEL_SENSE",
+    78: "MCFI_RIGHT_HEEL_SENSE",
+    87: "MCFI_ANKLE_RATE",
+    142: "UI_ROLL",
+    143: "UI_PITCH",
+    145: "UI_ANG_RATE_X",
+    146: "UI_ANG_RATE_Y",
+    147: "UI_ANG_RATE_Z",
+    177: "EST_CONTACT_OUTER",
+    178: "EST_CONTACT_INNER",
+}
+
+
+def builtin_channel_table() -> dict[int, ChannelDef]:
+    """:data:`BUILTIN_CHANNELS` as a channel table (only id and name are known: the other
+    columns are empty)."""
+    return {i: ChannelDef(i, name, "", "", "", "") for i, name in BUILTIN_CHANNELS.items()}
 
 
 @dataclass(frozen=True)
@@ -185,24 +225,39 @@ def _readings(path: str | os.PathLike) -> Iterator[tuple[int, int, float, int]]:
 
 def import_daq(
     text_path: str | os.PathLike,
-    table_path: str | os.PathLike,
     out: str | os.PathLike,
     *,
+    channel_table: str | os.PathLike | None = None,
     force: bool = False,
     conversion: DaqConversion | None = None,
 ) -> dict:
     """Convert a telemetry text log to an MCAP log of frames plus extra channels.
+
+    Parameters
+    ----------
+    text_path : path
+        The telemetry text (``id<TAB>value<TAB>ms`` lines).
+    out : path
+        The MCAP log to write (atomically; an existing file only with ``force``).
+    channel_table : path, optional
+        The lab's channel table CSV that names the ids. Default: the built-in ids of the 2015
+        firmware (:data:`BUILTIN_CHANNELS`).
 
     Returns
     -------
     dict
         ``ticks`` (frames written), ``readings``, ``idle_zeros`` (zero readings of mapped
         channels, not used), ``mapped_channels`` (name -> frame field), ``extra_channels``
-        (name -> readings), ``empty_frame_fields`` (frame fields no reading filled) and
-        ``unknown_ids`` (ids missing from the table, kept under their number).
+        (name -> readings), ``empty_frame_fields`` (frame fields no reading filled),
+        ``unknown_ids`` (ids missing from the table, kept under their number) and
+        ``channel_table`` (the table's path, or ``"built-in: "`` + :data:`BUILTIN_TABLE_SOURCE`;
+        also in the log's metadata notes).
     """
     conv = conversion or DaqConversion()
-    table = read_channel_table(table_path)
+    if channel_table is None:
+        table, table_path = builtin_channel_table(), f"built-in: {BUILTIN_TABLE_SOURCE}"
+    else:
+        table, table_path = read_channel_table(channel_table), os.fspath(channel_table)
     by_name = {c.name: c.id for c in table.values()}
     field_of: dict[int, str] = {}
     for field_name, channels, _ in MAPPING:
@@ -229,7 +284,7 @@ def import_daq(
         nominal_sensors=SensorSuiteParameters.ideal(conv.nominal),
         notes={
             "imported_from": os.fspath(text_path),
-            "channel_table": os.fspath(table_path),
+            "channel_table": table_path,
             "mapping": {f: list(c) for f, c, _ in MAPPING if c},
             "motor_torque_constant_nm_a": conv.motor_torque_constant_nm_a,
         },
@@ -288,5 +343,6 @@ def import_daq(
         "extra_channels": {name_of(c): k for c, k in sorted(used.items()) if c not in field_of},
         "empty_frame_fields": [f.name for f in FRAME_FIELDS if f.name not in filled],
         "unknown_ids": unknown,
+        "channel_table": table_path,
     }
 
