@@ -27,9 +27,11 @@ from .. import __version__
 from ..errors import LogError
 from ..records import FRAME_DTYPE, FRAME_FIELDS, TRUTH_DTYPE, TRUTH_FIELDS
 from .atomic import atomic_output
-from .mcap_log import EXTRA_PREFIX, LogReader, LogWriter
+from .log_reader import LogReader
+from .log_writer import LogWriter
 from .metadata import LogMetadata
 from .schema import SCHEMA_VERSION
+from .topics import EXTRA_PREFIX
 
 TRUTH_PREFIX = "truth."
 _METADATA_PREFIX = "# metadata: "

@@ -8,8 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..records import FRAME_DTYPE, TRUTH_DTYPE
-from .mcap_log import FRAMES_TOPIC, TRUTH_TOPIC, LogReader, LogWriter
+from .log_reader import LogReader
+from .log_writer import LogWriter
 from .metadata import LogMetadata
+from .topics import FRAMES_TOPIC, TRUTH_TOPIC
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,10 @@ import os
 from dataclasses import fields
 
 from .codec import codec
-from .mcap_log import FRAMES_TOPIC, TRUTH_TOPIC, LogReader
+from .log_reader import LogReader
 from .metadata import to_jsonable
 from .quality import InputMonitor, InputPolicy
+from .topics import FRAMES_TOPIC, TRUTH_TOPIC
 
 
 def log_info(

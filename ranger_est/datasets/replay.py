@@ -31,16 +31,11 @@ from ..model.parameters import RobotParameters
 from ..records import model_state
 from ..sensors.parameters import SensorSuiteParameters
 from .codec import codec
-from .mcap_log import (
-    FRAMES_TOPIC,
-    LogReader,
-    LogWriter,
-    error_topic,
-    estimate_topic,
-    estimate_values,
-)
+from .log_reader import LogReader
+from .log_writer import LogWriter, estimate_values
 from .metadata import LogMetadata
 from .quality import InputMonitor, InputPolicy
+from .topics import FRAMES_TOPIC, error_topic, estimate_topic
 
 #: Names of the per-estimator scores, in the order of the ``--json`` document.
 SCORE_NAMES = (

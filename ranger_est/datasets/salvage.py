@@ -6,16 +6,10 @@ import os
 from dataclasses import replace
 
 from .. import __version__
-from .mcap_log import (
-    ERROR_PREFIX,
-    ESTIMATE_PREFIX,
-    EXTRA_PREFIX,
-    FRAMES_TOPIC,
-    TRUTH_TOPIC,
-    LogReader,
-    LogWriter,
-)
+from .log_reader import LogReader
+from .log_writer import LogWriter
 from .metadata import LogMetadata
+from .topics import ERROR_PREFIX, ESTIMATE_PREFIX, EXTRA_PREFIX, FRAMES_TOPIC, TRUTH_TOPIC
 
 
 def salvage_log(src: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> dict:
