@@ -107,7 +107,8 @@ def test_cli_export_import_and_salvage(log, tmp_path, capsys):
     assert "700 ticks with truth" in capsys.readouterr().out
     assert read_dataset(back).frames.tobytes() == data.frames.tobytes()
     assert main(["dataset", "import", str(csv_path), "--format", "ranger-daq", "--out", str(back), "--force"]) == 2
-    assert "needs --channel-table" in capsys.readouterr().err
+    # A CSV read as telemetry text (built-in channel table): its first data line is named.
+    assert f"{csv_path}:3: expected 3 tab-separated fields" in capsys.readouterr().err
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     assert main(["dataset", "export", str(cut), "--format", "csv", "--out", str(tmp_path / "c.csv")]) == 2
