@@ -52,12 +52,42 @@ def test_any_executor_gives_the_same_numbers(in_process):
     assert _outcomes(threaded) == _outcomes(in_process)
 
 
-def test_dask_local_cluster_executor(in_process):
-    distributed = pytest.importorskip("distributed")
+@pytest.fixture(scope="module")
+def dask_cluster():
+    # distributed is in the test extra: a missing install fails here instead of skipping.
+    import distributed
+
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address=None) as cluster:
+        yield cluster
+
+
+def test_dask_local_cluster_executor(in_process, dask_cluster):
+    import distributed
+
+    with distributed.Client(dask_cluster) as client:
         results = run_study(CONFIG, PAIRS, seed=5, trials=3, executor=client.get_executor())
     assert _outcomes(results) == _outcomes(in_process)
+
+
+def test_cli_runs_the_trials_on_a_dask_scheduler(dask_cluster, capsys):
+    argv = ["balance", "--estimator", "truth", "--controller", "lqr", "--trials", "2",
+            "--seconds", "2.5", "--seed", "5", "--json"]
+    assert main(argv + ["--workers", "1"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert main(argv + ["--scheduler", dask_cluster.scheduler_address]) == 0
+    remote = json.loads(capsys.readouterr().out)
+    assert remote == local and remote["trials"] == 2
+
+
+def test_cli_scheduler_errors(capsys):
+    assert main(["balance", "--estimator", "truth", "--trials", "1", "--scheduler", "tcp://127.0.0.1:9",
+                 "--workers", "2"]) == 2
+    assert "--scheduler and --workers" in capsys.readouterr().err
+    assert main(["balance", "--estimator", "truth", "--trials", "1", "--seconds", "1",
+                 "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err and len(err.splitlines()) == 1
 
 
 def test_summary_pools_trials(in_process):

@@ -2,14 +2,18 @@
 
     ranger-est balance --estimator ekf --controller robust --trials 20 --json
     ranger-est balance --compare --out results/balance
+    ranger-est balance --estimator ekf --trials 200 --scheduler tcp://HOST:8786   # on a Dask cluster
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import time
+from collections.abc import Iterator
+from concurrent.futures import Executor
 from dataclasses import replace
 
 from ..control.designs import available as controllers_available
@@ -48,6 +52,11 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes (default: the cores available; 1 runs in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the trials on a Dask cluster: the scheduler's address, e.g. "
+                        "tcp://10.0.0.5:8786 (needs dask.distributed; workers need ranger_est)")
+    p.add_argument("--scheduler-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="how long to try to reach --scheduler, s (default 30)")
     p.add_argument("--release", choices=RELEASES, default="full",
                    help="fully released, or retained by the leash (default: full)")
     p.add_argument("--hip-encoder", choices=("motor", "joint"), default="motor",
@@ -92,11 +101,40 @@ def _check_names(estimators, controllers) -> None:
             raise ValueError(f"unknown controller {name!r}; registered: {', '.join(known_c)}")
 
 
+@contextlib.contextmanager
+def _executor(args: argparse.Namespace) -> Iterator[Executor | None]:
+    """The Dask cluster's executor for ``--scheduler`` (a ``distributed.Client`` connected for
+    the command's duration), else None (the library's default process pool)."""
+    if args.scheduler is None:
+        yield None
+        return
+    if args.workers is not None:
+        raise ValueError("--scheduler and --workers exclude each other (the cluster has its workers)")
+    if not (args.scheduler_timeout > 0.0):
+        raise ValueError(f"--scheduler-timeout must be a positive duration, got {args.scheduler_timeout!r}")
+    try:
+        import distributed
+    except ImportError:
+        raise ValueError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+    try:
+        client = distributed.Client(args.scheduler, timeout=args.scheduler_timeout)
+    except OSError:
+        raise ValueError(f"cannot reach the Dask scheduler at {args.scheduler} within "
+                         f"{args.scheduler_timeout:g} s") from None
+    with client:
+        yield client.get_executor()
+
+
 def _balance(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be a positive integer, got {args.workers}")
-    if args.compare:
-        return _compare(args)
+    with _executor(args) as executor:
+        if args.compare:
+            return _compare(args, executor)
+        return _single(args, executor)
+
+
+def _single(args: argparse.Namespace, executor: Executor | None) -> int:
     if not args.estimator:
         raise ValueError("give --estimator NAME (or --compare --out DIR)")
     trials = 20 if args.trials is None else args.trials
@@ -106,7 +144,8 @@ def _balance(args: argparse.Namespace) -> int:
     config = _config(args)
     pair = (args.estimator, args.controller)
     start = time.perf_counter()
-    results = run_study(config, [pair], args.seed, trials, workers=args.workers, progress=progress)[pair]
+    results = run_study(config, [pair], args.seed, trials, executor=executor, workers=args.workers,
+                        progress=progress)[pair]
     summary = summarize(results).as_json()
     if args.json:
         summary["seed"] = args.seed
@@ -125,7 +164,7 @@ def _balance(args: argparse.Namespace) -> int:
     return 0
 
 
-def _compare(args: argparse.Namespace) -> int:
+def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     if not args.out:
         raise ValueError("--compare needs --out DIR")
     if args.estimator:
@@ -139,8 +178,8 @@ def _compare(args: argparse.Namespace) -> int:
     controllers = list(COMPARE_CONTROLLERS)
     config = _config(args)
     start = time.perf_counter()
-    comparison = compare(config, estimators, controllers, args.seed, trials, workers=args.workers,
-                         progress=progress)
+    comparison = compare(config, estimators, controllers, args.seed, trials, executor=executor,
+                         workers=args.workers, progress=progress)
     written = write_comparison(args.out, comparison, force=args.force)
     doc = comparison.as_json()
     doc.pop("config")
