@@ -56,6 +56,18 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_import)
 
+    p = sub.add_parser("example", help="write an example input: lab telemetry text, or a damaged MCAP")
+    p.add_argument("kind", choices=("telemetry", "damaged"),
+                   help="telemetry: a simulated walk as the lab's DAQ text log (import with "
+                        "--format ranger-daq); damaged: a balance log cut short (import with "
+                        "--format mcap --salvage)")
+    p.add_argument("--out", required=True, help="output file")
+    p.add_argument("--seed", type=int, default=1, help="scenario seed (default 1)")
+    p.add_argument("--seconds", type=float, default=10.0, help="scenario duration, s (default 10)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(handler=_example)
+
     p = sub.add_parser("export", help="write a log's frames and truth as CSV")
     p.add_argument("file", help="an .mcap log")
     p.add_argument("--format", required=True, choices=("csv",), help="output format")
@@ -161,6 +173,26 @@ def _import(args: argparse.Namespace) -> int:
     elif text is None:
         _print_salvage(doc)
         print(f"wrote {args.out}: {doc['ticks_written']} ticks")
+    else:
+        print(text)
+    return 0
+
+
+def _example(args: argparse.Namespace) -> int:
+    from ..datasets import examples  # imports the scenarios and the sensor models
+
+    if args.kind == "telemetry":
+        doc = examples.write_example_telemetry(args.out, seed=args.seed, seconds=args.seconds,
+                                               force=args.force)
+        text = (f"wrote {args.out}: {doc['lines']} telemetry lines of {len(doc['channels'])} channels, "
+                f"scenario walking, seed {args.seed}")
+    else:
+        doc = examples.write_example_damaged(args.out, seed=args.seed, seconds=args.seconds,
+                                             force=args.force)
+        text = (f"wrote {args.out}: scenario balance, seed {args.seed}, {doc['ticks']} ticks, cut after "
+                f"{doc['bytes_written']} bytes ({doc['bytes_cut']} bytes lost)")
+    if args.json:
+        print_json(doc)
     else:
         print(text)
     return 0
