@@ -8,12 +8,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ranger_est.datasets.replay import estimator_context
 from ranger_est.fusion.base import Estimates
 from ranger_est.fusion.ekf import EKFParameters, ExtendedKalmanEstimator
 from ranger_est.fusion.ekf_models import X_SCALE_INNER, X_SCALE_OUTER
 from ranger_est.fusion.registry import create
 from ranger_est.records import model_state
-from ranger_est.reports import report
+from ranger_est.reports.scoring import state_errors
+from ranger_est.reports.standard_datasets import generate_dataset
 
 SECONDS = 125.0
 #: Half the simulated hip gearbox backlash (0.5 deg): with no hip torque in standby the gears'
@@ -24,8 +26,8 @@ HALF_BACKLASH = np.radians(0.5)
 
 @pytest.fixture(scope="module")
 def standing():
-    data = report.generate_dataset("rest-standby", seed=1, seconds=SECONDS)
-    context = report.estimator_context(data.metadata)
+    data = generate_dataset("rest-standby", seed=1, seconds=SECONDS)
+    context = estimator_context(data.metadata)
     model = create("ekf", context)
     est = model.run(data.frames)
     return data, context, model, est
@@ -49,7 +51,7 @@ def test_stance_and_swing_leg_angles(standing):
     truth = data.truth
     assert np.all(truth["stance"] == 1)  # inner leg in front: the stance leg
     assert np.all(est["stance"][1:] == 1)
-    errors = report.state_errors(est, truth)
+    errors = state_errors(est, truth)
     # Stance (inner) leg = theta + phi: carries the phi play; swing (outer) = theta.
     assert np.abs(errors[2000:, 4]).max() < HALF_BACKLASH + 0.005
     assert np.abs(errors[2000:, 5]).max() < 0.005

@@ -13,7 +13,17 @@ from ranger_est.datasets.dataset import Dataset, write_dataset
 from ranger_est.fusion import registry
 from ranger_est.fusion.base import Estimates, Estimator, empty_estimates
 from ranger_est.records import model_state
-from ranger_est.reports import report as rp
+from ranger_est.reports import document
+from ranger_est.reports.bench import bench
+from ranger_est.reports.log_report import bench_log
+from ranger_est.reports.render import render_markdown, write_report
+from ranger_est.reports.report import EXPECTED_ESTIMATORS, PAPER_TABLE3, PAPER_TABLE4, BenchSettings
+from ranger_est.reports.scoring import resolve_estimators
+from ranger_est.reports.standard_datasets import (
+    DERIVED_DATASETS,
+    generate_dataset,
+    resolve_datasets,
+)
 
 DRIFT_THETA = 0.002  # rad/s: theta error grows as 0.002 t
 DRIFT_PHI = -0.0035  # rad/s
@@ -93,7 +103,7 @@ for _cls in (KnownDrift, FromFrames, FromFramesShifted, Failing):
     if _cls.name not in registry.available():
         registry.register(_cls.name, lambda context, c=_cls: c(), "test only")
 
-SETTINGS = rp.BenchSettings(
+SETTINGS = BenchSettings(
     datasets=("rest", "balance"),
     estimators=("test_drift", "truth", "test_failing"),
     trials=2,
@@ -106,7 +116,7 @@ SETTINGS = rp.BenchSettings(
 
 @pytest.fixture(scope="module")
 def report():
-    return rp.bench(SETTINGS)
+    return bench(SETTINGS)
 
 
 def _start_of_integration(name):
@@ -156,25 +166,25 @@ def test_known_error_is_scored_exactly(report):
 def test_failing_estimator_is_reported_not_fatal(report):
     s = report.results["datasets"]["rest"]["estimators"]["test_failing"]
     assert s == {"status": "failed", "message": "RuntimeError: cannot run here"}
-    md = rp.render_markdown(report.blocks)
+    md = render_markdown(report.blocks)
     assert "RuntimeError: cannot run here" in md
 
 
 def test_every_registered_estimator_is_picked_up_and_missing_ones_are_listed():
-    names, absent = rp.resolve_estimators()
+    names, absent = resolve_estimators()
     assert names == list(registry.available())
-    assert absent == [n for n in rp.EXPECTED_ESTIMATORS if n not in registry.available()]
+    assert absent == [n for n in EXPECTED_ESTIMATORS if n not in registry.available()]
     with pytest.raises(ValueError, match="unknown estimator"):
-        rp.resolve_estimators(["no_such_estimator"])
-    datasets = rp.resolve_datasets()
-    assert [d for d in datasets if d not in rp.DERIVED_DATASETS] == list(scenarios.available())
+        resolve_estimators(["no_such_estimator"])
+    datasets = resolve_datasets()
+    assert [d for d in datasets if d not in DERIVED_DATASETS] == list(scenarios.available())
     assert datasets.index("rest-standby") == datasets.index("rest") + 1
     with pytest.raises(ValueError, match="unknown dataset"):
-        rp.resolve_datasets(["nowhere"])
+        resolve_datasets(["nowhere"])
 
 
 def test_tables_hold_the_numbers_and_the_paper_values(report):
-    md = rp.render_markdown(report.blocks)
+    md = render_markdown(report.blocks)
     assert "| paper, Table 3 | Average | 0.02 | 0.035 | — | — |" in md
     assert "| paper, Table 4 | 90 % | 0.007 | 0.0175 |" in md
     assert f"| `test_drift` | Average | {10 * DRIFT_THETA:.3g} | {10 * abs(DRIFT_PHI):.3g} | — | — |" in md
@@ -185,19 +195,19 @@ def test_tables_hold_the_numbers_and_the_paper_values(report):
 def test_paper_rows_follow_the_legacy_rows():
     ok = {"status": "ok", "drift": {a: {"10s": {"mean_rad": 0.01, "max_rad": 0.03, "trials": 1}} for a in ("theta", "phi")},
           "rate_noise": {r: {"p60_rad_s": 0.001, "p90_rad_s": 0.002} for r in ("theta_dot", "phi_dot")}}
-    paper3 = rp._table3_rows("paper, Table 3", rp.PAPER_TABLE3, (10.0, 60.0))
+    paper3 = document._table3_rows("paper, Table 3", PAPER_TABLE3, (10.0, 60.0))
     assert paper3[1] == ["paper, Table 3", "Max", "0.075", "0.04", "—", "—"]
-    table = rp._drift_table({"ekf": ok, "legacy": ok, "truth": ok}, (10.0,), paper3)
+    table = document._drift_table({"ekf": ok, "legacy": ok, "truth": ok}, (10.0,), paper3)
     labels = [row[0] for row in table[2]]
     assert labels == ["`ekf`", "`ekf`", "`legacy`", "`legacy`", "paper, Table 3", "paper, Table 3", "`truth`", "`truth`"]
-    noise = rp._noise_table({"legacy": ok}, rp._table4_rows("paper, Table 4", rp.PAPER_TABLE4))
+    noise = document._noise_table({"legacy": ok}, document._table4_rows("paper, Table 4", PAPER_TABLE4))
     assert [row[0] for row in noise[2]] == ["`legacy`", "`legacy`", "paper, Table 4", "paper, Table 4"]
-    assert rp._noise_table({"ekf": ok}, ["ref"])[2][-1] == "ref"  # no legacy: references last
+    assert document._noise_table({"ekf": ok}, ["ref"])[2][-1] == "ref"  # no legacy: references last
 
 
 def test_files_are_written_atomically_self_contained_and_never_overwritten(report, tmp_path):
     out = tmp_path / "rep"
-    paths = rp.write_report(report, out)
+    paths = write_report(report, out)
     assert [p.name for p in paths[:3]] == ["report.md", "report.html", "results.json"]
     assert sorted(p.name for p in paths[3:]) == report.results["figures"]
     for p in paths[3:]:
@@ -211,16 +221,16 @@ def test_files_are_written_atomically_self_contained_and_never_overwritten(repor
     assert results["datasets"]["rest"]["provenance"]["sensors"]["__dataclass__"].endswith("SensorSuiteParameters")
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
     with pytest.raises(ValueError, match="already exists"):
-        rp.write_report(report, out)
-    rp.write_report(report, out, force=True)
+        write_report(report, out)
+    write_report(report, out, force=True)
 
 
 def test_same_settings_give_the_same_bytes(tmp_path):
     names = ("test_drift", "legacy") if "legacy" in registry.available() else ("test_drift",)
-    settings = rp.BenchSettings(datasets=("walking",), estimators=names, trials=1, seconds=11.0,
+    settings = BenchSettings(datasets=("walking",), estimators=names, trials=1, seconds=11.0,
                                 drift_marks_s=(10.0,), closed_loop_controllers=())
-    a = rp.write_report(rp.bench(settings), tmp_path / "a")
-    b = rp.write_report(rp.bench(settings), tmp_path / "b")
+    a = write_report(bench(settings), tmp_path / "a")
+    b = write_report(bench(settings), tmp_path / "b")
     assert len(a) == len(b) and {p.name for p in a} >= {"error_walking.png", "rate_noise_walking.png"}
     for pa, pb in zip(a, b, strict=True):
         assert pa.read_bytes() == pb.read_bytes(), pa.name
@@ -248,7 +258,7 @@ def test_cli_quick_twice_gives_identical_files_and_refuses_to_overwrite(tmp_path
 def test_log_with_truth_gives_the_errors(tmp_path):
     path = tmp_path / "rest.mcap"
     write_dataset(path, scenarios.generate("rest", 2, 11.0))
-    rep = rp.bench_log(path, ["test_drift", "truth"], rp.BenchSettings(drift_marks_s=(10.0, 60.0)))
+    rep = bench_log(path, ["test_drift", "truth"], BenchSettings(drift_marks_s=(10.0, 60.0)))
     log = rep.results["log"]
     assert log["has_truth"] and log["ticks"] == 11_001 and log["path"] == "rest.mcap"
     s = log["estimators"]["test_drift"]
@@ -256,14 +266,14 @@ def test_log_with_truth_gives_the_errors(tmp_path):
     assert s["rate_noise"]["phi_dot"]["p60_rad_s"] == pytest.approx(RATE_NOISE)
     assert log["estimators"]["truth"]["rmse"]["theta_rad"] == 0.0
     assert "error_log.png" in rep.pngs
-    rp.write_report(rep, tmp_path / "out")
+    write_report(rep, tmp_path / "out")
 
 
 def test_log_without_truth_gives_noise_innovations_and_agreement(tmp_path):
     data = scenarios.generate("rest", 3, 4.0)
     path = tmp_path / "notruth.mcap"
     write_dataset(path, Dataset(None, data.frames, data.metadata))
-    rep = rp.bench_log(path, ["test_frames", "test_frames_b", "truth"], highpass_window_s=0.005)
+    rep = bench_log(path, ["test_frames", "test_frames_b", "truth"], highpass_window_s=0.005)
     log = rep.results["log"]
     assert not log["has_truth"] and log["highpass_window_ticks"] == 5
     assert log["skipped"] == {"truth": "needs truth; this log has none"}
@@ -275,13 +285,13 @@ def test_log_without_truth_gives_noise_innovations_and_agreement(tmp_path):
                                                "max_abs_correction_rad": pytest.approx(0.05)}
     agree = rep.results["agreement"]["test_frames vs test_frames_b"]
     assert agree["theta_rad"] == pytest.approx(0.02) and agree["phi_rad"] == 0.0
-    md = rp.render_markdown(rep.blocks)
+    md = render_markdown(rep.blocks)
     assert "| test_frames vs test_frames_b | 0.02 |" in md
-    rp.write_report(rep, tmp_path / "out")
+    write_report(rep, tmp_path / "out")
 
 
 def test_rest_standby_calibrates_then_integrates():
-    data = rp.generate_dataset("rest-standby", 1, 3.0)
+    data = generate_dataset("rest-standby", 1, 3.0)
     t = (data.frames["t_ms"] - data.frames["t_ms"][0]) / 1000.0
     assert t[-1] == pytest.approx(5.0)  # 2 s of calibration, then the 3 s asked for
     assert np.all(data.frames["robot_mode"][t < 2.0] == 1) and np.all(data.frames["robot_mode"][t >= 2.0] == 0)
@@ -290,7 +300,7 @@ def test_rest_standby_calibrates_then_integrates():
         if name != "robot_mode":
             assert np.array_equal(data.frames[name], plain.frames[name], equal_nan=True), name
     assert np.array_equal(data.truth, plain.truth)
-    s = rp.bench(rp.BenchSettings(datasets=("rest-standby",), estimators=("test_drift",), trials=1,
+    s = bench(BenchSettings(datasets=("rest-standby",), estimators=("test_drift",), trials=1,
                                   seconds=3.0, drift_marks_s=(1.0,), closed_loop_controllers=()))
     est = s.results["datasets"]["rest-standby"]["estimators"]["test_drift"]
     assert est["integration_start_s"]["min"] == 2.0
@@ -299,25 +309,25 @@ def test_rest_standby_calibrates_then_integrates():
 
 @pytest.mark.skipif("legacy" not in registry.available(), reason="the legacy estimator is not registered")
 def test_report_reproduces_the_papers_table_3_with_the_legacy_estimator():
-    settings = rp.BenchSettings(datasets=("rest-standby",), estimators=("legacy",), trials=40, seconds=10.0,
+    settings = BenchSettings(datasets=("rest-standby",), estimators=("legacy",), trials=40, seconds=10.0,
                                 drift_marks_s=(10.0,), closed_loop_controllers=())
-    rep = rp.bench(settings)
+    rep = bench(settings)
     d = rep.results["datasets"]["rest-standby"]["estimators"]["legacy"]["drift"]
     # issue 3: the means within +-25 % of the paper's 0.02 rad and 0.035 rad
-    assert d["theta"]["10s"]["mean_rad"] == pytest.approx(rp.PAPER_TABLE3["theta"]["mean_rad"], rel=0.25)
-    assert d["phi"]["10s"]["mean_rad"] == pytest.approx(rp.PAPER_TABLE3["phi"]["mean_rad"], rel=0.25)
+    assert d["theta"]["10s"]["mean_rad"] == pytest.approx(PAPER_TABLE3["theta"]["mean_rad"], rel=0.25)
+    assert d["phi"]["10s"]["mean_rad"] == pytest.approx(PAPER_TABLE3["phi"]["mean_rad"], rel=0.25)
     study = rep.results["noise_study"]
     assert study["status"] == "ok" and study["trials"] == 40 and study["calibration_s"] == 2.0
-    md = rp.render_markdown(rep.blocks)
+    md = render_markdown(rep.blocks)
     theta = study["table3"]["theta"]["mean_rad"]
     assert f"| sensors.noise_study | Average | {theta:.3g} |" in md
 
 
 def test_closed_loop_section_scores_each_estimator_and_reports_failures():
-    settings = rp.BenchSettings(datasets=("rest",), estimators=("truth", "test_drift"), trials=1, seconds=1.0,
+    settings = BenchSettings(datasets=("rest",), estimators=("truth", "test_drift"), trials=1, seconds=1.0,
                                 drift_marks_s=(0.5,), closed_loop_trials=2, closed_loop_seconds=1.5,
                                 closed_loop_controllers=("lqr",))
-    rep = rp.bench(settings)
+    rep = bench(settings)
     closed = rep.results["closed_loop"]
     assert closed["status"] == "ok" and closed["balance_s"] == 1.5
     truth, drift = closed["results"]
@@ -328,9 +338,9 @@ def test_closed_loop_section_scores_each_estimator_and_reports_failures():
     assert hi == 1.0 and lo == pytest.approx(2 / (2 + 1.959964**2))  # Wilson interval, 2 of 2
     assert drift["status"] == "failed" and "NotImplementedError" in drift["message"]
     assert "closed_loop.png" in rep.pngs
-    md = rp.render_markdown(rep.blocks)
+    md = render_markdown(rep.blocks)
     assert "| `truth` | lqr | 1 | 0.34 – 1 | — | — |" in md
-    skipped = rp.bench(replace(settings, closed_loop_controllers=())).results["closed_loop"]
+    skipped = bench(replace(settings, closed_loop_controllers=())).results["closed_loop"]
     assert skipped["status"] == "skipped"
 
 

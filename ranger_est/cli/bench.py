@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from ..reports.report import BenchSettings, bench, bench_log, check_outputs, write_report
+from ..reports.bench import bench
+from ..reports.log_report import bench_log
+from ..reports.render import check_outputs, write_report
+from ..reports.report import BenchSettings
 from .common import print_json, progress
 
 

@@ -25,6 +25,8 @@ from matplotlib.figure import Figure
 
 #: Resolution of every report PNG, dots per inch.
 DPI = 100
+#: Most points per line in a time plot (assumption: more are not visible at :data:`DPI`).
+PLOT_POINTS = 4000
 _PNG_METADATA = {"Software": None}  # no version string or date: reproducible bytes
 _STATE_LABELS = (  # panel order: angles on top, rates below; (symbol, unit, state index)
     (r"\theta", "rad", 0),
@@ -39,6 +41,11 @@ def png_bytes(fig: Figure) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI, metadata=_PNG_METADATA)
     return buffer.getvalue()
+
+
+def plot_stride(n_ticks: int) -> slice:
+    """Every k-th tick, so that ``n_ticks`` ticks plot as at most :data:`PLOT_POINTS` points."""
+    return slice(None, None, max(1, -(-n_ticks // PLOT_POINTS)))
 
 
 def _finish(ax, xlabel: str, ylabel: str) -> None:
