@@ -1,6 +1,6 @@
 """Tables 3 and 4 reproduced by the legacy estimator at rest, through the sensor package's study.
 
-:func:`ranger_est.sensors.noise_study.rest_noise_study` holds the robot still in the calibration
+:func:`ranger_est.reports.noise_study.rest_noise_study` holds the robot still in the calibration
 pose (``cal_gyros``), then in balance standby (``standby``), with the default sensors, and
 measures the change of the estimator's theta / phi error over the 10 s after calibration
 (Table 3) and its rate errors (Table 4) over seeded trials. The legacy estimator runs there as
@@ -8,7 +8,7 @@ it runs anywhere: GyroZero and the isosceles triangle in ``cal_gyros``, integrat
 Table 2 mapping in ``standby``.
 
 Independent answers: the paper's tables, and the study's own reference,
-:class:`~ranger_est.sensors.noise_study.TableTwoIntegration`, a separate array implementation
+:class:`~ranger_est.fusion.table_two.TableTwoIntegration`, a separate array implementation
 of GyroZero plus Table 2 by the sensor package.
 """
 
@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 from ranger_est.fusion.legacy import LegacyEstimator
+from ranger_est.reports.noise_study import rest_noise_study
 from ranger_est.sensors import SensorSuiteParameters
-from ranger_est.sensors.noise_study import PAPER_TABLE_3, PAPER_TABLE_4, rest_noise_study
+from ranger_est.sensors.gyro_noise import PAPER_TABLE_3, PAPER_TABLE_4
 
 TRIALS = 120
 REFERENCE_TRIALS = 30  # trial i has the same seed in both studies (child i of the seed)

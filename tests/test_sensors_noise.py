@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from ranger_est.fusion.base import Estimates, empty_estimates
+from ranger_est.fusion.table_two import TableTwoIntegration
 from ranger_est.records import model_state
+from ranger_est.reports.noise_study import rest_noise_study
 from ranger_est.sensors import GyroImperfections, SensorSuiteParameters
-from ranger_est.sensors.noise_study import (
+from ranger_est.sensors.gyro_noise import (
     PAPER_TABLE_3,
     PAPER_TABLE_4,
-    TableTwoIntegration,
     derive_gyro_noise,
     gaussian_sigma_from_bounds,
-    rest_noise_study,
 )
 from ranger_est.sensors.parameters import INNER_GYRO_IMPERFECTIONS
 from ranger_est.sim.rest import rest_truth

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..sensors.noise_study import PAPER_TABLE_3, PAPER_TABLE_4, rest_noise_study
+from ..reports.noise_study import rest_noise_study
+from ..sensors.gyro_noise import PAPER_TABLE_3, PAPER_TABLE_4
 from .common import print_json, progress
 
 

@@ -27,6 +27,7 @@ from . import figures, metrics
 from .closed_loop_section import closed_loop_section
 from .document import bench_document
 from .legacy_section import legacy_section
+from .noise_study import rest_noise_study
 from .report import PAPER_TABLE3, PAPER_TABLE4, BenchSettings, Progress, Report
 from .scoring import RATES, TrialScores, resolve_estimators, run_estimator, state_errors
 from .standard_datasets import (
@@ -198,11 +199,7 @@ def dataset_figures(dataset_name: str, t_s, errors: dict, scores: dict, settings
 
 
 def _noise_study_section(settings: BenchSettings) -> dict:
-    """The sensor package's Table 3/4 reproduction (``sensors.noise_study.rest_noise_study``)."""
-    try:
-        from ..sensors.noise_study import rest_noise_study
-    except ImportError as exc:
-        return {"status": "absent", "reason": f"ranger_est.sensors.noise_study is not in this library ({exc})"}
+    """The rest noise study's Table 3/4 reproduction (:func:`~.noise_study.rest_noise_study`)."""
     calibration_s = DERIVED_DATASETS["rest-standby"].calibration_s
     seconds = 10.0  # Table 3: "after 10 s"
     r = rest_noise_study(trials=settings.trials, seconds=seconds, calibration_s=calibration_s, seed=settings.seed)

@@ -30,11 +30,11 @@ def closed_loop_section(settings: BenchSettings, names: list[str], progress: Pro
     """
     if not settings.closed_loop_controllers:
         return {"status": "skipped", "reason": "no controller was asked for"}, {}
-    try:
-        from ..sim.closed_loop import ClosedLoopConfig, run_trial
-        from ..sim.monte_carlo import run_study, summarize
-    except ImportError as exc:
-        return {"status": "absent", "reason": f"the closed loop is not in this library ({exc})"}, {}
+    from ..sim.closed_loop import (  # imported when needed: slow to import
+        ClosedLoopConfig,
+        run_trial,
+    )
+    from ..sim.monte_carlo import run_study, summarize
     config = replace(ClosedLoopConfig(), balance_s=settings.closed_loop_seconds)
     pairs = [(e, c) for e in names for c in settings.closed_loop_controllers]
     rows, failures = [], {}

@@ -3,8 +3,8 @@
 One module per sensor (:mod:`.gyro`, :mod:`.accelerometer`, :mod:`.encoder`, :mod:`.contact`),
 each with its forward model and the nominal conversion an estimator uses; the firmware filters
 (:mod:`.filters`); the parameters, split into nominal constants and true imperfections
-(:mod:`.parameters`); the suite (:mod:`.suite`); and the paper's drift and noise study at rest
-(:mod:`.noise_study`, Tables 2-4). Looks at no estimate.
+(:mod:`.parameters`), the gyro's derived from the paper's Tables 3 and 4 (:mod:`.gyro_noise`);
+and the suite (:mod:`.suite`). Looks at no estimate.
 """
 
 from .accelerometer import accel_codes_to_specific_force, small_tilt_sensitivity, specific_force

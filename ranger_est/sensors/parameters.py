@@ -385,7 +385,7 @@ class GyroImperfections:
     + cross_axis_sensitivity * omega_out_of_plane(t)``, with ``bias(t)`` a random walk started
     at the turn-on offset. The defaults are those of the outer gyro; the inner gyro's noise and
     random walk are larger. Both derived from Tables 3 and 4 (``docs/sensors.md``,
-    :func:`ranger_est.sensors.noise_study.derive_gyro_noise`).
+    :func:`ranger_est.sensors.gyro_noise.derive_gyro_noise`).
 
     Attributes
     ----------
