@@ -24,10 +24,10 @@ import numba
 import numpy as np
 
 from ranger_est.control import DEFAULT_DESIGN
-from ranger_est.control.analyses import max_initial_condition
 from ranger_est.model import RobotParameters
 from ranger_est.sim import batch as batch_module
 from ranger_est.sim import simulate_batch, simulate_nonlinear
+from ranger_est.sim.analyses import max_initial_condition
 
 P = RobotParameters()
 K = DEFAULT_DESIGN.gain(P)

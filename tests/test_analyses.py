@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from ranger_est.control import PAPER_FINAL_DESIGN, BalanceDesign
-from ranger_est.control.analyses import (
+from ranger_est.sim import BalanceCriterion, simulate_nonlinear
+from ranger_est.sim.analyses import (
     STATES,
     boundary_search,
     closed_loop_eigenvalues,
@@ -13,7 +14,6 @@ from ranger_est.control.analyses import (
     max_initial_condition,
     max_measurement_offset,
 )
-from ranger_est.sim import BalanceCriterion, simulate_nonlinear
 
 R_GRID = np.array([0.003, 0.03, 0.3, 3.0])
 

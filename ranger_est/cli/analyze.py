@@ -6,14 +6,14 @@ import argparse
 
 import numpy as np
 
-from ..control.analyses import (
+from ..control.outputs import OUTPUTS
+from ..sim.analyses import (
     STATE_UNITS,
     STATES,
     closed_loop_eigenvalues,
     max_initial_condition,
     max_measurement_offset,
 )
-from ..control.outputs import OUTPUTS
 from ..sim.batch import DEFAULT_CRITERION, ENGINES, BalanceCriterion
 from .common import float_list, print_json, progress
 

@@ -1,7 +1,7 @@
 """PNG figures reproducing the paper's Section 4 results: Figures 3, 4, 5 and B-1 ... B-8.
 
 Every figure is computed from the library (simulations and the bisection sweeps of
-:mod:`ranger_est.control.analyses`), drawn with matplotlib's Agg canvas (no pyplot, no global
+:mod:`ranger_est.sim.analyses`), drawn with matplotlib's Agg canvas (no pyplot, no global
 state) and saved without a timestamp, so the same library version writes the same bytes.
 
 =========  ==========================================================================
@@ -34,14 +34,14 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..control.analyses import (
+from ..control.lqr import DEFAULT_DESIGN, PAPER_FINAL_DESIGN
+from ..sim.analyses import (
     STATE_UNITS,
     closed_loop_eigenvalues,
     eigenvalue_pairs,
     max_initial_condition,
     max_measurement_offset,
 )
-from ..control.lqr import DEFAULT_DESIGN, PAPER_FINAL_DESIGN
 from ..sim.batch import DEFAULT_CRITERION, BalanceCriterion
 from ..sim.linear import simulate_linear
 from ..sim.nonlinear import Response, simulate_nonlinear

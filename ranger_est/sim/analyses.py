@@ -23,9 +23,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..control.lqr import DEFAULT_DESIGN, BalanceDesign
 from ..model.parameters import RobotParameters
-from ..sim.batch import DEFAULT_CRITERION, TABLE1_ROBOT, BalanceCriterion, simulate_batch
-from .lqr import DEFAULT_DESIGN, BalanceDesign
+from .batch import DEFAULT_CRITERION, TABLE1_ROBOT, BalanceCriterion, simulate_batch
 
 #: State names, in the order of x = [theta, theta_dot, phi, phi_dot].
 STATES = ("theta", "theta_dot", "phi", "phi_dot")
@@ -196,7 +196,8 @@ def boundary_search(
     return np.where(unbounded, np.inf, lo)
 
 
-def max_initial_condition(
+def boundary_sweep(
+    kind: str,
     state: str,
     R,
     *,
@@ -209,40 +210,32 @@ def max_initial_condition(
     engine: str = "numba",
     progress: Progress | None = None,
 ) -> np.ndarray:
+    """:func:`boundary_search` over the designs of ``R`` and ``foot_mass_kg`` (broadcast together).
+
+    Returns the largest balancing initial value (``kind="initial"``) or measurement offset
+    (``"offset"``) of ``state`` with the broadcast shape of ``R`` and ``foot_mass_kg``, in the
+    state's unit; ``output`` is the LQR output of every design (:func:`designs_for`). See
+    :func:`boundary_search` for the other arguments.
+    """
+    shape = np.broadcast_shapes(np.shape(R), np.shape(foot_mass_kg))
+    designs = designs_for(R, output=output, foot_mass_kg=foot_mass_kg)
+    return boundary_search(
+        designs, state, kind, params=params, criterion=criterion, dt_s=dt_s, tol=tol,
+        engine=engine, progress=progress,
+    ).reshape(shape)
+
+
+def max_initial_condition(state: str, R, **options) -> np.ndarray:
     """theta*, theta_dot*, phi* or phi_dot* (Section 4.4.2) for each R (and foot mass).
 
-    ``R`` and ``foot_mass_kg`` broadcast together; the result has their broadcast shape, in the
-    state's unit. See :func:`boundary_search` for the other arguments.
+    ``boundary_sweep("initial", state, R, **options)``: the options are its keyword arguments.
     """
-    shape = np.broadcast_shapes(np.shape(R), np.shape(foot_mass_kg))
-    designs = designs_for(R, output=output, foot_mass_kg=foot_mass_kg)
-    return boundary_search(
-        designs, state, "initial", params=params, criterion=criterion, dt_s=dt_s, tol=tol,
-        engine=engine, progress=progress,
-    ).reshape(shape)
+    return boundary_sweep("initial", state, R, **options)
 
 
-def max_measurement_offset(
-    state: str,
-    R,
-    *,
-    output: str = "theta",
-    foot_mass_kg=0.0,
-    params: RobotParameters = TABLE1_ROBOT,
-    criterion: BalanceCriterion = DEFAULT_CRITERION,
-    dt_s: float = 1e-3,
-    tol: float = 1e-4,
-    engine: str = "numba",
-    progress: Progress | None = None,
-) -> np.ndarray:
+def max_measurement_offset(state: str, R, **options) -> np.ndarray:
     """delta-theta*, delta-theta_dot*, delta-phi* or delta-phi_dot* (Section 4.4.3) per R.
 
-    ``R`` and ``foot_mass_kg`` broadcast together; the result has their broadcast shape, in the
-    state's unit. See :func:`boundary_search` for the other arguments.
+    ``boundary_sweep("offset", state, R, **options)``: the options are its keyword arguments.
     """
-    shape = np.broadcast_shapes(np.shape(R), np.shape(foot_mass_kg))
-    designs = designs_for(R, output=output, foot_mass_kg=foot_mass_kg)
-    return boundary_search(
-        designs, state, "offset", params=params, criterion=criterion, dt_s=dt_s, tol=tol,
-        engine=engine, progress=progress,
-    ).reshape(shape)
+    return boundary_sweep("offset", state, R, **options)
