@@ -265,3 +265,12 @@ def test_impossible_gaits_are_refused():
     steps = plan_steps(2.0, 1)
     with pytest.raises(ParameterError, match="span"):
         truth_at_times(steps, [-5.0])
+
+
+def test_logs_name_the_gait_record_by_its_public_path():
+    # Log metadata stores ``module.Class``; the name written before the package split stays.
+    from ranger_est.datasets.metadata import from_jsonable, to_jsonable
+
+    stored = to_jsonable(HEEL_GAIT)
+    assert stored["__dataclass__"] == "ranger_est.sim.gait.GaitParameters"
+    assert from_jsonable(stored) == HEEL_GAIT

@@ -148,6 +148,11 @@ class GaitParameters:
             )
 
 
+# Log metadata names a parameter record by ``module.Class``: the public path, as before the
+# package split (``ranger_est.sim.gait.GaitParameters``), so logs keep their bytes and names.
+GaitParameters.__module__ = "ranger_est.sim.gait"
+
+
 class Step(NamedTuple):
     """One step of the plan: foot ``leg`` touches down at ``t_heel_strike_s``.
 
