@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import json
 import sys
 from pathlib import Path
+
+from ranger_est import strict_json
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # the modules share benchmarks/timing.py
@@ -55,8 +56,7 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
     if args.json:
-        json.dump(results, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        sys.stdout.write(strict_json.dumps(results) + "\n")
     return 0
 
 

@@ -7,3 +7,23 @@ class LogError(ValueError):
 
 class ParameterError(ValueError):
     """A parameter is outside its valid range; the message names it and the range."""
+
+
+class OutputExistsError(ValueError):
+    """An output exists and overwriting it was not asked for.
+
+    The message tells a library caller to pass ``force=True``; :meth:`cli_message` tells a
+    command-line user to add ``--force`` (the CLI prints that one).
+
+    Parameters
+    ----------
+    existing : str
+        What exists, e.g. ``"output out/x.mcap already exists"``.
+    """
+
+    def __init__(self, existing: str) -> None:
+        self.existing = existing
+        super().__init__(f"{existing}; pass force=True to overwrite")
+
+    def cli_message(self) -> str:
+        return f"{self.existing}; use --force to overwrite"

@@ -34,7 +34,8 @@ def run_json(capsys, *argv):
 def test_simulate_section_4_3_cases(capsys):
     r = run_json(capsys, "simulate", "--theta0", "0.02")
     assert r["balanced"] and not r["saturated"] and r["fall_time_s"] is None
-    assert r["peak_torque_nm"] == pytest.approx(4.978, abs=1e-3)
+    assert r["peak_command_nm"] == pytest.approx(4.978, abs=1e-3)
+    assert r["peak_applied_nm"] == r["peak_command_nm"]  # within the 5 N m limit
     np.testing.assert_allclose(r["gain"], DEFAULT_DESIGN.gain(P), rtol=1e-12)
     ev = np.array(r["closed_loop_eigenvalues"])
     assert ev.shape == (4, 2) and np.all(ev[:, 0] < 0)

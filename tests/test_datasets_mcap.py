@@ -80,7 +80,7 @@ def test_same_data_gives_the_same_bytes(tmp_path):
 def test_never_overwrites_without_force(tmp_path):
     path = tmp_path / "x.mcap"
     path.write_bytes(b"precious")
-    with pytest.raises(ValueError, match="already exists; use --force"):
+    with pytest.raises(ValueError, match="already exists; pass force=True to overwrite"):
         write_dataset(path, make_dataset(10))
     assert path.read_bytes() == b"precious"
     write_dataset(path, make_dataset(10), force=True)

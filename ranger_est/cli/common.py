@@ -2,32 +2,33 @@
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
 
+from .. import strict_json
+
 T = TypeVar("T")
 
 
-def _jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays and non-finite floats into JSON-compatible values."""
-    if hasattr(value, "tolist"):
-        value = value.tolist()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
-
-
 def print_json(obj: Any) -> None:
-    """Print one JSON document on stdout (numpy values converted, NaN/inf as null)."""
-    json.dump(_jsonable(obj), sys.stdout, indent=2, sort_keys=False)
-    sys.stdout.write("\n")
+    """Print one strict JSON document on stdout (:func:`ranger_est.strict_json.dumps`: numpy
+    values converted, NaN and infinities as null)."""
+    sys.stdout.write(strict_json.dumps(obj) + "\n")
+
+
+def human_number(value: Any, significant: int = 12) -> str:
+    """A number for people to read: floats to ``significant`` digits, which drops binary
+    round-off (``22.115000000000002`` -> ``22.115``) and keeps every digit that means something;
+    integers as they are; ``-`` for None or NaN."""
+    if value is None or isinstance(value, bool):
+        return "-" if value is None else str(value)
+    if isinstance(value, int):
+        return str(value)
+    x = float(value)
+    if x != x:
+        return "-"
+    return f"{x:.{significant}g}"
 
 
 def float_list(text: str) -> list[float]:

@@ -9,7 +9,7 @@ from ..datasets.dataset import write_dataset
 from ..datasets.info import log_info
 from ..datasets.quality import InputPolicy
 from ..datasets.salvage import salvage_log
-from .common import print_json
+from .common import human_number, print_json
 
 
 def register(subparsers) -> None:
@@ -125,11 +125,12 @@ def _info(args: argparse.Namespace) -> int:
     frames = doc["frames"]
     if frames:
         span = frames["time_range_ms"]
-        print(f"frames: {frames['count']}, t = {span[0] if span else '-'} .. {span[1] if span else '-'} ms, "
-              f"tick {frames['tick_period_ms']} ms")
+        print(f"frames: {frames['count']}, t = {human_number(span[0] if span else None)} .. "
+              f"{human_number(span[1] if span else None)} ms, tick {human_number(frames['tick_period_ms'])} ms")
+        longest = f" (longest {human_number(frames['max_gap_ms'])} ms)" if frames["gaps"] else ""
         print(f"  duplicate timestamps {frames['duplicate_timestamps']}, out of order "
               f"{frames['out_of_order_timestamps']}, gaps > {frames['gap_threshold_ms']:g} ms "
-              f"{frames['gaps']} (longest {frames['max_gap_ms']} ms)")
+              f"{frames['gaps']}{longest}")
         print(f"  NaN readings {sum(frames['nan_readings'].values())}, infinite readings "
               f"{sum(frames['inf_readings'].values())}; never present: "
               f"{', '.join(frames['empty_fields']) or 'none'}")

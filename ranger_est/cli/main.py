@@ -14,6 +14,7 @@ import pkgutil
 import sys
 
 from .. import __version__
+from ..errors import OutputExistsError
 
 _NOT_COMMANDS = {"main", "common"}
 
@@ -40,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)
+    except OutputExistsError as exc:
+        print(f"ranger-est {args.command}: error: {exc.cli_message()}", file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f"ranger-est {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -56,7 +56,8 @@ def _simulate(args: argparse.Namespace) -> int:
         "model": "linear" if args.linear else "nonlinear",
         "balanced": resp.balanced,
         "fall_time_s": resp.fall_time_s,
-        "peak_torque_nm": resp.peak_torque_nm,
+        "peak_command_nm": resp.peak_torque_nm,
+        "peak_applied_nm": resp.peak_applied_nm,
         "saturated": resp.saturated,
         "gain": gain.tolist(),
         "closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in eigenvalues],
@@ -66,12 +67,18 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.json:
         print_json(result)
         return 0
-    verdict = "balances" if resp.balanced else f"falls at t = {resp.fall_time_s:.3f} s"
+    if resp.balanced:
+        verdict = "balances"
+    elif resp.fall_time_s == 0.0:
+        verdict = f"fallen at t = 0 s: |theta0| = {abs(args.theta0):g} rad is beyond the fall angle"
+    else:
+        verdict = f"falls at t = {resp.fall_time_s:.3f} s"
     print(f"{result['model']} simulation, R = {design.R:g}, {design.output} output, "
           f"foot mass {design.foot_mass_kg:g} kg, limit {design.saturation_nm:g} N m")
     print(f"x0 = [theta, theta_dot, phi, phi_dot] = {x0}")
     print(f"result: {verdict} (|theta| < {criterion.fall_angle_rad:g} rad for {criterion.horizon_s:g} s)")
-    print(f"peak commanded torque {resp.peak_torque_nm:.4f} N m"
+    applied = "" if args.linear else f", applied {resp.peak_applied_nm:.4f} N m"
+    print(f"peak commanded torque {resp.peak_torque_nm:.4f} N m{applied}"
           + (" (saturates the hip motor)" if resp.saturated else " (within the limit)"))
     print("gain K (T = -K x): " + ", ".join(f"{k:.4g}" for k in gain))
     print("closed-loop eigenvalues: " + ", ".join(f"{e.real:.4f}{e.imag:+.4f}j" for e in eigenvalues))

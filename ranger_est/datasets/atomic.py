@@ -9,6 +9,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
+from ..errors import OutputExistsError
+
 
 def check_output(path: str | os.PathLike, force: bool) -> Path:
     """Refuse an existing ``path`` unless ``force``; returns it as a :class:`~pathlib.Path`."""
@@ -16,7 +18,7 @@ def check_output(path: str | os.PathLike, force: bool) -> Path:
     if path.is_dir():
         raise ValueError(f"output {path} is a directory")
     if path.exists() and not force:
-        raise ValueError(f"output {path} already exists; use --force (force=True) to overwrite it")
+        raise OutputExistsError(f"output {path} already exists")
     return path
 
 

@@ -9,9 +9,9 @@ or non-finite one as a dash.
 
 from __future__ import annotations
 
-import json
 import math
 
+from .. import strict_json
 from .report import LEGACY, PAPER_TABLE3, PAPER_TABLE4, BenchSettings
 from .scoring import ANGLES, mark_key
 
@@ -264,7 +264,7 @@ def _provenance_blocks(results: dict) -> list:
         ("p", (
             f"ranger_est {results['library_version']}; Python {env['python']}, numpy {env['numpy']}, "
             f"scipy {env['scipy']}, matplotlib {env['matplotlib']}. Settings: "
-            + ", ".join(f"{k} = {json.dumps(v)}" for k, v in s.items())
+            + ", ".join(f"{k} = {strict_json.dumps(v, indent=None)}" for k, v in s.items())
             + ". Every number of the tables, each dataset's robot, sensor and scenario parameters "
             "and the seeds are in results.json."
         )),

@@ -35,6 +35,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..control.lqr import DEFAULT_DESIGN, PAPER_FINAL_DESIGN
+from ..errors import OutputExistsError
 from ..sim.analyses import (
     STATE_UNITS,
     closed_loop_eigenvalues,
@@ -122,7 +123,7 @@ def _draw_response(axes, resp: Response, name: str, seconds_shown: float) -> Non
     bottom.grid(True, alpha=0.3)
     if resp.fall_time_s is not None:
         top.set_title(f"{name}\nfalls at t = {resp.fall_time_s:.2f} s "
-                      f"($|\theta| > {DEFAULT_CRITERION.fall_angle_rad:g}$ rad)")
+                      f"($|\\theta| > {DEFAULT_CRITERION.fall_angle_rad:g}$ rad)")
         # The command runs away as the robot falls; keep the saturated torque readable.
         bottom.set_ylim(-4.0 * resp.saturation_nm, 4.0 * resp.saturation_nm)
     else:
@@ -269,7 +270,7 @@ def save_png(fig: Figure, path: Path, *, force: bool = False) -> None:
     """Write ``fig`` to ``path`` atomically (temporary file + rename); refuse to overwrite."""
     path = Path(path)
     if path.exists() and not force:
-        raise ValueError(f"{path} exists; pass force to overwrite it")
+        raise OutputExistsError(f"output {path} already exists")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -315,7 +316,7 @@ def write_paper_figures(
     existing = [p.name for p in targets if p.exists()]
     if existing and not force:
         shown = ", ".join(existing[:3]) + (f" and {len(existing) - 3} more" if len(existing) > 3 else "")
-        raise ValueError(f"{shown} already exist in {out}; use --force to overwrite")
+        raise OutputExistsError(f"{shown} already exist in {out}")
     loop: Iterable[str] = names if progress is None else progress(names, len(names), "figures")
     for name in loop:
         save_png(builders[name](), out / f"{name}.png", force=True)

@@ -8,14 +8,11 @@ from __future__ import annotations
 
 import base64
 import html
-import json
-import math
 import os
 from collections.abc import Iterable
 from pathlib import Path
 
-import numpy as np
-
+from .. import strict_json
 from ..datasets.atomic import atomic_output, check_output
 from .report import Report
 
@@ -77,20 +74,8 @@ def render_html(blocks: list, pngs: dict[str, bytes]) -> str:
 
 
 def _json_text(results: dict) -> str:
-    """``results.json``'s text: indented, non-ASCII kept, NaN and infinities as null."""
-    return json.dumps(_finite_or_null(results), indent=2, ensure_ascii=False) + "\n"
-
-
-def _finite_or_null(value):
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.generic):
-        return _finite_or_null(value.item())
-    if isinstance(value, dict):
-        return {str(k): _finite_or_null(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite_or_null(v) for v in value]
-    return value
+    """``results.json``'s text: strict JSON (NaN and infinities as null), non-ASCII kept."""
+    return strict_json.dumps(results, ensure_ascii=False) + "\n"
 
 
 def output_paths(out_dir: str | os.PathLike, png_names: Iterable[str] = ()) -> list[Path]:

@@ -91,8 +91,8 @@ class BatchResult:
     Attributes
     ----------
     fall_time_s : (n,) float array
-        Time at the end of the step in which |theta| first exceeded the fall angle, s; NaN for a
-        trial that balanced.
+        Time at the end of the step in which |theta| first exceeded the fall angle, s (0 for a
+        trial that starts beyond it); NaN for a trial that balanced.
     final_state : (n, 4) float array
         State [theta, theta_dot, phi, phi_dot] at the end of the horizon, or right after the fall.
     peak_torque_nm : (n,) float array
@@ -499,5 +499,11 @@ def simulate_batch(
             x0, coeffs, gains, offsets, saturation, float(dt_s), n_steps,
             float(criterion.fall_angle_rad),
         )
+    # A trial that starts beyond the fall angle fell at t = 0 (the kernels test after each step).
+    fallen = ~(np.abs(x0[:, 0]) <= criterion.fall_angle_rad)
+    if fallen.any():
+        fall_step[fallen] = 0
+        final[fallen] = x0[fallen]
+        peak[fallen] = np.abs(np.einsum("ij,ij->i", gains[fallen], x0[fallen] + offsets[fallen]))
     fall_time = np.where(fall_step >= 0, fall_step * float(dt_s), np.nan)
     return BatchResult(fall_time, final, peak, saturation)

@@ -429,9 +429,9 @@ def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) ->
     dict
         File name -> path written.
     """
-    import json
     from pathlib import Path
 
+    from .. import strict_json
     from ..datasets.atomic import atomic_output, check_output
 
     out = Path(out_dir)
@@ -448,7 +448,7 @@ def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) ->
         written[name] = str(out / name)
 
     put("compare.md", comparison.markdown().encode())
-    put("compare.json", (json.dumps(comparison.as_json(), indent=2, sort_keys=True) + "\n").encode())
+    put("compare.json", (strict_json.dumps(comparison.as_json(), sort_keys=True) + "\n").encode())
     config, seed = comparison.config, comparison.seed
     best = comparison.best_pair()
     recorded = {}

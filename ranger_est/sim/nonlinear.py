@@ -37,8 +37,8 @@ class Response:
         Torque the motor applies: the command clipped to +-``saturation_nm`` (nonlinear trial) or
         the command itself (linear model, which has no saturation).
     fall_time_s : float or None
-        First time |theta| exceeded the fall angle, s; None when the trial balanced. The series
-        ends at the fall.
+        First time |theta| exceeded the fall angle, s (0 for a start beyond it); None when the
+        trial balanced. The series ends at the fall.
     saturation_nm : float
         The design's torque limit, N m.
     """
@@ -79,6 +79,11 @@ class Response:
     def peak_torque_nm(self) -> float:
         """Largest |commanded| torque over the samples, N m."""
         return float(np.max(np.abs(self.torque_command_nm)))
+
+    @property
+    def peak_applied_nm(self) -> float:
+        """Largest |applied| torque over the samples (the command after saturation), N m."""
+        return float(np.max(np.abs(self.torque_applied_nm)))
 
     @property
     def saturated(self) -> bool:
@@ -149,6 +154,11 @@ def simulate_nonlinear(
     def fall_event(t: float, x: np.ndarray) -> float:
         return criterion.fall_angle_rad - abs(x[0])
 
+    if not abs(x0[0]) <= criterion.fall_angle_rad:
+        # Already beyond the fall angle: a fall at t = 0 (the event below fires on a crossing only).
+        x = x0[None, :]
+        command = -(x + delta) @ gain
+        return Response(np.zeros(1), x, command, np.clip(command, -sat, sat), 0.0, sat)
     fall_event.terminal = True
     fall_event.direction = -1.0
     t_end = n_steps * dt_s
