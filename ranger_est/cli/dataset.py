@@ -7,6 +7,7 @@ import argparse
 from ..datasets import csv_log, scenarios
 from ..datasets.dataset import write_dataset
 from ..datasets.info import log_info
+from ..datasets.overrides import parse_assignments
 from ..datasets.quality import InputPolicy
 from ..datasets.salvage import salvage_log
 from .common import human_number, print_json
@@ -28,6 +29,11 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, required=True, help="generator seed")
     p.add_argument("--seconds", type=float, required=True, help="duration, s")
     p.add_argument("--out", required=True, help="output .mcap")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides",
+                   help="override a robot or sensor parameter (repeatable): robot.FIELD (the simulated "
+                        "robot), nominal_robot.FIELD (the model the log gives estimators; default: the "
+                        "robot), sensors.nominal.*/sensors.hardware.* (e.g. robot.m_b=2.6, "
+                        "sensors.hardware.gyro_outer.noise_density_rad_s_rthz=0.001)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_generate)
@@ -89,7 +95,8 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    dataset = scenarios.generate(args.name, seed=args.seed, seconds=args.seconds)
+    overrides = parse_assignments(args.overrides)
+    dataset = scenarios.generate(args.name, seed=args.seed, seconds=args.seconds, overrides=overrides)
     write_dataset(args.out, dataset, force=args.force)
     t = dataset.frames["t_ms"]
     doc = {
@@ -98,12 +105,15 @@ def _generate(args: argparse.Namespace) -> int:
         "seconds": args.seconds,
         "ticks": len(dataset),
         "time_range_ms": [int(t[0]), int(t[-1])] if len(t) else None,
+        "parameter_overrides": dataset.metadata.notes.get("parameter_overrides", {}),
         "out": args.out,
     }
     if args.json:
         print_json(doc)
     else:
-        print(f"wrote {args.out}: scenario {args.name}, seed {args.seed}, {len(dataset)} ticks")
+        changed = "".join(f", {k} = {human_number(v) if isinstance(v, float) else v}"
+                          for k, v in doc["parameter_overrides"].items())
+        print(f"wrote {args.out}: scenario {args.name}, seed {args.seed}, {len(dataset)} ticks{changed}")
     return 0
 
 

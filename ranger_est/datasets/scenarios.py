@@ -29,7 +29,7 @@ the full hold and ramp (under 4 x :data:`HOLD_S`) shortens each to a quarter of 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +46,8 @@ from ..sim.hold import DEFAULT_HOLD_S, DEFAULT_RAMP_S, held_then_balancing, held
 from ..sim.rest import CALIBRATION_HIP_ANGLE_RAD, rest_truth
 from .dataset import Dataset
 from .metadata import LogMetadata
+from .overrides import ScenarioParameters
+from .overrides import resolve as resolve_overrides
 
 #: The operator's hold at the start of ``balance`` and ``walking``, s (gyro calibration).
 HOLD_S = DEFAULT_HOLD_S
@@ -74,10 +76,11 @@ def _robot_mode_after_hold(n_ticks: int, dt_s: float, hold_s: float, mode: str) 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A registered scenario: ``make(seed, seconds) -> Dataset`` and a one-line summary."""
+    """A registered scenario: ``make(seed, seconds, params) -> Dataset`` and a one-line summary
+    (``params``: :class:`~ranger_est.datasets.overrides.ScenarioParameters`)."""
 
     name: str
-    make: Callable[[int, float], Dataset]
+    make: Callable[[int, float, ScenarioParameters], Dataset]
     summary: str
 
 
@@ -95,6 +98,8 @@ def _dataset(
     sensor_rng: np.random.Generator,
     *,
     robot: RobotParameters,
+    nominal_robot: RobotParameters,
+    overrides: dict,
     mode: str,
     robot_mode: str | np.ndarray,
     scenario_parameters: dict,
@@ -111,68 +116,78 @@ def _dataset(
         tick_period_ms=1000.0 * sensors.nominal.dt_s,
         robot=robot,
         sensors=sensors,
-        nominal_robot=robot,
+        nominal_robot=nominal_robot,
         scenario_parameters=scenario_parameters,
         library_version=__version__,
+        notes=_override_notes(overrides),
     )
     return Dataset(truth, frames, metadata)
 
 
-def _balance(seed: int, seconds: float) -> Dataset:
-    sensors = SensorSuiteParameters()
+def _override_notes(overrides: dict) -> dict:
+    """The metadata notes recording ``dataset generate --set`` overrides (none: no note)."""
+    return {"parameter_overrides": dict(overrides)} if overrides else {}
+
+
+def _balance(seed: int, seconds: float, params: ScenarioParameters) -> Dataset:
+    sensors = params.sensors
     dt = sensors.nominal.dt_s
     truth_rng, sensor_rng = _streams(seed)
     lean = truth_rng.normal(0.0, HOLD_LEAN_STD_RAD)
     x0 = np.array([lean[0], 0.0, lean[1], 0.0])
     hold_s, _ = _hold_and_ramp_s(seconds)
-    truth = held_then_balancing(seconds + dt, truth_rng, x0=x0, hold_s=hold_s, dt_s=dt)
-    design, robot = PAPER_FINAL_DESIGN, RobotParameters()
+    design = PAPER_FINAL_DESIGN
+    truth = held_then_balancing(seconds + dt, truth_rng, x0=x0, hold_s=hold_s, dt_s=dt, design=design,
+                                params=params.robot)
     return _dataset(
         "balance", seed, seconds, truth, sensors, sensor_rng,
-        robot=design.plant(robot), mode="balance",
+        robot=design.plant(params.robot), nominal_robot=design.plant(params.nominal_robot),
+        overrides=params.overrides, mode="balance",
         robot_mode=_robot_mode_after_hold(len(truth), dt, hold_s, "balance"),
         scenario_parameters={"design": design, "disturbance": DEFAULT_DISTURBANCE,
                              "hold_s": hold_s, "held_state": [float(v) for v in x0]},
     )
 
 
-def _rest(seed: int, seconds: float) -> Dataset:
-    sensors = SensorSuiteParameters()
+def _rest(seed: int, seconds: float, params: ScenarioParameters) -> Dataset:
+    sensors = params.sensors
     dt = sensors.nominal.dt_s
     _, sensor_rng = _streams(seed)
-    robot = RobotParameters()
-    truth = rest_truth(seconds + dt, dt_s=dt, params=robot)
+    truth = rest_truth(seconds + dt, dt_s=dt, params=params.robot)
     return _dataset(
         "rest", seed, seconds, truth, sensors, sensor_rng,
-        robot=robot, mode="walking", robot_mode="cal_gyros",
+        robot=params.robot, nominal_robot=params.nominal_robot, overrides=params.overrides,
+        mode="walking", robot_mode="cal_gyros",
         scenario_parameters={"hip_angle_rad": CALIBRATION_HIP_ANGLE_RAD},
     )
 
 
-def _encoder_calibration(seed: int, seconds: float) -> Dataset:
-    sensors = SensorSuiteParameters()
+def _encoder_calibration(seed: int, seconds: float, params: ScenarioParameters) -> Dataset:
+    sensors = params.sensors
     dt = sensors.nominal.dt_s
     _, sensor_rng = _streams(seed)
-    params = EncoderCalibrationParameters()
-    run = encoder_calibration_truth(seconds + dt, dt_s=dt, params=params)
+    routine = EncoderCalibrationParameters(robot=params.robot)
+    run = encoder_calibration_truth(seconds + dt, dt_s=dt, params=routine)
     return _dataset(
         "encoder-calibration", seed, seconds, run.truth, sensors, sensor_rng,
-        robot=params.robot, mode="walking", robot_mode=run.commands["robot_mode"],
-        scenario_parameters={"routine": params}, commands=run.commands,
+        robot=params.robot, nominal_robot=params.nominal_robot, overrides=params.overrides,
+        mode="walking", robot_mode=run.commands["robot_mode"],
+        scenario_parameters={"routine": routine}, commands=run.commands,
     )
 
 
-def _walking(seed: int, seconds: float) -> Dataset:
-    sensors = SensorSuiteParameters()
+def _walking(seed: int, seconds: float, params: ScenarioParameters) -> Dataset:
+    sensors = params.sensors
     dt = sensors.nominal.dt_s
     truth_rng, sensor_rng = _streams(seed)
-    gait = GaitParameters()
+    gait = GaitParameters(robot=params.robot)
     hold_s, ramp_s = _hold_and_ramp_s(seconds)
     truth = held_then_walking(seconds + dt, truth_rng, hold_s=hold_s, ramp_s=ramp_s, dt_s=dt,
                               gait=gait)
     return _dataset(
         "walking", seed, seconds, truth, sensors, sensor_rng,
-        robot=RobotParameters(), mode="walking",
+        robot=params.robot, nominal_robot=params.nominal_robot, overrides=params.overrides,
+        mode="walking",
         robot_mode=_robot_mode_after_hold(len(truth), dt, hold_s, "walk"),
         scenario_parameters={"gait": gait, "hold_s": hold_s, "ramp_s": ramp_s},
     )
@@ -184,21 +199,24 @@ def _walking(seed: int, seconds: float) -> Dataset:
 CLOSED_LOOP_PAIR = ("truth", "lqg")
 
 
-def _balance_closed_loop(seed: int, seconds: float) -> Dataset:
+def _balance_closed_loop(seed: int, seconds: float, params: ScenarioParameters) -> Dataset:
     """The closed loop of :mod:`ranger_est.sim.closed_loop`: hold, balance mode, full release.
 
     The frames are what the robot logs with the controller acting on its own sensors, so
     estimators replayed on them see the torques and backlash crossings of a real balance attempt.
     The log ends at the fall, if the robot falls.
     """
+    from ..sim.actuator import ActuatorParameters
     from ..sim.closed_loop import ClosedLoopConfig, HandlingProcedure, run_trial
 
-    base = ClosedLoopConfig()
-    dt = base.dt_s
+    dt = params.sensors.nominal.dt_s
     hold_s, _ = _hold_and_ramp_s(seconds)
     n_hold = int(round(hold_s / dt))
     n_total = int(round(seconds / dt)) + 1
-    config = ClosedLoopConfig(procedure=HandlingProcedure(calibration_s=n_hold * dt),
+    config = ClosedLoopConfig(robot=params.robot, nominal_robot=params.nominal_robot,
+                              sensors=params.sensors,
+                              actuator=ActuatorParameters.for_sensors(params.sensors),
+                              procedure=HandlingProcedure(calibration_s=n_hold * dt),
                               balance_s=max(1, n_total - n_hold) * dt)
     estimator, controller = CLOSED_LOOP_PAIR
     result = run_trial(config, estimator, controller, seed, 0, record=True)
@@ -216,6 +234,7 @@ def _balance_closed_loop(seed: int, seconds: float) -> Dataset:
         scenario_parameters={"controller": controller, "config": config, "balanced": result.balanced,
                              "fall_time_s": _none_if_nan(result.fall_time_s)},
         library_version=__version__,
+        notes=_override_notes(params.overrides),
     )
     return Dataset(series.truth, series.frames, metadata)
 
@@ -242,8 +261,14 @@ def available() -> dict[str, str]:
     return {name: s.summary for name, s in _SCENARIOS.items()}
 
 
-def generate(name: str, seed: int, seconds: float) -> Dataset:
-    """Generate scenario ``name`` for ``seconds`` of robot time from ``seed`` (see module docs)."""
+def generate(name: str, seed: int, seconds: float, *, overrides: Mapping[str, object] | None = None) -> Dataset:
+    """Generate scenario ``name`` for ``seconds`` of robot time from ``seed`` (see module docs).
+
+    ``overrides`` maps parameter paths to values (``{"robot.m_b": 2.6,
+    "sensors.hardware.gyro_outer.noise_density_rad_s_rthz": 1e-3}``, strings accepted):
+    :mod:`.overrides`. They are recorded in the metadata notes (``parameter_overrides``) besides
+    the parameters themselves.
+    """
     try:
         scenario = _SCENARIOS[name]
     except KeyError:
@@ -253,4 +278,4 @@ def generate(name: str, seed: int, seconds: float) -> Dataset:
         raise ValueError(f"seconds must be a positive finite duration, got {seconds!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return scenario.make(seed, float(seconds))
+    return scenario.make(seed, float(seconds), resolve_overrides(overrides))

@@ -7,7 +7,7 @@ calibration at rest, then balance standby, where the estimator integrates).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -38,9 +38,10 @@ class DerivedDataset:
     calibration_s: float
     summary: str
 
-    def generate(self, seed: int, seconds: float) -> Dataset:
-        """``seconds`` of integration after the calibration (ticks from 0 to calibration + seconds)."""
-        data = scenarios.generate(self.scenario, seed, seconds + self.calibration_s)
+    def generate(self, seed: int, seconds: float, *, overrides: Mapping[str, object] | None = None) -> Dataset:
+        """``seconds`` of integration after the calibration (ticks from 0 to calibration + seconds);
+        ``overrides``: robot and sensor parameters (:func:`ranger_est.datasets.scenarios.generate`)."""
+        data = scenarios.generate(self.scenario, seed, seconds + self.calibration_s, overrides=overrides)
         frames = data.frames.copy()
         t_s = frame_times_s(frames)
         frames["robot_mode"] = np.where(
@@ -76,11 +77,16 @@ def available_datasets() -> dict[str, str]:
     return out
 
 
-def generate_dataset(name: str, seed: int, seconds: float) -> Dataset:
-    """A standard dataset: a registered scenario or a :data:`DERIVED_DATASETS` entry."""
+def generate_dataset(name: str, seed: int, seconds: float, *,
+                     overrides: Mapping[str, object] | None = None) -> Dataset:
+    """A standard dataset: a registered scenario or a :data:`DERIVED_DATASETS` entry.
+
+    ``overrides`` maps robot and sensor parameter paths to values, e.g. ``{"robot.m_b": 2.6}``
+    (:mod:`ranger_est.datasets.overrides`); they are recorded in the log's metadata.
+    """
     if name in DERIVED_DATASETS:
-        return DERIVED_DATASETS[name].generate(seed, seconds)
-    return scenarios.generate(name, seed, seconds)
+        return DERIVED_DATASETS[name].generate(seed, seconds, overrides=overrides)
+    return scenarios.generate(name, seed, seconds, overrides=overrides)
 
 
 def resolve_datasets(names: Iterable[str] = ()) -> list[str]:
