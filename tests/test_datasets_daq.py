@@ -16,7 +16,7 @@ from ranger_est.errors import LogError
 from ranger_est.records import FRAME_FIELDS
 from ranger_est.sensors.encoder import counts_to_rad, rate_counts_to_rad_s
 from ranger_est.sensors.gyro import gyro_codes_to_rate_rad_s
-from ranger_est.sensors.parameters import NominalConstants
+from ranger_est.sensors.profiles import hardware_profile
 
 #: Channels of the lab's table of 2015-09-27 (ranger-can-table-2015-09-27.csv), id -> (name,
 #: default, source board, destination boards, comment) as the file has them, written here from
@@ -46,6 +46,19 @@ REAL_ROWS = {
     175: ("E_MCFO_RIGHT_ANKLE_RATE ", "0", "1", "0", "estimated rate of the outer ankles (STATE=dq0)"),
     177: ("EST_CONTACT_OUTER", "0", "1", "0", "Filtered sum of both outer foot contact sensors"),
     178: ("EST_CONTACT_INNER", "0", "1", "0", "Filtered sum of both inner foot contact sensors"),
+    179: ("EST_STATE_TH0", "0", "1", "0", "abs angle outer legs"),
+    180: ("EST_STATE_TH1", "0", "1", "0", "abs angle inner legs"),
+    181: ("EST_STATE_PHI0", "0", "1", "0", "abs angle outer feet"),
+    182: ("EST_STATE_PHI1", "0", "1", "0", "abs angle inner feet"),
+    183: ("EST_STATE_DTH0", "0", "1", "0", "abs rate outer legs"),
+    184: ("EST_STATE_DTH1", "0", "1", "0", "abs rate inner legs"),
+    185: ("EST_STATE_DPHI0", "0", "1", "0", "abs rate outer feet"),
+    186: ("EST_STATE_DPHI1", "0", "1", "0", "abs rate inner feet"),
+    188: ("EST_STATE_TH0_GYRO", "0", "1", "0", "outer leg angle based on integral of rate gyro"),
+    189: ("EST_STATE_TH0_IMU", "0", "1", "0", "outer leg angle based on IMU sensor fusion "),
+    192: ("EST_LAST_STEP_LENGTH", "0", "1", "0", "step length that was computed at the previous heel-strike"),
+    193: ("EST_LAST_STEP_ANGLE", "0", "1", "0",
+          "the absolute angle of the outer leg that was computed at the previous heel-strike"),
     282: ("LV_VERSION", "", "", "", ""),
 }
 
@@ -109,7 +122,7 @@ WALK = [
     (49, 3000, 1000),     # outer left heel: waits for its partner
     (11, 1.2, 1000),      # MCH_MOTOR_CURRENT: no frame field -> extra
     (50, 3500, 1002),     # outer right heel: the pair sum is 6500
-    (65, 0.1, 1002),      # MCFI_MID_ANKLE_ANGLE
+    (65, 1.73, 1002),     # MCFI_MID_ANKLE_ANGLE: 0.1 rad from the retracted stop (2015 zero 1.63)
     (177, 7000, 1002),    # EST_CONTACT_OUTER > 850
     (18, 2.0, 1002),      # MCH_COMMAND_CURRENT, A
     (145, 0, 1004),       # idle zero: not a reading
@@ -135,8 +148,10 @@ def test_import_maps_converts_and_keeps_extra_channels(tmp_path, table_path):
     data = read_dataset(out)
     f = data.frames
     np.testing.assert_array_equal(f["t_ms"], [1000, 1002, 1006])
-    nominal = NominalConstants()
-    # The sensor package's own conversions give back the logged physical values.
+    nominal = hardware_profile("ranger-2015").nominal  # the default profile of a DAQ import
+    assert nominal.loop_rate_hz == 500.0
+    # The sensor package's own conversions give back the logged physical values (the ankle
+    # angle counted from the retracted stop: the 2015 firmware reads 1.63 rad there).
     assert gyro_codes_to_rate_rad_s(f["gyro_outer_adc"][0], nominal.gyro) == pytest.approx(0.25, abs=1e-12)
     hip_lsb = 1 / nominal.hip_encoder.counts_per_rad
     assert counts_to_rad(f["hip_counts"][[0, 2]], nominal.hip_encoder) == pytest.approx([0.3, 0.31], abs=hip_lsb)

@@ -8,7 +8,7 @@ from ..reports.bench import bench
 from ..reports.log_report import bench_log
 from ..reports.render import check_outputs, write_report
 from ..reports.report import BenchSettings
-from .common import print_json, progress
+from .common import print_json, print_log_shows, progress
 
 
 def _names(text: str | None) -> tuple[str, ...]:
@@ -64,9 +64,15 @@ def _bench(args: argparse.Namespace) -> int:
     else:
         report = bench(settings, progress=progress)
     paths = write_report(report, args.out, force=args.force)
+    too_sparse = (report.results.get("log") or {}).get("too_sparse") or {}
     if args.json:
         print_json(report.results)
         return 0
+    for reason in too_sparse.values():
+        print(reason)
+    shows = report.results["log"]["log_shows"] if too_sparse else None
+    if shows:
+        print_log_shows(shows)
     for path in paths:
         print(path)
     return 0

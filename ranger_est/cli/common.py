@@ -57,3 +57,20 @@ def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:
         sys.stderr.flush()
         yield item
     sys.stderr.write(f"\r{label} [{'#' * width}] {total}/{total}\n")
+
+
+def print_log_shows(shows: dict) -> None:
+    """What a log too sparse for an estimator still shows (``datasets.sparse``), a few lines."""
+    c = shows["contacts"]
+    legs = []
+    for leg in ("outer", "inner"):
+        fraction = c[leg]["loaded_fraction"]
+        loaded = "-" if fraction is None else f"{100 * fraction:.0f} % loaded"
+        legs.append(f"{leg} {c[leg]['readings']} readings, {loaded}, {c[leg]['heel_strikes']} heel-strikes")
+    print(f"the log shows: {c['steps']} steps counted from the contact channels ({'; '.join(legs)})")
+    def g(x, spec=".4g"):
+        return "-" if x is None else format(x, spec)
+
+    for name, e in shows["robot_estimates"].items():
+        print(f"  robot's own {name:<22} {e['readings']:>6} readings every {g(e['median_interval_ms'], '.0f')} ms: "
+              f"last {g(e['last'])}, range {g(e['min'])} .. {g(e['max'])}, mean {g(e['mean'])}")

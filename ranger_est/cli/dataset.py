@@ -9,7 +9,9 @@ from ..datasets.dataset import write_dataset
 from ..datasets.info import log_info
 from ..datasets.overrides import parse_assignments
 from ..datasets.quality import InputPolicy
+from ..datasets.ranger_daq import DEFAULT_HARDWARE, import_daq
 from ..datasets.salvage import salvage_log
+from ..sensors.profiles import PROFILES
 from .common import human_number, print_json
 
 
@@ -55,7 +57,11 @@ def register(subparsers) -> None:
     )
     p.add_argument("--channel-table", metavar="CSV",
                    help="the lab's channel table naming the ids (ranger-daq only; default: the "
-                        "built-in ids of the 2015 firmware)")
+                        "file's own ID_ table, else the built-in ids of the 2015 firmware)")
+    p.add_argument("--hardware", metavar="PROFILE", default=None,
+                   help="hardware profile of the robot that wrote the log (ranger-daq only): "
+                        + ", ".join(f"{n} ({prof.summary})" for n, prof in PROFILES.items())
+                        + f"; default {DEFAULT_HARDWARE}")
     p.add_argument("--out", required=True, help="output .mcap")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--salvage", action="store_true", help="mcap: recover every intact chunk")
@@ -144,6 +150,14 @@ def _info(args: argparse.Namespace) -> int:
         print(f"  NaN readings {sum(frames['nan_readings'].values())}, infinite readings "
               f"{sum(frames['inf_readings'].values())}; never present: "
               f"{', '.join(frames['empty_fields']) or 'none'}")
+        hw = doc["hardware"]
+        implausible = frames["implausible_readings"]
+        print(f"  hardware {hw['profile']}" + ("" if hw["declared"] else " (not declared: the default)")
+              + f"; implausible readings: {'none' if not implausible else ''}")
+        for name, c in implausible.items():
+            lo, hi = c["plausible"]
+            print(f"    {name:<26} {c['count']:>7}  in {c['min']:.4g} .. {c['max']:.4g} {c['unit']} "
+                  f"(plausible {lo:.4g} .. {hi:.4g})")
     if doc["salvage"]:
         _print_salvage(doc["salvage"])
     return 0
@@ -159,20 +173,22 @@ def _print_salvage(report: dict) -> None:
 
 
 def _import(args: argparse.Namespace) -> int:
-    if args.format != "ranger-daq" and args.channel_table:
-        raise ValueError("--channel-table applies to --format ranger-daq only")
+    if args.format != "ranger-daq" and (args.channel_table or args.hardware):
+        raise ValueError("--channel-table and --hardware apply to --format ranger-daq only")
     if args.format == "csv":
         doc = csv_log.import_csv(args.file, args.out, force=args.force)
         text = f"wrote {args.out}: {doc['ticks']} ticks" + (" with truth" if doc["truth"] else "")
     elif args.format == "ranger-daq":
-        from ..datasets import ranger_daq  # imports the sensor models for the unit conversions
-
-        doc = ranger_daq.import_daq(args.file, args.out, channel_table=args.channel_table,
-                                    force=args.force)
+        doc = import_daq(args.file, args.out, channel_table=args.channel_table,
+                         hardware=args.hardware or DEFAULT_HARDWARE, force=args.force)
+        implausible = doc["implausible_readings"]
         text = (
             f"wrote {args.out}: {doc['ticks']} frames from {doc['readings']} readings "
-            f"(channel table: {doc['channel_table']}); {len(doc['extra_channels'])} extra "
-            f"channel(s); frame fields left empty: {', '.join(doc['empty_frame_fields']) or 'none'}"
+            f"({doc['lines_out_of_order']} lines out of time order, sorted); channel table: "
+            f"{doc['channel_table']}; hardware: {doc['hardware']}; {len(doc['extra_channels'])} "
+            f"extra channel(s); frame fields left empty: {', '.join(doc['empty_frame_fields']) or 'none'}"
+            + (f"\nimplausible readings for {doc['hardware']}: "
+               + ", ".join(f"{k} {v['count']}" for k, v in implausible.items()) if implausible else "")
         )
     else:
         if not args.salvage:

@@ -7,7 +7,7 @@ import argparse
 from ..datasets.quality import InputPolicy
 from ..datasets.replay import SCORE_NAMES, replay
 from ..fusion.registry import available, parse_names
-from .common import print_json, progress
+from .common import print_json, print_log_shows, progress
 
 _LABELS = ("rms theta", "rms phi", "rms theta'", "rms phi'", "max |theta|", "|theta| 10s",
            "|theta| 60s", "|theta| end")
@@ -58,6 +58,10 @@ def _replay(args: argparse.Namespace) -> int:
     )
     if bad["empty_fields"]:
         print(f"frame fields never present in the log: {', '.join(bad['empty_fields'])}")
+    for reason in result.too_sparse.values():
+        print(reason)
+    if result.log_shows is not None:
+        print_log_shows(result.log_shows)
     print(f"{'estimator':<14}" + "".join(f"{label:>13}" for label in _LABELS))
     for name, scores in result.scores.items():
         cells = "".join(f"{'-' if scores[k] is None else f'{scores[k]:.3g}':>13}" for k in SCORE_NAMES)

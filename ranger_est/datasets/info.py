@@ -8,6 +8,7 @@ from dataclasses import fields
 from .codec import codec
 from .log_reader import LogReader
 from .metadata import to_jsonable
+from .plausibility import PlausibilityCounter, log_profile
 from .quality import InputMonitor, InputPolicy
 from .topics import FRAMES_TOPIC, TRUTH_TOPIC
 
@@ -32,12 +33,16 @@ def log_info(
         ``schema_version``, ``library_version``, ``truth`` (bool), ``channels`` (topic, schema,
         messages, first/last log time in ms), ``frames`` (count, time range, median tick
         period, and the bad-input counts of :meth:`InputMonitor.summary`: duplicate and
-        out-of-order timestamps, gaps, NaN/inf readings per field, empty fields), the
-        generator's ``metadata``, other metadata ``records`` (e.g. a replay's scores) and,
+        out-of-order timestamps, gaps, NaN/inf readings per field, empty fields), ``hardware``
+        (the profile the log declares, or the default, and ``declared``), per frame field the
+        ``implausible_readings`` for that profile (:mod:`.plausibility`), the generator's
+        ``metadata``, other metadata ``records`` (e.g. a replay's scores) and,
         with ``salvage``, the salvage report.
     """
     reader = LogReader(path, salvage=salvage)
     monitor = InputMonitor(policy)
+    profile, declared = log_profile(reader.metadata)
+    plausibility = PlausibilityCounter(profile)
     counts: dict[str, int] = {}
     first_ms: dict[str, float] = {}
     last_ms: dict[str, float] = {}
@@ -53,10 +58,10 @@ def log_info(
         if topic == FRAMES_TOPIC:
             pending.append(message.data)
             if len(pending) >= 1024:
-                monitor.check(frame_codec.decode(pending, where))
+                _check_block(frame_codec.decode(pending, where), monitor, plausibility)
                 pending.clear()
     if pending:
-        monitor.check(frame_codec.decode(pending, where))
+        _check_block(frame_codec.decode(pending, where), monitor, plausibility)
     versions = sorted({c.version for c in reader.channels.values() if c.version is not None})
     meta = reader.metadata
     channels = [
@@ -80,6 +85,7 @@ def log_info(
             "duration_s": None if span is None else (span[1] - span[0]) / 1000.0,
             "tick_period_ms": monitor.tick_period_ms(),
             **monitor.summary(),
+            "implausible_readings": plausibility.summary(),
         }
     return {
         "path": os.fspath(path),
@@ -89,10 +95,16 @@ def log_info(
         "truth_messages": counts.get(TRUTH_TOPIC, 0),
         "channels": channels,
         "frames": frames,
+        "hardware": {"profile": profile.name, "declared": declared},
         "metadata": _metadata_summary(meta),
         "records": {k: to_jsonable(v) for k, v in reader.records.items() if k != "ranger_est"},
         "salvage": reader.salvage_report.as_dict() if salvage else None,
     }
+
+
+def _check_block(frames, monitor: InputMonitor, plausibility: PlausibilityCounter) -> None:
+    verdict = monitor.check(frames)
+    plausibility.add(verdict.frames)
 
 
 def _metadata_summary(meta) -> dict | None:

@@ -1,112 +1,79 @@
 """Import of the lab's telemetry text (the later Ranger's data-acquisition logs).
 
-Format (hardware facts, "Telemetry format"): one reading per line, tab-separated
-``channel id``, ``value``, ``millisecond timestamp``. Channel names come from the lab's channel
-table CSV: ``#`` lines are comments, every other non-empty line defines one channel, and a
-channel's id is its position among those lines counting from 0 (columns: name, default value,
-source board, destination board(s), comment). Without a table the import uses
-:data:`BUILTIN_CHANNELS`, the ids of the 2015 firmware (:data:`BUILTIN_TABLE_SOURCE`) for the
-channels it maps and the IMU's other channels; a user's table is read by
-:func:`read_channel_table`.
+Format (hardware facts, "Telemetry format"): one reading per line, tab-separated ``channel id``,
+``value``, ``millisecond timestamp``; ``#`` lines and blank lines are skipped. Later files open
+with their own channel table, ``ID_NAME<TAB>id<TAB>`` lines before the first reading. The ids are
+named by, in this order: the table the caller gives (the lab's CSV), the file's own table, or the
+2015 firmware's built-in ids (:mod:`.daq_tables`); the report and the log's metadata say which.
 
-Readings are grouped by timestamp (consecutive lines with the same timestamp): each timestamp
-that carries a reading of a mapped channel becomes one frame. A frame field that no reading
-filled at that timestamp is NaN — nothing is held or interpolated (the two feet of a pair are
-the exception: their sum uses the partner's most recent reading). Channels are sampled
-asynchronously and sparsely and a logged 0 stands for an idle channel, so zeros of mapped
-channels are not readings. Every channel without a frame field is kept, value as logged, on
+**Time order.** Channels are sampled asynchronously and the lines of different channels are not
+in time order. The readings are sorted by timestamp, stably: readings with the same timestamp
+keep their file order (the tie rule). Each timestamp that carries a reading of a mapped channel
+becomes one frame, so the frames are strictly increasing in ``t_ms`` and replay drops none.
+Nothing with a valid time is dropped; a second reading of the same field at the same
+millisecond replaces the first (file order; counted as ``superseded_readings``). A timestamp
+must be an integer number of milliseconds (``1000`` or ``1000.0``) within the MCAP clock's
+range; anything else is an error naming the line.
+
+**Frames.** A frame field that no reading filled at that timestamp is NaN: nothing is held or
+interpolated (the two feet of a pair are the exception: their sum uses the partner's most recent
+reading). A logged 0 of a mapped channel stands for an idle channel and is not a reading
+(``idle_zeros``). Every channel without a frame field is kept, value as logged, on
 ``/ranger/extra/NAME`` (an id missing from the table keeps its number as its name).
 
-The later robot logged physical values (radians, rad/s, amperes); frames hold the paper-era
-robot's raw units, so mapped values are converted with the *nominal* sensor constants
-(:class:`ranger_est.sensors.parameters.NominalConstants`) — an estimator that converts with the
-same constants recovers the logged values exactly (up to the counter's wrap). The table
-:data:`MAPPING` lists every mapped field; ``docs/datasets.md`` repeats it.
+**Units and hardware.** The later robot logged physical values (radians, rad/s, amperes); frames
+hold the paper-era robot's raw units, so mapped values are converted with the *nominal* sensor
+constants of the chosen hardware profile (:mod:`ranger_est.sensors.profiles`, default
+``ranger-2015``): an estimator that converts with the same constants recovers the logged values
+(up to the counter's wrap), and the ankle angles are counted from the retracted stop (the
+profile's ankle zeros subtracted). The profile's name, robot and sensor constants are stored in
+the log's metadata (``notes.hardware``, ``nominal_robot``, ``nominal_sensors``), and readings
+implausible for it are counted per field (:mod:`.plausibility`). :data:`MAPPING` lists every
+mapped field; ``docs/datasets.md`` repeats it.
 """
 
 from __future__ import annotations
 
-import csv
 import math
 import os
-from collections.abc import Iterator
 from dataclasses import dataclass
+
+import numpy as np
 
 from ..errors import LogError
 from ..records import FRAME_FIELDS, empty_frames
-from ..sensors.parameters import NominalConstants, SensorSuiteParameters
-from .mcap_log import LogWriter
+from ..sensors.profiles import HardwareProfile, hardware_profile
+from .daq_tables import (
+    BUILTIN_CHANNELS,
+    BUILTIN_TABLE_SOURCE,
+    ChannelDef,
+    InFileTable,
+    builtin_channel_table,
+    read_channel_table,
+)
+from .log_writer import LogWriter
 from .metadata import LogMetadata
+from .plausibility import PlausibilityCounter
 
+__all__ = [
+    "BUILTIN_CHANNELS",
+    "BUILTIN_TABLE_SOURCE",
+    "DEFAULT_HARDWARE",
+    "MAPPING",
+    "ChannelDef",
+    "DaqConversion",
+    "import_daq",
+    "read_channel_table",
+]
 
-@dataclass(frozen=True)
-class ChannelDef:
-    """One line of the channel table."""
+#: Hardware profile of an import that names none: the lab's telemetry is the later robot's.
+DEFAULT_HARDWARE = "ranger-2015"
 
-    id: int
-    name: str
-    default: str
-    source: str
-    destination: str
-    comment: str
+#: Largest |t_ms| a log can carry: MCAP log times are unsigned 64-bit nanoseconds.
+MAX_T_MS = (2**63 - 1) // 1_000_000
 
-
-def read_channel_table(path: str | os.PathLike) -> dict[int, ChannelDef]:
-    """Parse the lab's channel table; ids are positions among the non-comment lines."""
-    table: dict[int, ChannelDef] = {}
-    try:
-        f = open(path, newline="", encoding="utf-8")
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such channel table") from None
-    with f:
-        for line_no, row in enumerate(csv.reader(f), start=1):
-            if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
-                continue
-            name = row[0].strip()
-            if not name or not all(c.isalnum() or c == "_" for c in name):
-                raise LogError(f"{path}:{line_no}: {row[0]!r} is not a channel name")
-            cells = [c.strip() for c in row[1:5]] + [""] * (4 - len(row[1:5]))
-            table[len(table)] = ChannelDef(len(table), name, *cells)
-    if not table:
-        raise LogError(f"{path}: the channel table defines no channel")
-    return table
-
-
-#: Where :data:`BUILTIN_CHANNELS` comes from.
-BUILTIN_TABLE_SOURCE = "ranger-can-table-2015-09-27.csv, the Ruina lab's channel table"
-
-#: Channel id -> name in the 2015 firmware (:data:`BUILTIN_TABLE_SOURCE`; ids are positions
-#: among its non-comment lines): every channel :data:`MAPPING` reads, plus the timestamp and the
-#: IMU's channels without a frame field (kept as extra channels under these names).
-BUILTIN_CHANNELS: dict[int, str] = {
-    0: "TIMESTAMP",
-    14: "MCH_ANGLE",
-    18: "MCH_COMMAND_CURRENT",
-    21: "MCH_ANG_RATE",
-    37: "MCFO_RIGHT_ANKLE_ANGLE",
-    45: "MCFO_COMMAND_CURRENT",
-    49: "MCFO_LEFT_HEEL_SENSE",
-    50: "MCFO_RIGHT_HEEL_SENSE",
-    59: "MCFO_RIGHT_ANKLE_RATE",
-    65: "MCFI_MID_ANKLE_ANGLE",
-    73: "MCFI_COMMAND_CURRENT",
-    77: "MCFI_LEFT_HEEL_SENSE",
-    78: "MCFI_RIGHT_HEEL_SENSE",
-    87: "MCFI_ANKLE_RATE",
-    142: "UI_ROLL",
-    143: "UI_PITCH",
-    145: "UI_ANG_RATE_X",
-    146: "UI_ANG_RATE_Y",
-    147: "UI_ANG_RATE_Z",
-    177: "EST_CONTACT_OUTER",
-    178: "EST_CONTACT_INNER",
-}
-
-
-def builtin_channel_table() -> dict[int, ChannelDef]:
-    """:data:`BUILTIN_CHANNELS` as a channel table (only id and name are known: the other
-    columns are empty)."""
-    return {i: ChannelDef(i, name, "", "", "", "") for i, name in BUILTIN_CHANNELS.items()}
+#: Most extra channels one log can hold (MCAP channel ids are 16-bit; a few are the frames').
+MAX_EXTRA_CHANNELS = 65_000
 
 
 @dataclass(frozen=True)
@@ -115,15 +82,11 @@ class DaqConversion:
 
     Attributes
     ----------
-    nominal : NominalConstants
-        Sensor constants used to turn rad, rad/s into counts and ADC codes (defaults of
-        :mod:`ranger_est.sensors`).
     motor_torque_constant_nm_a : float
         Motor torque constant, N m/A (hardware facts, "Actuators": 0.018); joint torque =
         current x torque constant x gear ratio (hip 66, ankles 34, facts).
     """
 
-    nominal: NominalConstants = NominalConstants()
     motor_torque_constant_nm_a: float = 0.018
 
 
@@ -136,9 +99,11 @@ MAPPING: tuple[tuple[str, tuple[str, ...], str], ...] = (
      "hip angle, rad (assumed phi: inner relative to outer, CCW +) -> nominal hip counts, 16-bit wrap"),
     ("hip_rate_counts_s", ("MCH_ANG_RATE",), "hip rate, rad/s -> nominal hip counts/s"),
     ("ankle_outer_counts", ("MCFO_RIGHT_ANKLE_ANGLE",),
-     "outer ankle angle, rad (assumed psi: 0 at the retracted stop) -> nominal ankle counts"),
+     "outer ankle angle, rad, minus the profile's outer ankle zero (psi from the retracted stop) "
+     "-> nominal ankle counts"),
     ("ankle_outer_rate_counts_s", ("MCFO_RIGHT_ANKLE_RATE",), "outer ankle rate -> counts/s"),
-    ("ankle_inner_counts", ("MCFI_MID_ANKLE_ANGLE",), "inner ankle angle, rad -> nominal counts"),
+    ("ankle_inner_counts", ("MCFI_MID_ANKLE_ANGLE",),
+     "inner ankle angle, rad, minus the profile's inner ankle zero -> nominal counts"),
     ("ankle_inner_rate_counts_s", ("MCFI_ANKLE_RATE",), "inner ankle rate -> counts/s"),
     ("contact_outer_raw", ("MCFO_LEFT_HEEL_SENSE", "MCFO_RIGHT_HEEL_SENSE"),
      "sum of the outer pair's heel sensors (facts: summed before thresholding), sensor units"),
@@ -155,16 +120,19 @@ MAPPING: tuple[tuple[str, tuple[str, ...], str], ...] = (
 _PAIRS = {"contact_outer_raw", "contact_inner_raw"}
 
 
-def _converters(conv: DaqConversion) -> dict[str, object]:
-    n = conv.nominal
+def _converters(profile: HardwareProfile, conv: DaqConversion) -> dict[str, object]:
+    n = profile.nominal
     hip, ankle = n.hip_encoder, n.ankle_encoder
 
-    def counts(enc):
-        # Inverse of sensors.encoder.counts_to_rad, rounded to a count, with the counter's wrap.
+    def counts(enc, zero_rad: float = 0.0):
+        # Inverse of sensors.encoder.counts_to_rad, rounded to a count, with the counter's wrap;
+        # a non-finite value stays non-finite (info counts it; replay treats it as absent).
         half, full = 1 << (enc.counter_bits - 1), 1 << enc.counter_bits
 
         def convert(rad: float) -> float:
-            raw = round(enc.initial_counts + enc.count_sign * enc.counts_per_rad * rad)
+            if not math.isfinite(rad):
+                return enc.count_sign * rad
+            raw = round(enc.initial_counts + enc.count_sign * enc.counts_per_rad * (rad - zero_rad))
             return float((raw + half) % full - half)
 
         return convert
@@ -183,9 +151,9 @@ def _converters(conv: DaqConversion) -> dict[str, object]:
         "gyro_outer_adc": lambda r: n.gyro.zero_code + n.gyro.mounting_sign * n.gyro.codes_per_rad_s * r,
         "hip_counts": counts(hip),
         "hip_rate_counts_s": rate(hip),
-        "ankle_outer_counts": counts(ankle),
+        "ankle_outer_counts": counts(ankle, profile.ankle_zero_outer_rad),
         "ankle_outer_rate_counts_s": rate(ankle),
-        "ankle_inner_counts": counts(ankle),
+        "ankle_inner_counts": counts(ankle, profile.ankle_zero_inner_rad),
         "ankle_inner_rate_counts_s": rate(ankle),
         "contact_outer": contact,
         "contact_inner": contact,
@@ -195,32 +163,88 @@ def _converters(conv: DaqConversion) -> dict[str, object]:
     }
 
 
-def _readings(path: str | os.PathLike) -> Iterator[tuple[int, int, float, int]]:
-    """(line number, channel id, value, t_ms) of each reading; names the bad line."""
+@dataclass
+class _Telemetry:
+    """A telemetry file read into memory: its own table and the readings in file order."""
+
+    in_file: InFileTable
+    line_no: np.ndarray  # (n,) int64
+    channel: np.ndarray  # (n,) int64
+    value: np.ndarray  # (n,) float64
+    t_ms: np.ndarray  # (n,) int64
+
+
+def _parse_t_ms(text: str, path, line_no: int) -> int:
     try:
-        f = open(path, encoding="utf-8")
+        t = float(text)
+    except ValueError:
+        raise LogError(f"{path}:{line_no}: timestamp {text!r} is not a number of ms") from None
+    if not math.isfinite(t) or t != math.floor(t) or abs(t) > MAX_T_MS:
+        raise LogError(
+            f"{path}:{line_no}: timestamp {text!r} is not a whole number of ms within +-{MAX_T_MS}"
+        )
+    return int(t)
+
+
+def _read_telemetry(path: str | os.PathLike) -> _Telemetry:
+    """Read every line; names the first bad line."""
+    in_file = InFileTable(path)
+    lines: list[int] = []
+    channels: list[int] = []
+    values: list[float] = []
+    times: list[int] = []
+    try:
+        f = open(path, encoding="utf-8-sig")
     except FileNotFoundError:
         raise LogError(f"{path}: no such telemetry file") from None
     with f:
-        for line_no, line in enumerate(f, start=1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            parts = text.split("\t")
-            if len(parts) != 3:
-                raise LogError(
-                    f"{path}:{line_no}: expected 3 tab-separated fields (channel id, value, "
-                    f"ms timestamp), found {len(parts)}"
-                )
-            try:
-                channel = int(parts[0])
-                value = float(parts[1])
-                t_ms = int(float(parts[2]))
-            except ValueError:
-                raise LogError(f"{path}:{line_no}: {text!r} is not 'id<TAB>value<TAB>ms'") from None
-            if channel < 0:
-                raise LogError(f"{path}:{line_no}: negative channel id {channel}")
-            yield line_no, channel, value, t_ms
+        try:
+            for line_no, line in enumerate(f, start=1):
+                text = line.strip()
+                if not text or text.startswith("#"):
+                    continue
+                parts = line.rstrip("\r\n").split("\t")
+                if InFileTable.is_table_line(parts):
+                    if lines:
+                        raise LogError(f"{path}:{line_no}: a channel-table line after the first reading "
+                                       f"(line {lines[0]}); the table must come first")
+                    in_file.add(parts, line_no)
+                    continue
+                parts = text.split("\t")
+                if len(parts) != 3:
+                    raise LogError(
+                        f"{path}:{line_no}: expected 3 tab-separated fields (channel id, value, "
+                        f"ms timestamp), found {len(parts)}"
+                    )
+                try:
+                    channel = int(parts[0])
+                    value = float(parts[1])
+                except ValueError:
+                    raise LogError(f"{path}:{line_no}: {text!r} is not 'id<TAB>value<TAB>ms'") from None
+                if channel < 0:
+                    raise LogError(f"{path}:{line_no}: negative channel id {channel}")
+                times.append(_parse_t_ms(parts[2], path, line_no))
+                lines.append(line_no)
+                channels.append(channel)
+                values.append(value)
+        except UnicodeDecodeError as exc:
+            raise LogError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    return _Telemetry(
+        in_file,
+        np.array(lines, dtype=np.int64),
+        np.array(channels, dtype=np.int64),
+        np.array(values, dtype=np.float64),
+        np.array(times, dtype=np.int64),
+    )
+
+
+def _choose_table(channel_table, data: _Telemetry) -> tuple[dict[int, ChannelDef], str, bool]:
+    """(table, its description, whether every mapped channel must be in it)."""
+    if channel_table is not None:
+        return read_channel_table(channel_table), os.fspath(channel_table), True
+    if data.in_file.table:
+        return data.in_file.table, f"in-file: {data.in_file.lines} ID_ lines of the telemetry file", False
+    return builtin_channel_table(), f"built-in: {BUILTIN_TABLE_SOURCE}", True
 
 
 def import_daq(
@@ -228,6 +252,7 @@ def import_daq(
     out: str | os.PathLike,
     *,
     channel_table: str | os.PathLike | None = None,
+    hardware: str = DEFAULT_HARDWARE,
     force: bool = False,
     conversion: DaqConversion | None = None,
 ) -> dict:
@@ -236,113 +261,150 @@ def import_daq(
     Parameters
     ----------
     text_path : path
-        The telemetry text (``id<TAB>value<TAB>ms`` lines).
+        The telemetry text (``id<TAB>value<TAB>ms`` lines, optionally after ``ID_NAME<TAB>id``
+        table lines).
     out : path
         The MCAP log to write (atomically; an existing file only with ``force``).
     channel_table : path, optional
-        The lab's channel table CSV that names the ids. Default: the built-in ids of the 2015
-        firmware (:data:`BUILTIN_CHANNELS`).
+        The lab's channel table CSV that names the ids. Default: the file's own table when it
+        has one, else the built-in ids of the 2015 firmware (:data:`BUILTIN_CHANNELS`).
+    hardware : str
+        Hardware profile (:data:`ranger_est.sensors.profiles.PROFILES`); default
+        :data:`DEFAULT_HARDWARE`.
 
     Returns
     -------
     dict
         ``ticks`` (frames written), ``readings``, ``idle_zeros`` (zero readings of mapped
-        channels, not used), ``mapped_channels`` (name -> frame field), ``extra_channels``
+        channels, not used), ``superseded_readings`` (a field read twice in one ms: the earlier
+        line replaced), ``lines_out_of_order`` (readings earlier than a preceding line's
+        timestamp, put in order), ``mapped_channels`` (name -> frame field),
+        ``unmapped_fields`` (frame fields whose channel the table lacks), ``extra_channels``
         (name -> readings), ``empty_frame_fields`` (frame fields no reading filled),
-        ``unknown_ids`` (ids missing from the table, kept under their number) and
-        ``channel_table`` (the table's path, or ``"built-in: "`` + :data:`BUILTIN_TABLE_SOURCE`;
-        also in the log's metadata notes).
+        ``unknown_ids`` (ids missing from the table, kept under their number),
+        ``channel_table`` (the table's path, ``"in-file: ..."`` or ``"built-in: "`` +
+        :data:`BUILTIN_TABLE_SOURCE`), ``in_file_table_ignored`` (table lines of the file not
+        used because a table was given), ``hardware`` (the profile's name) and
+        ``implausible_readings`` (per frame field, :meth:`PlausibilityCounter.summary`); the
+        table and the profile are in the log's metadata notes too.
     """
     conv = conversion or DaqConversion()
-    if channel_table is None:
-        table, table_path = builtin_channel_table(), f"built-in: {BUILTIN_TABLE_SOURCE}"
-    else:
-        table, table_path = read_channel_table(channel_table), os.fspath(channel_table)
+    profile = hardware_profile(hardware)
+    data = _read_telemetry(text_path)
+    table, table_source, strict = _choose_table(channel_table, data)
     by_name = {c.name: c.id for c in table.values()}
     field_of: dict[int, str] = {}
+    unmapped: list[str] = []
     for field_name, channels, _ in MAPPING:
         for name in channels:
-            if name not in by_name:
-                raise LogError(f"{table_path}: the channel table lacks {name}, which maps to {field_name}")
-            field_of[by_name[name]] = field_name
-    converters = _converters(conv)
-    # Pass 1: which channels occur (the extra topics must be declared before writing).
-    used: dict[int, int] = {}
-    readings = 0
-    for _, channel, _, _ in _readings(text_path):
-        used[channel] = used.get(channel, 0) + 1
-        readings += 1
+            if name in by_name:
+                field_of[by_name[name]] = field_name
+            elif strict:
+                raise LogError(f"{table_source}: the channel table lacks {name}, which maps to {field_name}")
+            elif field_name not in unmapped:
+                unmapped.append(field_name)
+    converters = _converters(profile, conv)
 
     def name_of(cid: int) -> str:
         return table[cid].name if cid in table else str(cid)
 
+    used_ids, used_counts = np.unique(data.channel, return_counts=True)
+    used = dict(zip(used_ids.tolist(), used_counts.tolist(), strict=True))
     extra = sorted(name_of(c) for c in used if c not in field_of)
+    if len(extra) > MAX_EXTRA_CHANNELS:
+        raise LogError(f"{text_path}: {len(extra)} channels without a frame field; a log holds at most "
+                       f"{MAX_EXTRA_CHANNELS}")
     unknown = sorted(c for c in used if c not in table)
+    # Stable sort: equal timestamps keep their file order (the tie rule).
+    order = np.argsort(data.t_ms, kind="stable")
+    running_max = np.maximum.accumulate(data.t_ms) if len(data.t_ms) else data.t_ms
+    out_of_order = int(np.count_nonzero(data.t_ms[1:] < running_max[:-1])) if len(data.t_ms) else 0
     metadata = LogMetadata(
         source="ranger-daq",
         mode="walking",
-        nominal_sensors=SensorSuiteParameters.ideal(conv.nominal),
+        tick_period_ms=1000.0 / profile.nominal.loop_rate_hz,
+        nominal_robot=profile.robot,
+        nominal_sensors=profile.sensors,
         notes={
             "imported_from": os.fspath(text_path),
-            "channel_table": table_path,
+            "channel_table": table_source,
+            "hardware": profile.name,
             "mapping": {f: list(c) for f, c, _ in MAPPING if c},
             "motor_torque_constant_nm_a": conv.motor_torque_constant_nm_a,
         },
     )
+    plausibility = PlausibilityCounter(profile)
+    counts = {"ticks": 0, "idle_zeros": 0, "superseded": 0}
     filled: set[str] = set()
-    idle_zeros = 0
-    ticks = 0
     with LogWriter(out, metadata, extra_channels=extra, force=force) as log:
-        block = empty_frames(1024)
-        n = 0
-        current_t: int | None = None
-        frame_has_reading = False
-        pair_last: dict[int, float] = {}
-        for _, channel, value, t_ms in _readings(text_path):
-            if channel not in field_of:
-                log.write_extra(name_of(channel), t_ms, value)
-                continue
-            if value == 0.0:
-                idle_zeros += 1
-                continue
-            if t_ms != current_t:
-                if frame_has_reading:
-                    n += 1
-                    if n == len(block):
-                        log.write_ticks(block)
-                        ticks += n
-                        block, n = empty_frames(1024), 0
-                current_t, frame_has_reading = t_ms, False
-                block[n] = empty_frames(1)[0]
-                block["t_ms"][n] = t_ms
-            field_name = field_of[channel]
-            if field_name in _PAIRS:
-                pair_last[channel] = value
-                partners = [c for c, f in field_of.items() if f == field_name]
-                if not all(c in pair_last for c in partners):
-                    continue
-                converted = math.fsum(pair_last[c] for c in partners)
-            else:
-                converted = converters[field_name](value)
-            block[field_name][n] = converted
-            filled.add(field_name)
-            frame_has_reading = True
-        if frame_has_reading:
-            n += 1
-        if n:
-            log.write_ticks(block[:n])
-            ticks += n
-    if ticks:
+        _write_frames(log, data, order, field_of, converters, name_of, plausibility, filled, counts)
+    if counts["ticks"]:
         filled.add("t_ms")
     mapped = {table[c].name: f for c, f in sorted(field_of.items())}
     return {
-        "ticks": ticks,
-        "readings": readings,
-        "idle_zeros": idle_zeros,
+        "ticks": counts["ticks"],
+        "readings": int(len(data.t_ms)),
+        "idle_zeros": counts["idle_zeros"],
+        "superseded_readings": counts["superseded"],
+        "lines_out_of_order": out_of_order,
         "mapped_channels": mapped,
+        "unmapped_fields": unmapped,
         "extra_channels": {name_of(c): k for c, k in sorted(used.items()) if c not in field_of},
         "empty_frame_fields": [f.name for f in FRAME_FIELDS if f.name not in filled],
         "unknown_ids": unknown,
-        "channel_table": table_path,
+        "channel_table": table_source,
+        "in_file_table_ignored": data.in_file.lines if channel_table is not None else 0,
+        "hardware": profile.name,
+        "implausible_readings": plausibility.summary(),
     }
 
+
+def _write_frames(log, data, order, field_of, converters, name_of, plausibility, filled, counts) -> None:
+    """Group the time-sorted readings into frames (one per timestamp) and write them."""
+    partners = {f: [c for c, g in field_of.items() if g == f] for f in _PAIRS}
+    block = empty_frames(1024)
+    n = 0
+    current_t: int | None = None
+    frame_fields: set[str] = set()
+    pair_last: dict[int, float] = {}
+
+    def flush(frames):
+        log.write_ticks(frames)
+        plausibility.add(frames)
+        counts["ticks"] += len(frames)
+
+    channel, value, t_all = data.channel, data.value, data.t_ms
+    for k in order.tolist():
+        cid, v, t = int(channel[k]), float(value[k]), int(t_all[k])
+        if cid not in field_of:
+            log.write_extra(name_of(cid), t, v)
+            continue
+        if v == 0.0:
+            counts["idle_zeros"] += 1
+            continue
+        if t != current_t:
+            if frame_fields:
+                n += 1
+                if n == len(block):
+                    flush(block)
+                    block, n = empty_frames(1024), 0
+            current_t, frame_fields = t, set()
+            block[n] = empty_frames(1)[0]
+            block["t_ms"][n] = t
+        field_name = field_of[cid]
+        if field_name in _PAIRS:
+            pair_last[cid] = v
+            if not all(c in pair_last for c in partners[field_name]):
+                continue
+            converted = math.fsum(pair_last[c] for c in partners[field_name])
+        else:
+            converted = converters[field_name](v)
+        if field_name in frame_fields and field_name not in _PAIRS:
+            counts["superseded"] += 1
+        block[field_name][n] = converted
+        filled.add(field_name)
+        frame_fields.add(field_name)
+    if frame_fields:
+        n += 1
+    if n:
+        flush(block[:n])

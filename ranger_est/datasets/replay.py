@@ -34,7 +34,9 @@ from .codec import codec
 from .log_reader import LogReader
 from .log_writer import LogWriter, estimate_values
 from .metadata import LogMetadata
+from .plausibility import log_profile
 from .quality import InputMonitor, InputPolicy
+from .sparse import ReadingIntervals, RobotEstimates, sparsity
 from .topics import FRAMES_TOPIC, error_topic, estimate_topic
 
 #: Names of the per-estimator scores, in the order of the ``--json`` document.
@@ -131,6 +133,11 @@ class ReplayResult:
         ticks with a non-finite state estimate.
     salvage : dict or None
         The salvage report, when the log was read with ``salvage``.
+    sparse : dict
+        Per estimator, :func:`~ranger_est.datasets.sparse.sparsity` of the log.
+    log_shows : dict or None
+        When the log is too sparse for some estimator, what it does show: ``contacts``
+        (per leg pair and ``steps``) and ``robot_estimates`` (the ``EST_*`` channels).
     """
 
     ticks: int
@@ -138,10 +145,23 @@ class ReplayResult:
     input: dict
     estimates: dict[str, dict[str, int]] = field(default_factory=dict)
     salvage: dict | None = None
+    sparse: dict[str, dict] = field(default_factory=dict)
+    log_shows: dict | None = None
+
+    @property
+    def too_sparse(self) -> dict[str, str]:
+        """Name -> reason, for the estimators the log is too sparse for."""
+        return {n: v["reason"] for n, v in self.sparse.items() if v["too_sparse"]}
 
     def as_json(self) -> dict:
-        """The ``--json`` document: ``{"ticks": N, "estimators": {NAME: {scores}}}``."""
-        return {"ticks": self.ticks, "estimators": {n: dict(s) for n, s in self.scores.items()}}
+        """The ``--json`` document: ``{"ticks": N, "estimators": {NAME: {scores}}}``, plus
+        ``too_sparse`` (name -> reason) and ``log_shows`` when the log is too sparse for an
+        estimator."""
+        doc = {"ticks": self.ticks, "estimators": {n: dict(s) for n, s in self.scores.items()}}
+        if self.too_sparse:
+            doc["too_sparse"] = self.too_sparse
+            doc["log_shows"] = self.log_shows
+        return doc
 
     def as_record(self) -> dict:
         """Everything, for the ``ranger_est.replay`` metadata record of the output log."""
@@ -151,20 +171,25 @@ class ReplayResult:
             "input": self.input,
             "estimates": self.estimates,
             "salvage": self.salvage,
+            **({"sparse": self.sparse, "log_shows": self.log_shows} if self.too_sparse else {}),
         }
 
 
 def estimator_context(metadata: LogMetadata | None, options: dict | None = None) -> EstimatorContext:
     """The context an estimator gets for a log: the nominal parameters the log recorded.
 
-    Nominal robot/sensor parameters are used when recorded, else the true ones the log was made
-    with, else the defaults (paper Table 1; the sensor suite's defaults). Estimators read only
+    Nominal robot/sensor parameters are used when recorded, else those of the hardware profile
+    the log declares (``notes.hardware``), else the true ones the log was made with, else the
+    defaults (paper Table 1; the sensor suite's defaults). Estimators read only
     ``sensors.nominal`` (the sensor package's contract), so passing the true record is safe.
     """
     meta = metadata or LogMetadata(source="unknown")
-    robot = meta.nominal_robot or meta.robot or RobotParameters()
-    sensors = meta.nominal_sensors or meta.sensors or SensorSuiteParameters()
-    return EstimatorContext(robot=robot, sensors=sensors, mode=meta.mode, options=dict(options or {}))
+    profile, declared = log_profile(meta)
+    robot = meta.nominal_robot or (profile.robot if declared else None) or meta.robot or RobotParameters()
+    sensors = (meta.nominal_sensors or (profile.sensors if declared else None) or meta.sensors
+               or SensorSuiteParameters())
+    return EstimatorContext(robot=robot, sensors=sensors, mode=meta.mode, options=dict(options or {}),
+                            hardware=profile.name)
 
 
 def replay(
@@ -231,6 +256,7 @@ def replay(
         },
     )
     monitor = InputMonitor(policy)
+    intervals = ReadingIntervals(_contact_threshold(context))
     scores = {name: ErrorScore() for name in estimators}
     counts = {name: {"written": 0, "skipped_no_truth": 0} for name in estimators}
     total_blocks = _expected_blocks(reader, block_size)
@@ -252,11 +278,16 @@ def replay(
         t0_ms = None
         for block in blocks:
             verdict = monitor.check(block.frames)
+            intervals.add(verdict.frames[verdict.accept])
             if t0_ms is None and len(block.frames):
                 t0_ms = int(block.frames["t_ms"][0])
             _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts)
         for name in estimators:
             counts[name]["nonfinite_state"] = scores[name].nonfinite_estimates
+        sparse = sparsity(models, intervals, context.robot)
+        log_shows = None
+        if any(v["too_sparse"] for v in sparse.values()):
+            log_shows = {"contacts": intervals.contacts(), "robot_estimates": robot_estimates(reader)}
         result = ReplayResult(
             ticks=monitor.accepted,
             scores={
@@ -266,9 +297,32 @@ def replay(
             input=monitor.summary(),
             estimates=counts,
             salvage=reader.salvage_report.as_dict() if salvage else None,
+            sparse=sparse,
+            log_shows=log_shows,
         )
         writer.add_record(REPLAY_RECORD, result.as_record())
     return result
+
+
+def _contact_threshold(context: EstimatorContext) -> float:
+    """The nominal contact threshold of the context's sensors (sensor units)."""
+    sensors = context.sensors
+    nominal = getattr(sensors, "nominal", sensors)
+    return float(nominal.contact.threshold_raw)
+
+
+def robot_estimates(reader: LogReader) -> dict[str, dict]:
+    """:class:`~ranger_est.datasets.sparse.RobotEstimates` of a log's ``EST_*`` extra channels
+    (one more pass over the file, only when it has such channels)."""
+    summary = RobotEstimates()
+    if not any(RobotEstimates.wants(t) for t in reader.topics):
+        return {}
+    extra_codec = codec("extra")
+    for channel, message, _ in reader.messages():
+        if RobotEstimates.wants(channel.topic):
+            row = extra_codec.decode([message.data], f"{reader.path}: {channel.topic}")[0]
+            summary.add(channel.topic, int(row["t_ms"]), float(row["value"]))
+    return summary.summary()
 
 
 def _expected_blocks(reader: LogReader, block_size: int) -> int:

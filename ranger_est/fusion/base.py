@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..sensors.profiles import DEFAULT_PROFILE
+
 #: Names of the four model-convention state components, in state order.
 STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot")
 
@@ -146,9 +148,14 @@ class EstimatorContext:
         ``"balance"`` (outer legs on the ground, Table 2 mapping) or ``"walking"``.
     options : dict
         Estimator-specific keyword options (validated by the estimator's parameter record).
+    hardware : str
+        Name of the hardware profile the log comes from
+        (:data:`ranger_est.sensors.profiles.PROFILES`); ``robot`` and ``sensors`` hold its
+        nominal parameters unless the log recorded its own. Default: the paper's robot.
     """
 
     robot: object
     sensors: object
     mode: str = "balance"
     options: dict = field(default_factory=dict)
+    hardware: str = DEFAULT_PROFILE

@@ -400,6 +400,21 @@ class ComplementaryFilter(Estimator):
         return cls(context.sensors, ComplementaryParameters.from_options(dict(context.options)), robot,
                    mode=context.mode)
 
+    def input_fields(self) -> tuple[str, ...]:
+        """Frame fields measured from (:mod:`.inputs`): gyros, hip, contacts, and per options the
+        accelerometer, the ankles (double stance) and the filtered gyros."""
+        p = self.params
+        fields = ["gyro_outer_adc", "gyro_inner_adc", "hip_counts", "contact_outer", "contact_inner"]
+        if p.use_accel_z or p.use_accel_x:
+            fields.append("accel_z_adc")
+            if self.nominal.accelerometer.x_axis_enabled:
+                fields.append("accel_x_adc")
+        if p.use_double_stance:
+            fields += ["ankle_outer_counts", "ankle_inner_counts"]
+        if p.rate_source == "filtered":
+            fields += ["gyro_outer_filtered", "gyro_inner_filtered"]
+        return tuple(fields)
+
     def reset(self) -> None:
         """Power-on state: no calibration, nothing integrated, nominal offsets."""
         self._U = np.zeros((3, 3))

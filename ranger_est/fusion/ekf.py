@@ -366,6 +366,15 @@ class ExtendedKalmanEstimator(Estimator):
         """Registry factory."""
         return cls(context)
 
+    def input_fields(self) -> tuple[str, ...]:
+        """Frame fields measured from (:mod:`.inputs`): gyros, hip, contacts, the accelerometer."""
+        fields = ["gyro_outer_adc", "gyro_inner_adc", "hip_counts", "contact_outer", "contact_inner"]
+        if self.params.use_accel_z:
+            fields.append("accel_z_adc")
+        if self.params.use_accel_x and self.frontend.nominal.accelerometer.x_axis_enabled:
+            fields.append("accel_x_adc")
+        return tuple(fields)
+
     def reset(self) -> None:
         self.frontend.reset()
         self.memory[:] = 0.0

@@ -283,6 +283,12 @@ class LegacyEstimator(Estimator):
         return cls(_nominal_of(context.sensors), LegacyParameters.from_options(dict(context.options)),
                    mode=context.mode)
 
+    def input_fields(self) -> tuple[str, ...]:
+        """Frame fields measured from (:mod:`.inputs`): the firmware-filtered gyros (C-2.2.2),
+        the hip and ankle counters and the contact bits."""
+        return ("gyro_outer_filtered", "gyro_inner_filtered", "hip_counts", "ankle_outer_counts",
+                "ankle_inner_counts", "contact_outer", "contact_inner")
+
     def reset(self) -> None:
         """Power-on state: nominal offsets and gains, uncalibrated encoders, nothing integrated."""
         self._V, self._W, self._I = lk.initial_state(self._P, self._initial)

@@ -285,6 +285,8 @@ def log_document(results: dict, settings: BenchSettings) -> list:
         + f"Library version {results['library_version']}."
     )))
     b.extend(_estimator_list(results))
+    if log.get("log_shows"):
+        b.extend(_log_shows_blocks(log))
     if log["skipped"]:
         b.append(("table", ["estimator", "skipped"], [[f"`{n}`", r] for n, r in log["skipped"].items()]))
     est = log["estimators"]
@@ -296,6 +298,24 @@ def log_document(results: dict, settings: BenchSettings) -> list:
         b.extend(_no_truth_blocks(results, settings))
         b.extend(_failed_blocks(est))
     b.extend(_provenance_blocks(results))
+    return b
+
+
+def _log_shows_blocks(log: dict) -> list:
+    """What a log too sparse for an estimator shows (``datasets.sparse``)."""
+    shows = log["log_shows"]
+    c = shows["contacts"]
+    b = [("h2", "What the sparse log shows"),
+         ("p", " ".join(log["too_sparse"].values()) + f". Steps counted from the contact channels: "
+               f"{c['steps']} (heel-strikes of both leg pairs; a lower bound when a stance or swing "
+               "phase is shorter than the contact interval).")]
+    rows = [[leg, _fmt(c[leg]["readings"]), _fmt(c[leg]["loaded_fraction"]), _fmt(c[leg]["heel_strikes"])]
+            for leg in ("outer", "inner")]
+    b.append(("table", ["leg pair", "contact readings", "loaded fraction", "heel-strikes"], rows))
+    if shows["robot_estimates"]:
+        rows = [[f"`{n}`", _fmt(e["readings"]), _fmt(e["median_interval_ms"]), _fmt(e["last"]), _fmt(e["min"]),
+                 _fmt(e["max"]), _fmt(e["mean"])] for n, e in shows["robot_estimates"].items()]
+        b.append(("table", ["robot's own estimate", "readings", "interval (ms)", "last", "min", "max", "mean"], rows))
     return b
 
 

@@ -13,8 +13,10 @@ from collections.abc import Iterable
 import numpy as np
 
 from ..datasets.dataset import Dataset, read_dataset
+from ..datasets.log_reader import LogReader
 from ..datasets.quality import InputMonitor
-from ..datasets.replay import estimator_context
+from ..datasets.replay import estimator_context, robot_estimates
+from ..datasets.sparse import ReadingIntervals, sparsity
 from ..fusion import registry
 from . import figures
 from .bench import dataset_figures, dataset_provenance, report_header
@@ -81,10 +83,24 @@ def bench_log(
     }
     t_s = frame_times_s(frames)
     runs, per_estimator, skipped = {}, {}, {}
-    for name in names:
-        model = registry.create(name, estimator_context(data.metadata))
+    context = estimator_context(data.metadata)
+    models = {name: registry.create(name, context) for name in names}
+    intervals = ReadingIntervals(float(getattr(context.sensors, "nominal", context.sensors).contact.threshold_raw))
+    intervals.add(frames)
+    sparse = sparsity(models, intervals, context.robot)
+    too_sparse = {n: v["reason"] for n, v in sparse.items() if v["too_sparse"]}
+    results["log"]["sparse"] = sparse
+    results["log"]["too_sparse"] = too_sparse
+    results["log"]["log_shows"] = (
+        {"contacts": intervals.contacts(), "robot_estimates": robot_estimates(LogReader(path))}
+        if too_sparse else None
+    )
+    for name, model in models.items():
         if getattr(model, "needs_truth", False) and not has_truth:
             skipped[name] = "needs truth; this log has none"
+            continue
+        if name in too_sparse:
+            skipped[name] = too_sparse[name]
             continue
         try:
             runs[name] = run_estimator(name, data)
