@@ -25,9 +25,11 @@ import numpy as np
 from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s, unwrap_counts
 from ..sensors.filters import DigitalFilter
 from ..sensors.gyro import gyro_codes_to_rate_rad_s
+from ..sensors.parameters import NominalConstants
+from ..sensors.profiles import hardware_profile
 from .atomic import atomic_output
 from .dataset import write_dataset
-from .ranger_daq import BUILTIN_CHANNELS, DaqConversion
+from .ranger_daq import BUILTIN_CHANNELS, DEFAULT_HARDWARE, DaqConversion
 from .scenarios import generate
 
 #: Channel -> logging period, ms (assumption: the later robot's DAQ sampled the IMU and the hip
@@ -57,8 +59,11 @@ PERIOD_MS = {
 def telemetry_values(frames: np.ndarray, conversion: DaqConversion | None = None) -> dict[str, np.ndarray]:
     """The later robot's logged value of each channel of :data:`PERIOD_MS` at every frame.
 
-    The inverse of :mod:`.ranger_daq`'s mapping, with the same nominal constants: rad, rad/s
-    from the gyro codes and encoder counts, amperes from the commanded torques; each heel pair's
+    The inverse of :mod:`.ranger_daq`'s mapping, with the nominal constants the frames were
+    made with (the scenario's: the paper's robot): rad, rad/s from the gyro codes and encoder
+    counts, the ankle angles as the later firmware reads them (plus the ankle zeros of the
+    import's default profile, :data:`.ranger_daq.DEFAULT_HARDWARE`, so that the import gives the
+    frames back), amperes from the commanded torques; each heel pair's
     sum split evenly between its two sensors (assumption); the firmware's filtered contact sum is
     the pair sum through the nominal firmware filter (``nominal.filters``, as the sensor suite
     filters it before its threshold). ``TIMESTAMP`` logs ``t_ms``.
@@ -72,7 +77,8 @@ def telemetry_values(frames: np.ndarray, conversion: DaqConversion | None = None
     dict channel name -> float array (n,)
     """
     conv = conversion or DaqConversion()
-    n = conv.nominal
+    n = NominalConstants()
+    profile = hardware_profile(DEFAULT_HARDWARE)
     hip, ankle = n.hip_encoder, n.ankle_encoder
     k_t = conv.motor_torque_constant_nm_a
 
@@ -89,9 +95,9 @@ def telemetry_values(frames: np.ndarray, conversion: DaqConversion | None = None
         "MCH_ANGLE": angle("hip_counts", hip),
         "MCH_ANG_RATE": rate_counts_to_rad_s(frames["hip_rate_counts_s"], hip),
         "MCH_COMMAND_CURRENT": frames["hip_torque_cmd_nm"] / (k_t * hip.gear_ratio),
-        "MCFO_RIGHT_ANKLE_ANGLE": angle("ankle_outer_counts", ankle),
+        "MCFO_RIGHT_ANKLE_ANGLE": angle("ankle_outer_counts", ankle) + profile.ankle_zero_outer_rad,
         "MCFO_RIGHT_ANKLE_RATE": rate_counts_to_rad_s(frames["ankle_outer_rate_counts_s"], ankle),
-        "MCFI_MID_ANKLE_ANGLE": angle("ankle_inner_counts", ankle),
+        "MCFI_MID_ANKLE_ANGLE": angle("ankle_inner_counts", ankle) + profile.ankle_zero_inner_rad,
         "MCFI_ANKLE_RATE": rate_counts_to_rad_s(frames["ankle_inner_rate_counts_s"], ankle),
         "MCFO_COMMAND_CURRENT": frames["ankle_outer_torque_cmd_nm"] / (k_t * ankle.gear_ratio),
         "MCFI_COMMAND_CURRENT": frames["ankle_inner_torque_cmd_nm"] / (k_t * ankle.gear_ratio),

@@ -1,0 +1,72 @@
+"""A log written from docs/datasets.md ("Writing a log without ranger_est") with only `mcap`.
+
+The writer below uses the mcap package and the standard library; it does not import ranger_est.
+The log must read and replay exactly as the same frames written by ranger_est's own writer.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from mcap.writer import Writer
+from synthetic_logs import make_dataset
+
+from ranger_est.datasets.dataset import Dataset, read_dataset, write_dataset
+from ranger_est.datasets.mcap_log import LogReader
+from ranger_est.datasets.metadata import LogMetadata
+from ranger_est.datasets.replay import replay
+
+SCHEMAS = Path(__file__).resolve().parents[1] / "ranger_est" / "datasets" / "schemas"
+
+
+def write_third_party_log(path: Path, ticks: list[dict], hardware: str) -> None:
+    """Follow the docs: schema, channel, the ranger_est metadata record, one JSON message a tick."""
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="a third-party tool")
+        metadata = {
+            "schema_version": 1, "library_version": "external", "source": "bench-rig",
+            "mode": "balance", "topics": {}, "notes": {"hardware": hardware},
+        }
+        writer.add_metadata("ranger_est", {k: json.dumps(v) for k, v in metadata.items()})
+        schema_id = writer.register_schema(
+            name="ranger_est.frame.v1", encoding="jsonschema",
+            data=(SCHEMAS / "frame.v1.json").read_bytes(),
+        )
+        channel_id = writer.register_channel(topic="/ranger/frames", message_encoding="json", schema_id=schema_id)
+        for seq, tick in enumerate(ticks):
+            t_ns = tick["t_ms"] * 1_000_000
+            writer.add_message(channel_id, log_time=t_ns, data=json.dumps(tick).encode(),
+                               publish_time=t_ns, sequence=seq)
+        writer.finish()
+
+
+def test_a_log_written_from_the_docs_replays_like_our_own(tmp_path):
+    data = make_dataset(300, dt_ms=2, seed=11, truth=False)
+    frames = data.frames
+    frames["robot_mode"] = 4.0  # balance
+    ticks = []
+    for record in frames:
+        tick = {"t_ms": int(record["t_ms"])}
+        for name in frames.dtype.names[1:]:
+            value = float(record[name])
+            if not math.isnan(value):  # absent readings are left out
+                tick[name] = value
+        ticks.append(tick)
+    theirs = tmp_path / "theirs.mcap"
+    write_third_party_log(theirs, ticks, "ranger-2015")
+    ours = tmp_path / "ours.mcap"
+    write_dataset(ours, Dataset(None, frames, LogMetadata(source="bench-rig", notes={"hardware": "ranger-2015"})))
+
+    read = read_dataset(theirs)
+    assert read.frames.tobytes() == frames.tobytes()
+    assert LogReader(theirs).metadata.notes["hardware"] == "ranger-2015"
+    a = replay(theirs, ["legacy", "complementary"], tmp_path / "a.mcap")
+    b = replay(ours, ["legacy", "complementary"], tmp_path / "b.mcap")
+    assert a.ticks == b.ticks == len(frames) and a.input == b.input
+    for name in ("legacy", "complementary"):
+        ea = LogReader(tmp_path / "a.mcap").read_topic(f"/ranger/estimate/{name}")
+        eb = LogReader(tmp_path / "b.mcap").read_topic(f"/ranger/estimate/{name}")
+        assert ea.tobytes() == eb.tobytes()
+        assert np.isfinite(ea["theta"]).any()
