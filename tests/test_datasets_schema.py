@@ -102,7 +102,8 @@ def test_truth_time_must_be_finite():
 def test_decode_names_missing_required_fields_and_non_numbers():
     with pytest.raises(LogError, match="lack the required field.*t_ms"):
         codec("frame").decode([b'{"gyro_outer_adc": 1.0}'], "LOG /ranger/frames")
-    with pytest.raises(LogError, match="gyro_outer_adc holds 'abc', not a number"):
+    with pytest.raises(LogError, match=r"frame message 0 of the block \(t_ms 1\): field gyro_outer_adc holds 'abc' "
+                                       r"\(str\); the schema wants a number"):
         codec("frame").decode([b'{"t_ms": 1, "gyro_outer_adc": "abc"}'], "LOG")
     with pytest.raises(LogError, match="message 1 of the block is not valid JSON"):
         codec("frame").decode([b'{"t_ms": 1}', b'{"t_ms": '], "LOG")

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from mcap.writer import Writer
 from synthetic_logs import make_dataset
 
@@ -16,6 +17,7 @@ from ranger_est.datasets.dataset import Dataset, read_dataset, write_dataset
 from ranger_est.datasets.mcap_log import LogReader
 from ranger_est.datasets.metadata import LogMetadata
 from ranger_est.datasets.replay import replay
+from ranger_est.errors import LogError
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "ranger_est" / "datasets" / "schemas"
 
@@ -36,7 +38,7 @@ def write_third_party_log(path: Path, ticks: list[dict], hardware: str) -> None:
         )
         channel_id = writer.register_channel(topic="/ranger/frames", message_encoding="json", schema_id=schema_id)
         for seq, tick in enumerate(ticks):
-            t_ns = tick["t_ms"] * 1_000_000
+            t_ns = int(tick["t_ms"] * 1_000_000)
             writer.add_message(channel_id, log_time=t_ns, data=json.dumps(tick).encode(),
                                publish_time=t_ns, sequence=seq)
         writer.finish()
@@ -70,3 +72,20 @@ def test_a_log_written_from_the_docs_replays_like_our_own(tmp_path):
         eb = LogReader(tmp_path / "b.mcap").read_topic(f"/ranger/estimate/{name}")
         assert ea.tobytes() == eb.tobytes()
         assert np.isfinite(ea["theta"]).any()
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"t_ms": 4.5}, r"frame message 2 of the block: field t_ms holds 4.5 \(float\); the schema wants an integer"),
+    ({"t_ms": True}, r"frame message 2 of the block: field t_ms holds True \(bool\); the schema wants an integer"),
+    ({"t_ms": 4, "contact_outer": True},
+     r"frame message 2 of the block \(t_ms 4\): field contact_outer holds True \(bool\); the schema wants a number"),
+    ({"t_ms": 4, "hip_counts": "12"},
+     r"frame message 2 of the block \(t_ms 4\): field hip_counts holds '12' \(str\); the schema wants a number"),
+])
+def test_values_the_schema_does_not_allow_are_named(tmp_path, bad, message):
+    path = tmp_path / "bad.mcap"
+    write_third_party_log(path, [{"t_ms": 0}, {"t_ms": 2}, bad, {"t_ms": 6}], "ranger-2008")
+    with pytest.raises(LogError, match=message):
+        read_dataset(path)
+    with pytest.raises(LogError, match=message):
+        replay(path, ["legacy"], tmp_path / "r.mcap")

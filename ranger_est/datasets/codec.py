@@ -20,6 +20,10 @@ from .schema import FIELD_TABLES, NONFINITE_KEY
 
 _dumps = orjson.dumps
 
+# Python types of the decoded JSON values a number or integer field accepts (not bool, which
+# Python counts as an int: JSON Schema does not).
+_NUMERIC_TYPES = frozenset({int, float})
+
 
 class RecordCodec:
     """Encoder/decoder of one message kind (``frame``, ``truth``, ``estimate``, ``error``, ``extra``).
@@ -40,6 +44,10 @@ class RecordCodec:
         self.required = tuple(
             f.name for f in fields if f.name == time_field or not f.dtype.startswith("f")
         )
+        self._int_range = {
+            f.name: (int(np.iinfo(f.dtype).min), int(np.iinfo(f.dtype).max))
+            for f in fields if not f.dtype.startswith("f")
+        }
 
     # ----------------------------------------------------------------------------- encoding
     def encode_values(self, values: tuple) -> bytes:
@@ -104,7 +112,14 @@ class RecordCodec:
             raise LogError(f"{where}: message {index} of the block is not valid JSON ({exc})") from None
 
     def from_docs(self, docs: list, where: str) -> np.ndarray:
-        """Fill a structured array from decoded JSON objects (absent float fields become NaN)."""
+        """Fill a structured array from decoded JSON objects (absent float fields become NaN).
+
+        Values are checked against the message schema (:func:`.schema.message_schema`): a
+        ``number`` field takes an integer or a float, an ``integer`` field an integer (or a
+        float with no fraction, as JSON Schema allows) within its dtype's range; a boolean, a
+        string or anything else is an error naming the field and the message's index in the
+        block.
+        """
         out = np.empty(len(docs), dtype=self.dtype)
         if not all(isinstance(d, dict) for d in docs):
             raise LogError(f"{where}: a {self.kind} message is not a JSON object")
@@ -116,6 +131,7 @@ class RecordCodec:
                     raise LogError(self._missing(docs, where)) from None
             else:
                 column = [d.get(name) for d in docs]
+            self._check_types(name, column, docs, where)
             try:
                 out[name] = np.array(column, dtype=float if name in self.float_names else None)
             except (TypeError, ValueError, OverflowError):
@@ -130,6 +146,28 @@ class RecordCodec:
             if marks:
                 self._apply_nonfinite(out, i, marks, where)
         return out
+
+    def _check_types(self, name: str, column: list, docs: list, where: str) -> None:
+        """Raise naming the first value of a column that its schema type does not allow."""
+        is_float = name in self.float_names
+        allowed = _NUMERIC_TYPES if name in self.required else _NUMERIC_TYPES | {type(None)}
+        if not set(map(type, column)) <= allowed:
+            i = next(i for i, v in enumerate(column) if type(v) not in allowed)
+            self._bad_value(name, i, column[i], docs, where, "a number" if is_float else "an integer")
+        if is_float:
+            return
+        lo, hi = self._int_range[name]
+        values = np.asarray(column, dtype=np.float64)
+        ok = np.isfinite(values) & (values == np.floor(values)) & (values >= lo) & (values < hi + 1.0)
+        if not ok.all():
+            i = int(np.argmin(ok))
+            self._bad_value(name, i, column[i], docs, where, f"an integer in [{lo}, {hi}]")
+
+    def _bad_value(self, name: str, i: int, value, docs: list, where: str, want: str) -> None:
+        t = docs[i].get(self.time_field)
+        at = f" ({self.time_field} {t!r})" if name != self.time_field and isinstance(t, int | float) else ""
+        raise LogError(f"{where}: {self.kind} message {i} of the block{at}: field {name} holds {value!r} "
+                       f"({type(value).__name__}); the schema wants {want}")
 
     def _missing(self, docs: list, where: str) -> str:
         missing = sorted({n for d in docs for n in self.required if n not in d})
