@@ -246,3 +246,22 @@ def test_bench_log_flags_the_sparse_log(walking, tmp_path, capsys):
     assert set(log["too_sparse"]) == {"legacy", "ekf"} and set(log["skipped"]) == {"legacy", "ekf"}
     assert log["log_shows"]["contacts"]["steps"] == 22
     assert "What the sparse log shows" in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_non_finite_values_are_kept_or_skipped_never_a_crash(tmp_path):
+    text = tmp_path / "inf.txt"
+    text.write_text("14\tinf\t100\n14\t0.1\t102\n37\t-inf\t104\n145\tnan\t106\n")
+    report = import_daq(text, tmp_path / "inf.mcap")
+    assert report["ticks"] == 3 and report["nan_values"] == 1
+    assert "gyro_outer_adc" in report["empty_frame_fields"]
+    info = log_info(tmp_path / "inf.mcap")["frames"]
+    assert info["inf_readings"] == {"hip_counts": 1, "ankle_outer_counts": 1}
+
+
+def test_a_csv_table_naming_a_channel_twice_is_an_error(tmp_path):
+    table = tmp_path / "dup.csv"
+    table.write_text("TIMESTAMP,0\nUI_ROLL,0\nUI_ROLL,0\n")
+    text = tmp_path / "t.txt"
+    text.write_text("1\t0.1\t100\n")
+    with pytest.raises(LogError, match=r"dup.csv: channel name UI_ROLL is used by ids 1 and 2"):
+        import_daq(text, tmp_path / "x.mcap", channel_table=table)

@@ -153,7 +153,7 @@ def _info(args: argparse.Namespace) -> int:
         hw = doc["hardware"]
         implausible = frames["implausible_readings"]
         print(f"  hardware {hw['profile']}" + ("" if hw["declared"] else " (not declared: the default)")
-              + f"; implausible readings: {'none' if not implausible else ''}")
+              + f"; implausible readings: {'none' if not implausible else f'{len(implausible)} field(s)'}")
         for name, c in implausible.items():
             lo, hi = c["plausible"]
             print(f"    {name:<26} {c['count']:>7}  in {c['min']:.4g} .. {c['max']:.4g} {c['unit']} "

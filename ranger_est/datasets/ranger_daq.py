@@ -18,7 +18,8 @@ range; anything else is an error naming the line.
 **Frames.** A frame field that no reading filled at that timestamp is NaN: nothing is held or
 interpolated (the two feet of a pair are the exception: their sum uses the partner's most recent
 reading). A logged 0 of a mapped channel stands for an idle channel and is not a reading
-(``idle_zeros``). Every channel without a frame field is kept, value as logged, on
+(``idle_zeros``), nor is a NaN (``nan_values``); an infinite value is kept (``dataset info``
+counts it, ``replay`` treats it as absent). Every channel without a frame field is kept, value as logged, on
 ``/ranger/extra/NAME`` (an id missing from the table keeps its number as its name).
 
 **Units and hardware.** The later robot logged physical values (radians, rad/s, amperes); frames
@@ -276,7 +277,7 @@ def import_daq(
     -------
     dict
         ``ticks`` (frames written), ``readings``, ``idle_zeros`` (zero readings of mapped
-        channels, not used), ``superseded_readings`` (a field read twice in one ms: the earlier
+        channels, not used), ``nan_values`` (NaN readings of mapped channels: no reading), ``superseded_readings`` (a field read twice in one ms: the earlier
         line replaced), ``lines_out_of_order`` (readings earlier than a preceding line's
         timestamp, put in order), ``mapped_channels`` (name -> frame field),
         ``unmapped_fields`` (frame fields whose channel the table lacks), ``extra_channels``
@@ -334,7 +335,7 @@ def import_daq(
         },
     )
     plausibility = PlausibilityCounter(profile)
-    counts = {"ticks": 0, "idle_zeros": 0, "superseded": 0}
+    counts = {"ticks": 0, "idle_zeros": 0, "nan_values": 0, "superseded": 0}
     filled: set[str] = set()
     with LogWriter(out, metadata, extra_channels=extra, force=force) as log:
         _write_frames(log, data, order, field_of, converters, name_of, plausibility, filled, counts)
@@ -345,6 +346,7 @@ def import_daq(
         "ticks": counts["ticks"],
         "readings": int(len(data.t_ms)),
         "idle_zeros": counts["idle_zeros"],
+        "nan_values": counts["nan_values"],
         "superseded_readings": counts["superseded"],
         "lines_out_of_order": out_of_order,
         "mapped_channels": mapped,
@@ -381,6 +383,9 @@ def _write_frames(log, data, order, field_of, converters, name_of, plausibility,
             continue
         if v == 0.0:
             counts["idle_zeros"] += 1
+            continue
+        if math.isnan(v):
+            counts["nan_values"] += 1
             continue
         if t != current_t:
             if frame_fields:
