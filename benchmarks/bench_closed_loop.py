@@ -5,7 +5,7 @@
   compiled engine (plant, sensor suite, EKF kernel and law in one numba loop), against the same
   loop assembled from public pieces the usual way (peer): ``scipy.integrate.solve_ivp`` (DOP853)
   integrating Eqs. 1-2 over each 1 ms tick with the torque held, the truth record of
-  ``records.balance_truth``, the sensor suite's streaming ``step``, and the EKF on its filterpy
+  ``model.balance_truth``, the sensor suite's streaming ``step``, and the EKF on its filterpy
   backend (``filterpy.kalman.ExtendedKalmanFilter`` predict/update each tick). Both use the
   saturation-only actuator, so that solve_ivp integrates the same equations.
 * The projection the issue asks for: 1,000 trials of 30 s (after a 2 s calibration hold) with the
@@ -28,7 +28,8 @@ from ranger_est.control.designs import create as create_controller
 from ranger_est.fusion import registry
 from ranger_est.fusion.base import EstimatorContext
 from ranger_est.model import state_derivative
-from ranger_est.records import ROBOT_MODES, balance_truth
+from ranger_est.model.truth_record import balance_truth
+from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite
 from ranger_est.sensors.suite import empty_commands, hip_pwm_from_torque
 from ranger_est.sim.actuator import ActuatorParameters

@@ -35,7 +35,8 @@ from ranger_est.fusion.base import EstimatorContext
 from ranger_est.fusion.complementary import ComplementaryFilter, ComplementaryParameters
 from ranger_est.fusion.legacy import LegacyEstimator
 from ranger_est.model.parameters import RobotParameters
-from ranger_est.records import ROBOT_MODES, balance_truth
+from ranger_est.model.truth_record import balance_truth
+from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
 from ranger_est.sim.balance_truth import generate_balance_truth
 

@@ -20,10 +20,11 @@ from timing import best_of, estimator_rows
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.fusion.base import EstimatorContext
 from ranger_est.fusion.ekf import EKFParameters, ExtendedKalmanEstimator
-from ranger_est.records import ROBOT_MODES, balance_truth
+from ranger_est.model.parameters import TABLE1_ROBOT
+from ranger_est.model.truth_record import balance_truth
+from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
 from ranger_est.sim import generate_balance_truth
-from ranger_est.sim.batch import TABLE1_ROBOT
 
 _SEED = 5
 _N_CAL = 1500

@@ -19,8 +19,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .model.parameters import RobotParameters
-
 
 class Field(NamedTuple):
     """One field of a record: name, numpy dtype, unit and meaning."""
@@ -112,70 +110,3 @@ def empty_frames(n_ticks: int) -> np.ndarray:
     for f in FRAME_FIELDS[1:]:
         frames[f.name] = np.nan
     return frames
-
-
-def balance_truth(
-    params: RobotParameters,
-    t_s: np.ndarray,
-    x: np.ndarray,
-    x_dot: np.ndarray,
-    hip_torque_nm: np.ndarray,
-) -> np.ndarray:
-    """Truth records for balance on the outer legs (outer foot pinned at the world origin).
-
-    Parameters
-    ----------
-    params : RobotParameters
-        Model parameters (leg length, masses and centre-of-mass distances for the foot load).
-    t_s : (n,) array, s
-    x : (n, 4) array
-        Model state [theta, theta_dot, phi, phi_dot]; theta_outer = theta and
-        theta_inner = theta + phi.
-    x_dot : (n, 4) array
-        Its time derivative (gives the angular accelerations).
-    hip_torque_nm : (n,) array
-        Applied hip torque, N m.
-    """
-    n = len(t_s)
-    truth = empty_truth(n)
-    th, thd, thdd = x[:, 0], x[:, 1], x_dot[:, 1]
-    ps, psd, psdd = th + x[:, 2], thd + x[:, 3], thdd + x_dot[:, 3]
-    truth["t_s"] = t_s
-    truth["theta_outer"] = th
-    truth["theta_inner"] = ps
-    truth["theta_outer_dot"] = thd
-    truth["theta_inner_dot"] = psd
-    truth["theta_outer_ddot"] = thdd
-    truth["theta_inner_ddot"] = psdd
-    l = params.l
-    s, c = np.sin(th), np.cos(th)
-    truth["hip_x"] = -l * s
-    truth["hip_y"] = l * c
-    truth["hip_x_dot"] = -l * c * thd
-    truth["hip_y_dot"] = -l * s * thd
-    truth["hip_x_ddot"] = -l * (c * thdd - s * thd**2)
-    truth["hip_y_ddot"] = -l * (s * thdd + c * thd**2)
-    # Normal force on the outer foot: total weight plus total mass times the vertical
-    # acceleration of the centre of mass, y_com = [m_a a cos th + m_b (l cos th - b cos ps)] / M.
-    p = params
-    y_acc_outer = -(s * thdd + c * thd**2)
-    y_acc_inner_rel = np.sin(ps) * psdd + np.cos(ps) * psd**2
-    m_y_com_ddot = p.m_a * p.a * y_acc_outer + p.m_b * (l * y_acc_outer + p.b * y_acc_inner_rel)
-    truth["load_outer_n"] = p.total_mass * p.g + m_y_com_ddot
-    truth["contact_outer"] = 1
-    truth["stance"] = 0
-    truth["hip_torque_nm"] = hip_torque_nm
-    return truth
-
-
-def model_state(truth: np.ndarray) -> np.ndarray:
-    """Model state [theta, theta_dot, phi, phi_dot] of the outer legs as stance, shape (n, 4)."""
-    return np.stack(
-        [
-            truth["theta_outer"],
-            truth["theta_outer_dot"],
-            truth["theta_inner"] - truth["theta_outer"],
-            truth["theta_inner_dot"] - truth["theta_outer_dot"],
-        ],
-        axis=-1,
-    )

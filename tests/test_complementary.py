@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pytest
 import scipy.signal
 
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.errors import ParameterError
-from ranger_est.fusion import complementary_kernel as ck
 from ranger_est.fusion import create
 from ranger_est.fusion.base import EstimatorContext
 from ranger_est.fusion.complementary import (
@@ -23,10 +23,11 @@ from ranger_est.fusion.complementary import (
     pi_gains,
 )
 from ranger_est.fusion.legacy import LegacyEstimator
-from ranger_est.model.double_stance import solve_double_stance_resting
+from ranger_est.model.double_stance import solve_double_stance_resting, solve_outer_resting
 from ranger_est.model.feet import WalkerGeometry
 from ranger_est.model.parameters import RobotParameters
-from ranger_est.records import ROBOT_MODES, balance_truth, empty_frames
+from ranger_est.model.truth_record import balance_truth
+from ranger_est.records import ROBOT_MODES, empty_frames
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
 from ranger_est.sim.balance_truth import generate_balance_truth
 from ranger_est.sim.gait import GaitParameters, walking_truth
@@ -155,12 +156,13 @@ def test_compiled_double_stance_equals_the_model_solver():
     psi_o = rng.uniform(0.0, 0.45, n)
     psi_i = rng.uniform(0.0, 0.45, n)
     model = solve_double_stance_resting(geo, phi, psi_o, psi_i)
-    g = ck.Geometry(geo.l1, geo.l2, geo.sole_radius_m, geo.heel_angle_rad, geo.toe_angle_rad)
-    solve = ck.numba.njit(ck.solve_outer_resting)
+    g = geo.compiled()
+    solve = numba.njit(solve_outer_resting)  # the scalar form the filter's kernel inlines
     ours = np.array([solve(g, *args) for args in zip(phi, psi_o, psi_i, strict=True)])
     assert set(np.unique(model.part_outer)) >= {0, 1, 2}  # arcs, heels and toes all exercised
-    np.testing.assert_allclose(ours[:, 0], model.theta_outer, rtol=0, atol=1e-12, equal_nan=True)
-    np.testing.assert_array_equal(ours[:, 1].astype(bool), model.consistent)
+    np.testing.assert_array_equal(ours[:, 0], model.theta_outer)
+    np.testing.assert_array_equal(ours[:, 1], model.part_outer)
+    np.testing.assert_array_equal(ours[:, 3].astype(bool), model.consistent)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -14,10 +14,11 @@ from ranger_est.fusion import create, ekf_kernel, ekf_models
 from ranger_est.fusion import frontend as fe
 from ranger_est.fusion.base import Estimates, EstimatorContext
 from ranger_est.fusion.ekf import EKFParameters, ExtendedKalmanEstimator
-from ranger_est.records import ROBOT_MODES, balance_truth, model_state
+from ranger_est.model.parameters import TABLE1_ROBOT
+from ranger_est.model.truth_record import balance_truth, model_state
+from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
 from ranger_est.sim import generate_balance_truth
-from ranger_est.sim.batch import TABLE1_ROBOT
 
 ROBOT = PAPER_FINAL_DESIGN.plant(TABLE1_ROBOT)
 SENSORS = SensorSuiteParameters()

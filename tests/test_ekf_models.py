@@ -9,9 +9,9 @@ import pytest
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.fusion import ekf_models as M
 from ranger_est.model import linearize, state_derivative
-from ranger_est.records import balance_truth
+from ranger_est.model.parameters import TABLE1_ROBOT
+from ranger_est.model.truth_record import balance_truth
 from ranger_est.sensors import AccelerometerNominal, specific_force
-from ranger_est.sim.batch import TABLE1_ROBOT
 
 ROBOT = PAPER_FINAL_DESIGN.plant(TABLE1_ROBOT)
 ACC = AccelerometerNominal()
@@ -80,7 +80,7 @@ def test_jacobian_at_upright_is_eq_5():
 def _step(x, torque, dt, kind):
     xn = np.zeros(M.N_STATE)
     F = np.zeros((M.N_STATE, M.N_STATE))
-    M.transition(x, torque, dt, kind, R, NOISE, xn, F, np.zeros((5, 4)), np.zeros((4, 5)))
+    M.transition(x, torque, dt, kind, R, NOISE, xn, F, np.zeros((4, 5)))
     return xn, F
 
 
@@ -134,7 +134,7 @@ def test_kinematic_transition_and_noise_are_the_white_acceleration_model():
 
 
 def test_accelerometer_rows_equal_the_sensor_specific_force_for_a_pinned_foot():
-    # Independent: records.balance_truth computes the hip acceleration of the pinned outer leg,
+    # Independent: model.balance_truth computes the hip acceleration of the pinned outer leg,
     # and sensors.specific_force turns it into the reading.
     x4 = STATES[5]
     torque, tau = 0.5, 0.02

@@ -13,7 +13,7 @@ from ranger_est.fusion.base import Estimates
 from ranger_est.fusion.ekf import EKFParameters, ExtendedKalmanEstimator
 from ranger_est.fusion.ekf_models import X_SCALE_INNER, X_SCALE_OUTER
 from ranger_est.fusion.registry import create
-from ranger_est.records import model_state
+from ranger_est.model.truth_record import model_state
 from ranger_est.reports.scoring import state_errors
 from ranger_est.reports.standard_datasets import generate_dataset
 

@@ -23,7 +23,8 @@ from ranger_est.fusion.legacy import (
     model_from_variables,
 )
 from ranger_est.model import RobotParameters
-from ranger_est.records import ROBOT_MODES, model_state
+from ranger_est.model.truth_record import model_state
+from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import (
     NominalConstants,
     SensorSuite,

@@ -13,7 +13,7 @@ import pytest
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
 from ranger_est.fusion import observability as O
 from ranger_est.fusion.ekf import ExtendedKalmanEstimator
-from ranger_est.sim.batch import TABLE1_ROBOT
+from ranger_est.model.parameters import TABLE1_ROBOT
 
 ROBOT = PAPER_FINAL_DESIGN.plant(TABLE1_ROBOT)
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "fusion.md"

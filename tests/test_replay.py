@@ -17,7 +17,7 @@ from ranger_est.fusion import registry
 from ranger_est.fusion.base import Estimate, Estimator, empty_estimates
 from ranger_est.fusion.oracle import TruthPassthrough
 from ranger_est.model import RobotParameters
-from ranger_est.records import model_state
+from ranger_est.model.truth_record import model_state
 from ranger_est.sensors.parameters import SensorSuiteParameters
 
 SEEN: list = []

@@ -12,7 +12,7 @@ from ranger_est.datasets import scenarios
 from ranger_est.datasets.dataset import Dataset, write_dataset
 from ranger_est.fusion import registry
 from ranger_est.fusion.base import Estimates, Estimator, empty_estimates
-from ranger_est.records import model_state
+from ranger_est.model.truth_record import model_state
 from ranger_est.reports import document
 from ranger_est.reports.bench import bench
 from ranger_est.reports.log_report import bench_log

@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 
 from ranger_est.model.parameters import RobotParameters
-from ranger_est.records import balance_truth, empty_truth
+from ranger_est.model.truth_record import balance_truth
+from ranger_est.records import empty_truth
 from ranger_est.sensors import (
     AccelerometerNominal,
     SensorSuite,

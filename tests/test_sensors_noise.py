@@ -9,7 +9,7 @@ import pytest
 
 from ranger_est.fusion.base import Estimates, empty_estimates
 from ranger_est.fusion.table_two import TableTwoIntegration
-from ranger_est.records import model_state
+from ranger_est.model.truth_record import model_state
 from ranger_est.reports.noise_study import rest_noise_study
 from ranger_est.sensors import GyroImperfections, SensorSuiteParameters
 from ranger_est.sensors.gyro_noise import (

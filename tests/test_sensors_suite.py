@@ -118,9 +118,14 @@ def test_truth_fields_read_exist_in_the_contract():
     assert set(TRUTH_FIELDS_READ) <= set(TRUTH_DTYPE.names)
 
 
-def test_numba_cache_digest_is_current():
-    """Edit a model module -> update kernel.MODEL_SOURCES_SHA256 (so numba's cache is not stale)."""
-    assert kernel.model_sources_digest() == kernel.MODEL_SOURCES_SHA256
+def test_compiled_batch_cache_follows_the_model_modules():
+    """The compiled batch loop's cache is stamped with the model modules it inlines (was: a
+    hand-updated digest; the invalidation itself is tested in test_jit.py)."""
+    from ranger_est import jit
+
+    stamped = {p.replace("\\", "/").rsplit("/", 1)[-1] for p in jit.source_files([kernel])}
+    assert {"adc.py", "gyro.py", "accelerometer.py", "contact.py", "encoder.py", "filters.py"} <= stamped
+    assert jit.cache_location(kernel.run_batch) is not None
 
 
 def test_batch_spanning_several_noise_chunks_equals_streaming():

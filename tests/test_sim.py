@@ -1,20 +1,20 @@
 """Simulation: batch engine vs solve_ivp, numba vs numpy, linear lsim, Section 4.3 (Figure 3)."""
 
+import numba
 import numpy as np
 import pytest
 import scipy.signal
 
 from ranger_est.control import DEFAULT_DESIGN, PAPER_FINAL_DESIGN, BalanceDesign
-from ranger_est.model import RobotParameters, linearize
+from ranger_est.model import RobotParameters, linearize, plant_coefficients
+from ranger_est.model.trig import sincos
 from ranger_est.sim import (
     BalanceCriterion,
     closed_loop_matrix,
-    plant_coefficients,
     simulate_batch,
     simulate_linear,
     simulate_nonlinear,
 )
-from ranger_est.sim import batch as batch_module
 
 P = RobotParameters()
 K = DEFAULT_DESIGN.gain(P)
@@ -32,10 +32,10 @@ def test_sincos_kernel_within_one_ulp_of_libm():
     np.testing.assert_array_less(np.abs(c - np.cos(x)), 2.3e-16)
 
 
-@batch_module.numba.njit
+@numba.njit(error_model="numpy", fastmath={"contract"})  # as the plant kernels compile it
 def _fill(v, s, c):
     for i in range(v.size):
-        s[i], c[i] = batch_module._sincos(v[i])
+        s[i], c[i] = sincos(v[i])
 
 
 @pytest.mark.parametrize("engine", ["numba", "numpy"])
@@ -227,7 +227,7 @@ def test_empty_batch():
 
 
 def test_balance_truth_does_not_fall_in_ten_minutes_at_default_settings():
-    from ranger_est.records import model_state
+    from ranger_est.model.truth_record import model_state
     from ranger_est.sim import generate_balance_truth
 
     truth = generate_balance_truth(600.0, np.random.default_rng(0))

@@ -6,7 +6,8 @@ import argparse
 
 from ..control.lqr import DEFAULT_DESIGN, BalanceDesign
 from ..control.outputs import OUTPUTS
-from ..sim.batch import DEFAULT_CRITERION, TABLE1_ROBOT, BalanceCriterion
+from ..model.parameters import TABLE1_ROBOT
+from ..sim.batch import DEFAULT_CRITERION, BalanceCriterion
 from ..sim.linear import simulate_linear
 from ..sim.nonlinear import simulate_nonlinear
 from .common import print_json

@@ -44,13 +44,14 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-import numba
 import numpy as np
 import scipy.linalg
 from numba.extending import register_jitable
 
+from ..jit import kernel
 from ..model.linear import linearize, linearized_mass_matrix
 from ..model.parameters import RobotParameters
+from . import laws
 from .lqr import DEFAULT_DESIGN, PAPER_FINAL_DESIGN, BalanceDesign
 from .outputs import state_weight
 
@@ -58,6 +59,11 @@ from .outputs import state_weight
 #: factor below about 0.93 destabilizes the linearized loop, 0.8 makes the growth visible within
 #: seconds: eigenvalues 0.19 +- 2.70j 1/s).
 RELAXED_THETA_DOT_FACTOR = 0.8
+
+# The laws of .laws, interpreted (on floats: the same rounding as compiled).
+_state_feedback = laws.state_feedback.py_func
+_delayed_state_feedback = laws.delayed_state_feedback.py_func
+_saturate = laws.saturate.py_func
 
 #: Kinds of :meth:`Controller.law`.
 LAW_STANDBY, LAW_STATIC, LAW_DELAYED, LAW_LQG = range(4)
@@ -203,7 +209,7 @@ class Controller(ABC):
         """
 
     def _limit(self, u: float) -> float:
-        return min(max(u, -self.saturation_nm), self.saturation_nm)
+        return _saturate(u, self.saturation_nm)
 
     def law(self) -> tuple[int, np.ndarray]:
         """(kind, gain) of a linear law for compiled loops: :data:`LAW_STANDBY` (no torque),
@@ -223,8 +229,7 @@ class StateFeedback(Controller):
         self._k = tuple(float(v) for v in self.gain)
 
     def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
-        k0, k1, k2, k3 = self._k
-        return self._limit(-(k0 * x_hat[0] + k1 * x_hat[1] + k2 * x_hat[2] + k3 * x_hat[3]))
+        return self._limit(_state_feedback(*self._k, x_hat[0], x_hat[1], x_hat[2], x_hat[3]))
 
     def law(self) -> tuple[int, np.ndarray]:
         return LAW_STATIC, np.append(self.gain, 0.0)
@@ -252,10 +257,8 @@ class DelayedFeedback(Controller):
         self._k = tuple(float(v) for v in self.gain)
 
     def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
-        k0, k1, k2, k3, k4 = self._k
-        return self._limit(
-            -(k0 * x_hat[0] + k1 * x_hat[1] + k2 * x_hat[2] + k3 * x_hat[3] + k4 * applied_nm)
-        )
+        return self._limit(_delayed_state_feedback(*self._k, x_hat[0], x_hat[1], x_hat[2], x_hat[3],
+                                                   applied_nm))
 
     def law(self) -> tuple[int, np.ndarray]:
         return LAW_DELAYED, self.gain.copy()
@@ -438,7 +441,7 @@ def lqg_tick(y, applied, balancing, half_backlash, rows, IKH, L, F, G, gain, sat
     return u
 
 
-_lqg_tick_compiled = numba.njit(cache=True)(lqg_tick)
+_lqg_tick_compiled = kernel(lqg_tick)
 
 
 def lqg_measurement_matrix(rows: tuple[int, ...]) -> np.ndarray:

@@ -28,7 +28,7 @@ from ..errors import LogError
 from ..fusion import registry
 from ..fusion.base import ESTIMATE_FIELDS, EstimatorContext
 from ..model.parameters import RobotParameters
-from ..records import model_state
+from ..model.truth_record import model_state
 from ..sensors.parameters import SensorSuiteParameters
 from .codec import codec
 from .log_reader import LogReader

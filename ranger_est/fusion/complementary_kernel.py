@@ -20,30 +20,16 @@ counter unwrapping, ``Z`` the measurement vector of the tick.
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
-import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from ..jit import kernel
 from ..model import feet
+from ..model.double_stance import solve_outer_resting
 from ..records import ROBOT_MODES
 from ..sensors.encoder import engage_sign
 from . import frontend as fe
-
-# The model's foot geometry, compiled as it is written (plain arithmetic and numpy ufuncs on a
-# geometry record with the fields l1, l2, sole_radius_m): the double-stance solver below calls it.
-for _fn in (feet.up_vector, feet.hip_to_ankle, feet.ankle_to_centre, feet.hip_to_centre,
-            feet.centre_to_sole, feet.ground_sole_angle):
-    register_jitable(_fn)
-
-#: Geometry record the compiled solver passes to :mod:`ranger_est.model.feet` (same field names
-#: as :class:`~ranger_est.model.feet.WalkerGeometry`).
-Geometry = namedtuple("Geometry", ("l1", "l2", "sole_radius_m", "heel_angle_rad", "toe_angle_rad"))
-
-ARC = int(feet.SoleContact.ARC)
-HEEL = int(feet.SoleContact.HEEL)
-TOE = int(feet.SoleContact.TOE)
 
 MODE_STANDBY = ROBOT_MODES["standby"]
 MODE_CAL_GYROS = ROBOT_MODES["cal_gyros"]
@@ -154,97 +140,6 @@ def pi_gains(omega_rad_s, zeta, interval_s):
 
 
 # ---------------------------------------------------------------------------------------------
-# Double stance: scalar form of model.double_stance.solve_double_stance_resting
-# ---------------------------------------------------------------------------------------------
-
-
-@register_jitable
-def _lowest_part(geo, theta, psi):
-    """SoleContact code of the lowest part of a foot (scalar :func:`feet.lowest_part`)."""
-    alpha = feet.ground_sole_angle(theta, psi)
-    if alpha < geo.heel_angle_rad:
-        return HEEL
-    if alpha > geo.toe_angle_rad:
-        return TOE
-    return ARC
-
-
-@register_jitable
-def _defining_point(geo, theta, psi, part):
-    """Body point of a foot that defines its contact and its height above the ground, m.
-
-    Arc: the virtual centre, ``R`` above the ground; corner: the corner, on the ground.
-    """
-    ox, oy = feet.hip_to_centre(geo, theta, psi)
-    if part == ARC:
-        return ox, oy, geo.sole_radius_m
-    angle = geo.heel_angle_rad if part == HEEL else geo.toe_angle_rad
-    cx, cy = feet.centre_to_sole(geo, theta, psi, angle)
-    return ox + cx, oy + cy, 0.0
-
-
-@register_jitable
-def _wrap(angle):
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@register_jitable
-def solve_outer(geo, phi, psi_outer, psi_inner, part_outer, part_inner):
-    """Outer leg angle of a double stance with the given touching parts (scalar ``_solve``).
-
-    Rotating the rigid relative configuration by theta about the hip maps a point p to a height
-    ``p_x sin(theta) + p_y cos(theta)``; both defining points at their ground depths gives
-    ``rho sin(theta + beta) = c_inner - c_outer`` with ``v = p_inner - p_outer``,
-    ``rho = |v|``, ``beta = atan2(v_y, v_x)``; the root nearer upright is the physical one.
-    """
-    po_x, po_y, c_o = _defining_point(geo, 0.0, psi_outer, part_outer)
-    pi_x, pi_y, c_i = _defining_point(geo, phi, psi_inner, part_inner)
-    vx = pi_x - po_x
-    vy = pi_y - po_y
-    rho = math.hypot(vx, vy)
-    beta = math.atan2(vy, vx)
-    ratio = (c_i - c_o) / rho if rho > 0.0 else math.nan
-    if not (-1.0 <= ratio <= 1.0):
-        return math.nan
-    s = math.asin(ratio)
-    c0 = _wrap(s - beta)
-    c1 = _wrap(math.pi - s - beta)
-    return c1 if abs(c1) < abs(c0) else c0
-
-
-@register_jitable
-def solve_outer_resting(geo, phi, psi_outer, psi_inner):
-    """Outer leg angle with each foot resting on its lowest part, and whether it is consistent.
-
-    The scalar form of :func:`ranger_est.model.double_stance.solve_double_stance_resting`: from
-    both arcs, re-choose each foot's touching part as its lowest part at the last solution until
-    the choice is stable (at most six times), then check that each touching part is the lowest.
-
-    Returns
-    -------
-    theta_outer : float, rad (NaN where the feet coincide)
-    consistent : bool
-    """
-    part_o = ARC
-    part_i = ARC
-    for _ in range(6):
-        theta = solve_outer(geo, phi, psi_outer, psi_inner, part_o, part_i)
-        if math.isnan(theta):
-            return theta, False
-        new_o = _lowest_part(geo, theta, psi_outer)
-        new_i = _lowest_part(geo, theta + phi, psi_inner)
-        if new_o == part_o and new_i == part_i:
-            return theta, True
-        part_o = new_o
-        part_i = new_i
-    theta = solve_outer(geo, phi, psi_outer, psi_inner, part_o, part_i)
-    if math.isnan(theta):
-        return theta, False
-    ok = (_lowest_part(geo, theta, psi_outer) == part_o) and (_lowest_part(geo, theta + phi, psi_inner) == part_i)
-    return theta, ok
-
-
-# ---------------------------------------------------------------------------------------------
 # Helpers
 # ---------------------------------------------------------------------------------------------
 
@@ -312,7 +207,7 @@ def _pose_theta(P, geo, both, loaded_o, loaded_i, phi, psi_o, psi_i):
     """
     if both:
         if not (math.isnan(phi) or math.isnan(psi_o) or math.isnan(psi_i)):
-            theta, ok = solve_outer_resting(geo, phi, psi_o, psi_i)
+            theta, _, _, ok = solve_outer_resting(geo, phi, psi_o, psi_i)
             if ok:
                 return theta, True
         return math.nan, False
@@ -388,7 +283,7 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     t_ms = fr["t_ms"]
     dt = P[P_DT_S]
     g = P[P_GRAVITY]
-    geo = Geometry(P[P_L1], P[P_L2], P[P_SOLE_R], P[P_HEEL], P[P_TOE])
+    geo = feet.FootGeometry(P[P_L1], P[P_L2], P[P_SOLE_R], P[P_HEEL], P[P_TOE])
     missing = 1 if (int(Z[fe.M_MISSING]) & int(P[P_USED_MASK])) != 0 else 0
     gated = 0
     reset = 0
@@ -620,7 +515,7 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
                 if S[S_DS_DONE] == 0.0:
                     if (age >= P[P_DS_SETTLE_MS] and not math.isnan(phi_raw)
                             and not math.isnan(psi_o) and not math.isnan(psi_i)):
-                        theta_kin, ok = solve_outer_resting(geo, phi_raw, psi_o, psi_i)
+                        theta_kin, _, _, ok = solve_outer_resting(geo, phi_raw, psi_o, psi_i)
                         if ok:
                             S[S_DS_SUM] += theta_kin - S[S_THETA]
                             S[S_DS_N] += 1.0
@@ -682,14 +577,14 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     out["reset_applied"] = np.uint8(reset)
 
 
-@numba.njit(cache=True)
+@kernel
 def run_kernel(frames, est, P, C, U, S, F, FC, G, Z):  # pragma: no cover
     """Compiled batch: :func:`tick` on every frame."""
     for k in range(frames.shape[0]):
         tick(frames, k, est, k, P, C, U, S, F, FC, G, Z)
 
 
-@numba.njit(cache=True)
+@kernel
 def step_kernel(frames, est, ke, P, C, U, S, F, FC, G, Z):  # pragma: no cover
     """Compiled single tick on ``frames[0]`` into ``est[ke]``."""
     tick(frames, 0, est, ke, P, C, U, S, F, FC, G, Z)

@@ -30,10 +30,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
-import numba
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from ..jit import kernel
 from ..model.double_stance import solve_double_stance_resting
 from ..model.feet import WalkerGeometry
 from ..model.parameters import RobotParameters
@@ -280,17 +280,17 @@ def pack_process_noise(params: EKFParameters) -> np.ndarray:
 
 
 # The tick pieces compiled one by one for the filterpy path (same code as the fused kernel).
-_update_stance = numba.njit(cache=True)(kern.update_stance)
-_tick_begin = numba.njit(cache=True)(kern.tick_begin)
-_initialize = numba.njit(cache=True)(kern.initialize)
-_measurements = numba.njit(cache=True)(kern.measurements)
-_gate = numba.njit(cache=True)(kern.gate)
-_write_estimate = numba.njit(cache=True)(kern.write_estimate)
-_transition = numba.njit(cache=True)(models.transition)
-_double_stance_event = numba.njit(cache=True)(kern.double_stance_event)
-_double_stance_input = numba.njit(cache=True)(kern.double_stance_input)
-_hold_rows = numba.njit(cache=True)(kern.hold_rows)
-_process_noise = numba.njit(cache=True)(models.process_noise)
+_update_stance = kernel(kern.update_stance)
+_tick_begin = kernel(kern.tick_begin)
+_initialize = kernel(kern.initialize)
+_measurements = kernel(kern.measurements)
+_gate = kernel(kern.gate)
+_write_estimate = kernel(kern.write_estimate)
+_transition = kernel(models.transition)
+_double_stance_event = kernel(kern.double_stance_event)
+_double_stance_input = kernel(kern.double_stance_input)
+_hold_rows = kernel(kern.hold_rows)
+_process_noise = kernel(models.process_noise)
 
 
 class ModelEKF(ExtendedKalmanFilter):
@@ -306,14 +306,13 @@ class ModelEKF(ExtendedKalmanFilter):
         self._kind = kind
         self._robot = robot_constants
         self._noise = process_noise
-        self._work_k = np.empty((5, 4))
         self._work_A = np.empty((4, models.N_DYNAMIC))
 
     def predict_x(self, u=0):
         torque_nm, dt_s = u
         x_next = np.empty(models.N_STATE)
         _transition(self.x, torque_nm, dt_s, self._kind, self._robot, self._noise, x_next, self.F,
-                    self._work_k, self._work_A)
+                    self._work_A)
         self.x = x_next
 
 

@@ -23,11 +23,12 @@ frame (streaming), with the same code, so ``step`` and ``run`` agree bit for bit
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
-import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from ..jit import kernel
 from . import frontend as fe
 from .ekf_models import (
     KINEMATIC,
@@ -383,7 +384,7 @@ def update(x, P, y, h, H, r, active, W):
     result is symmetric, so only its lower triangle is computed (T's entries on the fly) and
     mirrored before the next row. ``W`` is the tuple of :func:`workspace_views`.
     """
-    vec = W[11]
+    vec = W.vectors
     x0, v, w, k = vec[0], vec[1], vec[2], vec[3]
     n = N_STATE
     for j in range(n):
@@ -433,12 +434,14 @@ _FLOAT_WORK = (
     ("h", (N_ROWS,)),
     ("H", (N_ROWS, N_STATE)),
     ("r", (N_ROWS,)),
-    ("rk4", (5, 4)),
     ("A", (4, N_DYNAMIC)),
     ("matrix", (N_STATE, N_STATE)),
     ("vectors", (4, N_STATE)),
 )
 FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
+#: The scratch arrays by name (:func:`workspace_views`); ``active`` holds the row flags.
+Workspace = namedtuple("Workspace", ("F", "Q", "prior", "y", "h", "H", "r", "active", "A", "matrix",
+                                     "vectors"))
 
 
 @register_jitable
@@ -446,8 +449,7 @@ def workspace_views(fw, bw):
     """The scratch arrays as views of the float scratch ``fw`` (FLOAT_WORK_SIZE, the tail of the
     filter memory, :func:`memory_views`) and the row flags ``bw`` (N_ROWS bools).
 
-    Returns the tuple (F, Q, prior, y, h, H, r, active, rk4, A, matrix, vectors) in the index
-    order the tick functions use (``W[0]`` .. ``W[11]``).
+    Returns a :data:`Workspace` (fields named as in :data:`_FLOAT_WORK`, plus ``active``).
     """
     n, m, nd = N_STATE, N_ROWS, N_DYNAMIC
     o = 0
@@ -465,14 +467,12 @@ def workspace_views(fw, bw):
     o += m * n
     r = fw[o:o + m]
     o += m
-    rk4 = fw[o:o + 20].reshape((5, 4))
-    o += 20
     A = fw[o:o + 4 * nd].reshape((4, nd))
     o += 4 * nd
     matrix = fw[o:o + n * n].reshape((n, n))
     o += n * n
     vectors = fw[o:o + 4 * n].reshape((4, n))
-    return (F, Q, prior, y, h, H, r, bw, rk4, A, matrix, vectors)
+    return Workspace(F, Q, prior, y, h, H, r, bw, A, matrix, vectors)
 
 
 @register_jitable
@@ -511,30 +511,30 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
     action, dt, torque_prev = tick_begin(z, G, S, K)
     ds_z, ds_slope = double_stance_input(z, ds_z, ds_slope, S, action)
-    y, h, H, r, active = W[3], W[4], W[5], W[6], W[7]
+    y, h, H, r, active = W.y, W.h, W.H, W.r, W.active
     if action == HOLD:
         # Held in cal_gyros: report the prior a fresh start would have, set by the double
         # stance when the robot stands on both feet.
         initialize(z, G, K, N, x, P)
         n_gated = 0
         if not math.isnan(ds_z):
-            measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[9])
+            measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W.A)
             hold_rows(active)
             n_gated = gate(P, H, r, y, h, active, K[K_GATE])
             update(x, P, y, h, H, r, active, W)
         write_estimate(out, t_ms, x, P, cov, S, G, n_gated, False, False)
         return
-    F, Q, xn = W[0], W[1], W[2]
+    F, Q, xn = W.F, W.Q, W.prior
     if action == INITIALIZE:
         initialize(z, G, K, N, x, P)
     else:
         kind = int(K[K_KIND])
         process_noise(dt, kind, N, Q)
-        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W[8], W[9])
+        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W.A)
         for i in range(N_STATE):
             x[i] = xn[i]
-        predict(P, F, Q, W[10])
-    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W[9])
+        predict(P, F, Q, W.matrix)
+    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W.A)
     n_gated = gate(P, H, r, y, h, active, K[K_GATE])
     update(x, P, y, h, H, r, active, W)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
@@ -606,7 +606,7 @@ def write_record(out, records, i):
     rec.reset_applied = np.uint8(out[O_RESET])
 
 
-@numba.njit(cache=True)
+@kernel
 def front_batch(frames, mem, consts, Z, events):
     """Convert a frame array and mark the double-stance events (one pass, compiled)."""
     K, _, _, C = constant_views(consts)
@@ -618,7 +618,7 @@ def front_batch(frames, mem, consts, Z, events):
         events[k] = double_stance_event(D, Z[k], settle, repeat) if settle > 0 else False
 
 
-@numba.njit(cache=True)
+@kernel
 def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out):
     """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS); output rows
     ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4)."""
@@ -628,7 +628,7 @@ def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out):
         filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], fw, bw)
 
 
-@numba.njit(cache=True)
+@kernel
 def step_front(frames, mem, consts, bw, covs, records, i):
     """Streaming tick, fused: convert the frame and, unless a double-stance event needs the
     solver, filter it and fill ``records[i]`` and ``covs[i]``. Returns True when the tick is
@@ -644,7 +644,7 @@ def step_front(frames, mem, consts, bw, covs, records, i):
     return True
 
 
-@numba.njit(cache=True)
+@kernel
 def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i):
     """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
     x, P, S, G, out, z, _, _, fw = memory_views(mem)

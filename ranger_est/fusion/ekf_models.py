@@ -66,6 +66,9 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
+from ..model.dynamics import accelerations_libm, plant_coefficients
+from ..model.dynamics import dynamics_jacobian as model_jacobian
+from ..model.integrators import rk4_increment, rk4_stage2, rk4_stage3, rk4_stage4
 from ..sensors.accelerometer import specific_force
 
 STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot", "disturbance_torque", "gyro_bias_outer",
@@ -104,14 +107,9 @@ def pack_robot(robot, accelerometer) -> np.ndarray:
     accelerometer : AccelerometerNominal
         Mounting point (``leg_length_m - distance_from_foot_m`` below the hip) and gravity.
     """
-    p = robot
     out = np.empty(N_ROBOT)
-    out[R_C0] = p.I_a + p.I_b + p.m_a * p.a**2 + p.m_b * (p.l**2 + p.b**2)
-    out[R_M22] = p.I_b + p.m_b * p.b**2
-    out[R_LB] = p.m_b * p.l * p.b
-    out[R_GA] = p.g * (p.m_a * p.a + p.m_b * p.l)
-    out[R_GB] = p.g * p.m_b * p.b
-    out[R_LEG] = p.l
+    out[R_C0:R_GB + 1] = plant_coefficients(robot)
+    out[R_LEG] = robot.l
     out[R_BELOW_HIP] = accelerometer.leg_length_m - accelerometer.distance_from_foot_m
     out[R_G] = accelerometer.gravity_m_s2
     return out
@@ -119,76 +117,19 @@ def pack_robot(robot, accelerometer) -> np.ndarray:
 
 @register_jitable
 def dynamics(th, thd, ph, phd, torque, tau, R):
-    """Accelerations (theta_ddot, phi_ddot) of Eqs. 1-2 with hip torque T and force tau on theta.
-
-    Returns
-    -------
-    theta_ddot, phi_ddot : float, rad/s^2
-    """
-    s_ph = math.sin(ph)
-    c_ph = math.cos(ph)
-    s_thph = math.sin(th + ph)
-    lb = R[R_LB]
-    m11 = R[R_C0] - 2.0 * lb * c_ph
-    m12 = R[R_M22] - lb * c_ph
-    m22 = R[R_M22]
-    gb = R[R_GB] * s_thph
-    r1 = tau - (lb * s_ph * (2.0 * thd * phd + phd * phd)) + R[R_GA] * math.sin(th) - gb
-    r2 = torque + lb * s_ph * thd * thd - gb
-    det = m11 * m22 - m12 * m12
-    return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    """Accelerations (theta_ddot, phi_ddot), rad/s^2, of Eqs. 1-2 with hip torque T and force tau
+    on theta (:func:`ranger_est.model.dynamics.accelerations_libm` on the packed robot ``R``)."""
+    return accelerations_libm(th, thd, ph, phd, torque, tau, R[R_C0], R[R_M22], R[R_LB], R[R_GA],
+                              R[R_GB])
 
 
 @register_jitable
 def dynamics_jacobian(th, thd, ph, phd, torque, tau, R, A):
-    """Jacobian ``A`` (4, 5) of the mechanical derivative [theta_dot, theta_ddot, phi_dot,
-    phi_ddot] with respect to [theta, theta_dot, phi, phi_dot, tau], in place.
-
-    ``q_ddot = M^-1 r`` gives ``d q_ddot = M^-1 (d r - (dM/dphi) q_ddot dphi)``; the tau column
-    is ``M^-1 e_1``. Returns (theta_ddot, phi_ddot), computed as in :func:`dynamics`.
-    """
-    s_ph = math.sin(ph)
-    c_ph = math.cos(ph)
-    s_thph = math.sin(th + ph)
-    c_thph = math.cos(th + ph)
-    lb = R[R_LB]
-    m11 = R[R_C0] - 2.0 * lb * c_ph
-    m12 = R[R_M22] - lb * c_ph
-    m22 = R[R_M22]
-    gb = R[R_GB] * s_thph
-    r1 = tau - (lb * s_ph * (2.0 * thd * phd + phd * phd)) + R[R_GA] * math.sin(th) - gb
-    r2 = torque + lb * s_ph * thd * thd - gb
-    det = m11 * m22 - m12 * m12
-    tdd = (m22 * r1 - m12 * r2) / det
-    pdd = (m11 * r2 - m12 * r1) / det
-    gbc = R[R_GB] * c_thph
-    # d r / d (theta, theta_dot, phi, phi_dot), with the dM/dphi q_ddot term folded into phi.
-    r1_th = R[R_GA] * math.cos(th) - gbc
-    r1_thd = -2.0 * lb * s_ph * phd
-    r1_ph = -lb * c_ph * (2.0 * thd * phd + phd * phd) - gbc - (2.0 * lb * s_ph * tdd + lb * s_ph * pdd)
-    r1_phd = -2.0 * lb * s_ph * (thd + phd)
-    r2_th = -gbc
-    r2_thd = 2.0 * lb * s_ph * thd
-    r2_ph = lb * c_ph * thd * thd - gbc - lb * s_ph * tdd
-    i11 = m22 / det
-    i12 = -m12 / det
-    i22 = m11 / det
-    for j in range(5):
-        A[0, j] = 0.0
-        A[2, j] = 0.0
-    A[0, 1] = 1.0
-    A[2, 3] = 1.0
-    A[1, 0] = i11 * r1_th + i12 * r2_th
-    A[1, 1] = i11 * r1_thd + i12 * r2_thd
-    A[1, 2] = i11 * r1_ph + i12 * r2_ph
-    A[1, 3] = i11 * r1_phd
-    A[1, 4] = i11
-    A[3, 0] = i12 * r1_th + i22 * r2_th
-    A[3, 1] = i12 * r1_thd + i22 * r2_thd
-    A[3, 2] = i12 * r1_ph + i22 * r2_ph
-    A[3, 3] = i12 * r1_phd
-    A[3, 4] = i12
-    return tdd, pdd
+    """Jacobian ``A`` (4, 5) of the mechanical derivative with respect to [theta, theta_dot, phi,
+    phi_dot, tau], in place; returns (theta_ddot, phi_ddot)
+    (:func:`ranger_est.model.dynamics.dynamics_jacobian` on the packed robot ``R``)."""
+    return model_jacobian(th, thd, ph, phd, torque, tau, R[R_C0], R[R_M22], R[R_LB], R[R_GA],
+                          R[R_GB], A)
 
 
 @register_jitable
@@ -198,15 +139,15 @@ def torque_decay(dt, N):
 
 
 @register_jitable
-def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_A):
+def transition(x, torque, dt, kind, R, N, x_next, F, work_A):
     """Discrete process model: the prior ``x_next`` (N_STATE,) and its Jacobian ``F`` (in place).
 
     Dynamic model: the mechanical state advances by classical RK4 with T and tau held over the
-    tick; ``F`` is the transition matrix ``Phi = I + A dt + A^2 dt^2 / 2`` of the linearization
-    along the step, with A the analytic Jacobian of Eqs. 1-2 and its tau column
-    (:func:`dynamics_jacobian`) taken at the tick's midpoint (RK4's second stage point). Its
-    error against the derivative of the RK4 map is O(dt^3), about 1e-8 at 1 kHz (tested
-    against finite differences).
+    tick (:mod:`ranger_est.model.integrators`, dividing by 6); ``F`` is the transition matrix
+    ``Phi = I + A dt + A^2 dt^2 / 2`` of the linearization along the step, with A the analytic
+    Jacobian of Eqs. 1-2 and its tau column (:func:`dynamics_jacobian`) taken at the tick's
+    midpoint (RK4's second stage point). Its error against the derivative of the RK4 map is
+    O(dt^3), about 1e-8 at 1 kHz (tested against finite differences).
     ``F`` is block diagonal: the dynamic block (N_DYNAMIC x N_DYNAMIC), identity elsewhere.
 
     Parameters
@@ -223,8 +164,6 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_A):
         :func:`pack_robot`.
     N : (N_PROCESS,) array
         Process-noise parameters (the disturbance torque's correlation time).
-    work_k : (5, 4) array
-        Scratch: the RK4 stage derivatives and the stage point.
     work_A : (4, N_DYNAMIC) array
         Scratch: the continuous Jacobian.
     """
@@ -242,24 +181,25 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_k, work_A):
         F[X_PHI, X_PHI_DOT] = dt
         return
     tau = x[X_TORQUE]
-    k = work_k
-    xs = work_k[4]
     A = work_A
-    for stage in range(4):
-        h = 0.0 if stage == 0 else (0.5 * dt if stage < 3 else dt)
-        for i in range(4):
-            xs[i] = x[i] + (h * k[stage - 1, i] if stage > 0 else 0.0)
-        if stage == 1:
-            # The second stage point x + dt/2 f(x) is the tick's midpoint to O(dt^2): A there.
-            tdd, pdd = dynamics_jacobian(xs[0], xs[1], xs[2], xs[3], torque, tau, R, A)
-        else:
-            tdd, pdd = dynamics(xs[0], xs[1], xs[2], xs[3], torque, tau, R)
-        k[stage, 0] = xs[1]
-        k[stage, 1] = tdd
-        k[stage, 2] = xs[3]
-        k[stage, 3] = pdd
-    for i in range(4):
-        x_next[i] = x[i] + dt * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i]) / 6.0
+    th, thd, ph, phd = x[X_THETA], x[X_THETA_DOT], x[X_PHI], x[X_PHI_DOT]
+    half_dt = 0.5 * dt
+    a1, b1 = dynamics(th, thd, ph, phd, torque, tau, R)
+    th2, thd2 = rk4_stage2(th, thd, half_dt, a1)
+    ph2, phd2 = rk4_stage2(ph, phd, half_dt, b1)
+    # The second stage point x + dt/2 f(x) is the tick's midpoint to O(dt^2): A there.
+    a2, b2 = dynamics_jacobian(th2, thd2, ph2, phd2, torque, tau, R, A)
+    th3, thd3 = rk4_stage3(th, thd, half_dt, a1, a2)
+    ph3, phd3 = rk4_stage3(ph, phd, half_dt, b1, b2)
+    a3, b3 = dynamics(th3, thd3, ph3, phd3, torque, tau, R)
+    th4, thd4 = rk4_stage4(th, thd, dt, half_dt, a2, a3)
+    ph4, phd4 = rk4_stage4(ph, phd, dt, half_dt, b2, b3)
+    a4, b4 = dynamics(th4, thd4, ph4, phd4, torque, tau, R)
+    # Angles from their stage rates, rates from their stage accelerations (textbook RK4 on x).
+    x_next[X_THETA] = rk4_increment(th, dt, thd, thd2, thd3, thd4, False)
+    x_next[X_THETA_DOT] = rk4_increment(thd, dt, a1, a2, a3, a4, False)
+    x_next[X_PHI] = rk4_increment(ph, dt, phd, phd2, phd3, phd4, False)
+    x_next[X_PHI_DOT] = rk4_increment(phd, dt, b1, b2, b3, b4, False)
     # Phi = I + A dt + (A dt)^2 / 2 over the dynamic block; A's tau row is zero (tau is held).
     half = 0.5 * dt * dt
     for i in range(4):

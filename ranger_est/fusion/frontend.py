@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from ..jit import kernel
 from ..records import FRAME_DTYPE, ROBOT_MODES
 from ..sensors.accelerometer import accel_codes_to_specific_force
 from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s, wrap_counter
@@ -209,13 +209,13 @@ def convert_tick(fr, C, U, out):
     out[M_MISSING] = float(mask)
 
 
-@numba.njit(cache=True)
+@kernel
 def _convert_batch(frames, C, U, out):
     for k in range(frames.shape[0]):
         convert_tick(frames[k], C, U, out[k])
 
 
-@numba.njit(cache=True)
+@kernel
 def _convert_one(frames, C, U, out):
     convert_tick(frames[0], C, U, out)
 

@@ -7,7 +7,7 @@ the private state, and writes one estimate record in the model convention throug
 boundary, :func:`legacy_to_model`. It is registered with
 :func:`numba.extending.register_jitable`:
 
-* :func:`run_kernel` (compiled, ``cache=True``) loops it over a frame array: ``run``;
+* :func:`run_kernel` (compiled and cached) loops it over a frame array: ``run``;
 * :data:`tick_compiled` is it compiled for one tick: ``step``;
 * called from Python it is the plain per-tick reference (the benchmark's peer).
 
@@ -16,20 +16,19 @@ numbers (tested). The state is three arrays: ``V`` (the legacy variables, one sl
 :data:`LEGACY_FIELDS`; a trace row is a copy of it), ``W`` (private floats) and ``I`` (private
 integers); the constants are one float array ``P``. Slot names are the module constants below.
 
-Numba's on-disk cache is keyed on this file only: after editing a function it compiles in from
-another module (:mod:`.encoder_calibration`, ``sensors.encoder.wrap_counter``,
-``model.double_stance.eq_c2``), touch this file (or clear ``__pycache__``) so that the kernels
-are recompiled.
+The compiled kernels are :func:`ranger_est.jit.kernel`: their on-disk cache follows every module
+they compile in (:mod:`.encoder_calibration`, ``sensors.encoder.wrap_counter``,
+``model.double_stance.eq_c2``).
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba.extending import register_jitable
 
+from ..jit import kernel
 from ..model.double_stance import distance_to_heel_strike_as_printed, eq_c2
 from ..records import ROBOT_MODES
 from ..sensors.encoder import wrap_counter
@@ -617,14 +616,14 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
             row[j] = V[j]
 
 
-@numba.njit(cache=True)
+@kernel
 def run_kernel(frames, est, trace, write_trace, P, V, W, I):  # pragma: no cover
     """Compiled batch: :func:`tick` on every frame; ``trace`` row k gets V when ``write_trace``."""
     for k in range(frames.shape[0]):
         tick(frames, k, est, k, trace, k if write_trace == 1 else 0, write_trace, P, V, W, I)
 
 
-tick_compiled = numba.njit(cache=True)(tick)
+tick_compiled = kernel(tick)
 
 
 def initial_state(P: np.ndarray, initial_counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -655,7 +654,7 @@ def initial_state(P: np.ndarray, initial_counts: np.ndarray) -> tuple[np.ndarray
     return V, W, I
 
 
-@numba.njit(cache=True)
+@kernel
 def boundary_batch(variables, out):  # pragma: no cover
     """:func:`legacy_to_model` on every row of a trace; ``out`` is (n, 6)."""
     for k in range(variables.shape[0]):

@@ -166,7 +166,7 @@ def linearization(case: SensorCase, robot: RobotParameters | None = None, sensor
     x, slope = _operating_point(case, params)
     F = np.zeros((models.N_STATE, models.N_STATE))
     xn = np.zeros(models.N_STATE)
-    models.transition(x, 0.0, dt, kind, Rb, N, xn, F, np.zeros((5, 4)), np.zeros((4, models.N_DYNAMIC)))
+    models.transition(x, 0.0, dt, kind, Rb, N, xn, F, np.zeros((4, models.N_DYNAMIC)))
     Q = np.zeros_like(F)
     models.process_noise(dt, kind, N, Q)
     h = np.zeros(models.N_ROWS)

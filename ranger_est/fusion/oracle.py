@@ -2,15 +2,62 @@
 
 It cannot run on raw frames alone: it is fed truth records alongside, for the closed loop's
 oracle controller and to prove the replay path. Registered as ``truth``.
+
+The per-tick copy is :func:`truth_estimate`, registered with
+:func:`numba.extending.register_jitable`: :meth:`TruthPassthrough.run_truth` runs it compiled over
+a log, and the closed loop's compiled engine inlines it.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba.extending import register_jitable
 
-from ..records import model_state
+from ..jit import kernel
+from ..records import FRAME_DTYPE, TRUTH_DTYPE
 from .base import Estimate, Estimates, Estimator, empty_estimates
 from .registry import register
+
+#: Truth fields the oracle reads.
+_TRUTH_READ = ("theta_outer", "theta_inner", "theta_outer_dot", "theta_inner_dot", "stance")
+
+
+@register_jitable
+def truth_estimate(frames, truth, k, estimates):
+    """Write ``estimates[k]`` from ``truth[k]``: the model state of the outer legs as stance (phi =
+    theta_inner - theta_outer), the stance leg and its absolute angles, the frame's clock."""
+    tr = truth[k]
+    out = estimates[k]
+    out["t_ms"] = frames[k]["t_ms"]
+    out["theta"] = tr["theta_outer"]
+    out["theta_dot"] = tr["theta_outer_dot"]
+    out["phi"] = tr["theta_inner"] - tr["theta_outer"]
+    out["phi_dot"] = tr["theta_inner_dot"] - tr["theta_outer_dot"]
+    out["stance"] = tr["stance"]
+    inner = tr["stance"] == 1
+    out["stance_leg_angle"] = tr["theta_inner"] if inner else tr["theta_outer"]
+    out["swing_leg_angle"] = tr["theta_outer"] if inner else tr["theta_inner"]
+
+
+@kernel
+def _run_truth(frames, truth, estimates):  # pragma: no cover
+    for k in range(truth.shape[0]):
+        truth_estimate(frames, truth, k, estimates)
+
+
+def _as_records(records: np.ndarray, dtype: np.dtype, needed: tuple[str, ...], what: str) -> np.ndarray:
+    """``records`` as a C-contiguous array of ``dtype`` (one compiled signature); the fields the
+    oracle reads must be present."""
+    records = np.asarray(records)
+    if records.dtype == dtype and records.flags.c_contiguous:
+        return records
+    missing = [n for n in needed if records.dtype.names is None or n not in records.dtype.names]
+    if missing:
+        raise ValueError(f"the 'truth' estimator needs the {what} field(s) {', '.join(missing)}")
+    out = np.zeros(len(records), dtype=dtype)
+    for name in needed:
+        out[name] = records[name]
+    return out
 
 
 class TruthPassthrough(Estimator):
@@ -39,18 +86,12 @@ class TruthPassthrough(Estimator):
 
     @staticmethod
     def run_truth(frames: np.ndarray, truth: np.ndarray) -> Estimates:
-        """Copy the true model state into estimate records, tick by tick."""
+        """Copy the true model state into estimate records, tick by tick (:func:`truth_estimate`)."""
         if len(frames) != len(truth):
             raise ValueError(f"{len(frames)} frames but {len(truth)} truth records")
         out = empty_estimates(len(truth))
-        out["t_ms"] = frames["t_ms"]
-        x = model_state(truth)
-        for i, name in enumerate(("theta", "theta_dot", "phi", "phi_dot")):
-            out[name] = x[:, i]
-        inner_stance = truth["stance"] == 1
-        out["stance"] = truth["stance"]
-        out["stance_leg_angle"] = np.where(inner_stance, truth["theta_inner"], truth["theta_outer"])
-        out["swing_leg_angle"] = np.where(inner_stance, truth["theta_outer"], truth["theta_inner"])
+        _run_truth(_as_records(frames, FRAME_DTYPE, ("t_ms",), "frame"),
+                   _as_records(truth, TRUTH_DTYPE, _TRUTH_READ, "truth"), out)
         return Estimates(out)
 
 

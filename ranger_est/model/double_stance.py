@@ -40,18 +40,21 @@ foot on its arc or on a corner, in closed form.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba.extending import register_jitable
 
 from ..errors import ParameterError
+from ..jit import kernel
 from .feet import (
     SoleContact,
     WalkerGeometry,
+    centre_to_sole,
+    ground_sole_angle,
     hip_to_centre,
-    hip_to_contact,
     hip_to_lowest_point,
-    lowest_part,
 )
 
 
@@ -154,43 +157,139 @@ class DoubleStance(NamedTuple):
     consistent: np.ndarray
 
 
-def _defining_point(geometry, theta, psi, part):
-    """A body-fixed point of the foot and its depth below it of the ground, per element.
+# ---------------------------------------------------------------------------------------------
+# the solver, scalar (compiled code calls it; the array functions below loop it compiled)
+# ---------------------------------------------------------------------------------------------
 
-    Arc contact: the virtual centre, ground ``R`` below it. Corner contact: the corner itself.
+_ARC, _HEEL, _TOE = int(SoleContact.ARC), int(SoleContact.HEEL), int(SoleContact.TOE)
+
+
+@register_jitable
+def lowest_part_code(geo, theta, psi):
+    """SoleContact code of the lowest part of a foot (the scalar :func:`.feet.lowest_part`)."""
+    alpha = ground_sole_angle(theta, psi)
+    if alpha < geo.heel_angle_rad:
+        return _HEEL
+    if alpha > geo.toe_angle_rad:
+        return _TOE
+    return _ARC
+
+
+@register_jitable
+def defining_point(geo, theta, psi, part):
+    """Body point of a foot that defines its contact, relative to the hip, and its height above
+    the ground when it touches, m.
+
+    Arc: the virtual centre, ``R`` above the ground; corner: the corner, on the ground.
     """
-    ox, oy = hip_to_centre(geometry, theta, psi)
-    px, py, depth = ox.copy(), oy.copy(), np.full(theta.shape, geometry.sole_radius_m)
-    for code in (SoleContact.HEEL, SoleContact.TOE):
-        sel = part == int(code)
-        if np.any(sel):
-            px[sel], py[sel] = hip_to_contact(geometry, theta[sel], psi[sel], code)
-            depth[sel] = 0.0
-    return px, py, depth
+    ox, oy = hip_to_centre(geo, theta, psi)
+    if part == _ARC:
+        return ox, oy, geo.sole_radius_m
+    angle = geo.heel_angle_rad if part == _HEEL else geo.toe_angle_rad
+    cx, cy = centre_to_sole(geo, theta, psi, angle)
+    return ox + cx, oy + cy, 0.0
 
 
-def _solve(geometry, phi, psi_outer, psi_inner, part_outer, part_inner):
-    """Closed-form rotation that puts both defining points at their ground depths."""
-    zero = np.zeros(phi.shape)
-    po_x, po_y, c_o = _defining_point(geometry, zero, psi_outer, part_outer)
-    pi_x, pi_y, c_i = _defining_point(geometry, phi, psi_inner, part_inner)
-    # Turning the whole robot by theta about the hip maps a point p to R(theta) p, whose height
-    # is p_x sin(theta) + p_y cos(theta). Both contact points at the same height:
-    #   v_x sin(theta) + v_y cos(theta) = c_i - c_o,   v = p_inner - p_outer,
-    #   rho sin(theta + beta) = c_i - c_o,   beta = atan2(v_y, v_x).
-    vx, vy = pi_x - po_x, pi_y - po_y
-    rho = np.hypot(vx, vy)
-    beta = np.arctan2(vy, vx)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.arcsin((c_i - c_o) / rho)
-    candidates = np.stack([s - beta, np.pi - s - beta])
-    candidates = (candidates + np.pi) % (2.0 * np.pi) - np.pi
-    # The physical root keeps the feet below the hip: the one nearer upright.
-    pick = np.argmin(np.where(np.isfinite(candidates), np.abs(candidates), np.inf), axis=0)
-    theta = np.take_along_axis(candidates, pick[None], axis=0)[0]
-    # Height of the hip above ground: minus the height of the outer contact point.
-    height = -(po_x * np.sin(theta) + po_y * np.cos(theta) - c_o)
-    return theta, height
+@register_jitable
+def _wrap(angle):
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@register_jitable
+def solve_outer(geo, phi, psi_outer, psi_inner, part_outer, part_inner):
+    """Outer leg angle of a double stance with the given touching parts, rad (NaN: none).
+
+    Rotating the rigid relative configuration by theta about the hip maps a point p to a height
+    ``p_x sin(theta) + p_y cos(theta)``; both defining points at their ground depths gives
+    ``rho sin(theta + beta) = c_inner - c_outer`` with ``v = p_inner - p_outer``,
+    ``rho = |v|``, ``beta = atan2(v_y, v_x)``; the root nearer upright is the physical one (it
+    keeps the feet below the hip).
+    """
+    po_x, po_y, c_o = defining_point(geo, 0.0, psi_outer, part_outer)
+    pi_x, pi_y, c_i = defining_point(geo, phi, psi_inner, part_inner)
+    vx = pi_x - po_x
+    vy = pi_y - po_y
+    rho = math.hypot(vx, vy)
+    beta = math.atan2(vy, vx)
+    ratio = (c_i - c_o) / rho if rho > 0.0 else math.nan
+    if not (-1.0 <= ratio <= 1.0):
+        return math.nan
+    s = math.asin(ratio)
+    c0 = _wrap(s - beta)
+    c1 = _wrap(math.pi - s - beta)
+    return c1 if abs(c1) < abs(c0) else c0
+
+
+@register_jitable
+def hip_height(geo, theta, psi_outer, part_outer):
+    """Height of the hip above the ground in a double stance with outer leg angle ``theta``, m
+    (minus the height of the outer contact point relative to the hip)."""
+    po_x, po_y, c_o = defining_point(geo, 0.0, psi_outer, part_outer)
+    return -(po_x * math.sin(theta) + po_y * math.cos(theta) - c_o)
+
+
+@register_jitable
+def is_resting(geo, theta, phi, psi_outer, psi_inner, part_outer, part_inner):
+    """Whether each assumed touching part is its foot's lowest part at ``theta`` (False for NaN)."""
+    return (not math.isnan(theta) and lowest_part_code(geo, theta, psi_outer) == part_outer
+            and lowest_part_code(geo, theta + phi, psi_inner) == part_inner)
+
+
+@register_jitable
+def solve_outer_resting(geo, phi, psi_outer, psi_inner):
+    """Double stance with each foot resting on its lowest part (the scalar
+    :func:`solve_double_stance_resting`): from both arcs, re-choose each foot's touching part as
+    its lowest part at the last solution until the choice is stable (at most six times).
+
+    Returns
+    -------
+    theta_outer : float, rad (NaN where the feet coincide)
+    part_outer, part_inner : int
+        SoleContact codes of the touching parts.
+    consistent : bool
+        Each touching part is that foot's lowest point.
+    """
+    part_o = _ARC
+    part_i = _ARC
+    for _ in range(6):
+        theta = solve_outer(geo, phi, psi_outer, psi_inner, part_o, part_i)
+        if math.isnan(theta):
+            return theta, part_o, part_i, False
+        new_o = lowest_part_code(geo, theta, psi_outer)
+        new_i = lowest_part_code(geo, theta + phi, psi_inner)
+        if new_o == part_o and new_i == part_i:
+            return theta, part_o, part_i, True
+        part_o = new_o
+        part_i = new_i
+    theta = solve_outer(geo, phi, psi_outer, psi_inner, part_o, part_i)
+    return theta, part_o, part_i, is_resting(geo, theta, phi, psi_outer, psi_inner, part_o, part_i)
+
+
+@kernel
+def _solve_each(geo, phi, psi_outer, psi_inner, part_outer, part_inner, theta, height, consistent):
+    for i in range(phi.shape[0]):
+        th = solve_outer(geo, phi[i], psi_outer[i], psi_inner[i], part_outer[i], part_inner[i])
+        theta[i] = th
+        height[i] = hip_height(geo, th, psi_outer[i], part_outer[i])
+        consistent[i] = is_resting(geo, th, phi[i], psi_outer[i], psi_inner[i], part_outer[i],
+                                   part_inner[i])
+
+
+@kernel
+def _solve_each_resting(geo, phi, psi_outer, psi_inner, part_outer, part_inner, theta, height,
+                        consistent):
+    for i in range(phi.shape[0]):
+        th, po, pi_, ok = solve_outer_resting(geo, phi[i], psi_outer[i], psi_inner[i])
+        theta[i] = th
+        part_outer[i] = po
+        part_inner[i] = pi_
+        height[i] = hip_height(geo, th, psi_outer[i], po)
+        consistent[i] = ok
+
+
+# ---------------------------------------------------------------------------------------------
+# array forms
+# ---------------------------------------------------------------------------------------------
 
 
 def _as_parts(part, shape):
@@ -199,6 +298,25 @@ def _as_parts(part, shape):
     if not set(np.unique(codes).tolist()) <= valid:
         raise ParameterError(f"contact parts must be SoleContact codes {sorted(valid)}, got {part!r}")
     return codes
+
+
+def _flat_angles(phi, psi_outer, psi_inner):
+    phi, psi_outer, psi_inner = (
+        np.asarray(a, dtype=float) for a in np.broadcast_arrays(phi, psi_outer, psi_inner)
+    )
+    flat = tuple(np.ascontiguousarray(a.reshape(-1), dtype=np.float64) for a in (phi, psi_outer, psi_inner))
+    return phi.shape, flat
+
+
+def _result(shape, phi, theta, height, part_outer, part_inner, consistent) -> DoubleStance:
+    return DoubleStance(
+        theta.reshape(shape),
+        (theta + phi).reshape(shape),
+        height.reshape(shape),
+        part_outer.astype(np.int8).reshape(shape),
+        part_inner.astype(np.int8).reshape(shape),
+        consistent.reshape(shape),
+    )
 
 
 def solve_double_stance(
@@ -215,7 +333,7 @@ def solve_double_stance(
     or on a corner, in closed form. The relative configuration (``phi``, both ``psi``) is rigid;
     the one unknown is its rotation about the hip, chosen so that both touching points are at the
     same height (for an arc, the virtual centre ``R`` above the ground; for a corner, the
-    corner itself).
+    corner itself): :func:`solve_outer`, compiled over the elements.
 
     Parameters
     ----------
@@ -234,49 +352,29 @@ def solve_double_stance(
         Where the two feet coincide (legs parallel, equal ankles) the rotation is undetermined
         and the angles are NaN.
     """
-    phi, psi_outer, psi_inner = (
-        np.asarray(a, dtype=float) for a in np.broadcast_arrays(phi, psi_outer, psi_inner)
-    )
-    shape = phi.shape
-    phi, psi_outer, psi_inner = phi.reshape(-1), psi_outer.reshape(-1), psi_inner.reshape(-1)
-    po = _as_parts(part_outer, shape).reshape(-1)
-    pi_ = _as_parts(part_inner, shape).reshape(-1)
-    theta, height = _solve(geometry, phi, psi_outer, psi_inner, po, pi_)
-    consistent = (lowest_part(geometry, theta, psi_outer) == po) & (
-        lowest_part(geometry, theta + phi, psi_inner) == pi_
-    )
-    consistent &= np.isfinite(theta)
-    return DoubleStance(
-        theta.reshape(shape),
-        (theta + phi).reshape(shape),
-        height.reshape(shape),
-        po.reshape(shape),
-        pi_.reshape(shape),
-        consistent.reshape(shape),
-    )
+    shape, (phi, psi_o, psi_i) = _flat_angles(phi, psi_outer, psi_inner)
+    po = _as_parts(part_outer, shape).reshape(-1).astype(np.int64)
+    pi_ = _as_parts(part_inner, shape).reshape(-1).astype(np.int64)
+    theta, height = np.empty(phi.size), np.empty(phi.size)
+    consistent = np.empty(phi.size, dtype=np.bool_)
+    _solve_each(geometry.compiled(), phi, psi_o, psi_i, po, pi_, theta, height, consistent)
+    return _result(shape, phi, theta, height, po, pi_, consistent)
 
 
 def solve_double_stance_resting(geometry: WalkerGeometry, phi, psi_outer, psi_inner) -> DoubleStance:
     """Double stance with each foot resting on whatever part is lowest (arc, heel or toe corner).
 
     Iterates :func:`solve_double_stance`, starting from both arcs, re-choosing each foot's
-    touching part as its lowest part at the last solution, until the choice is stable. This is
-    the configuration flat ground actually imposes for the given relative angles.
+    touching part as its lowest part at the last solution, until the choice is stable
+    (:func:`solve_outer_resting`, compiled over the elements). This is the configuration flat
+    ground actually imposes for the given relative angles.
     """
-    phi, psi_outer, psi_inner = (
-        np.asarray(a, dtype=float) for a in np.broadcast_arrays(phi, psi_outer, psi_inner)
-    )
-    po = np.full(phi.shape, int(SoleContact.ARC), dtype=np.int8)
-    pi_ = po.copy()
-    for _ in range(6):
-        sol = solve_double_stance(geometry, phi, psi_outer, psi_inner, po, pi_)
-        new_po = lowest_part(geometry, sol.theta_outer, psi_outer)
-        new_pi = lowest_part(geometry, sol.theta_inner, psi_inner)
-        settled = np.isnan(sol.theta_outer) | ((new_po == po) & (new_pi == pi_))
-        if np.all(settled):
-            return sol
-        po, pi_ = np.where(settled, po, new_po), np.where(settled, pi_, new_pi)
-    return solve_double_stance(geometry, phi, psi_outer, psi_inner, po, pi_)
+    shape, (phi, psi_o, psi_i) = _flat_angles(phi, psi_outer, psi_inner)
+    po, pi_ = np.empty(phi.size, dtype=np.int64), np.empty(phi.size, dtype=np.int64)
+    theta, height = np.empty(phi.size), np.empty(phi.size)
+    consistent = np.empty(phi.size, dtype=np.bool_)
+    _solve_each_resting(geometry.compiled(), phi, psi_o, psi_i, po, pi_, theta, height, consistent)
+    return _result(shape, phi, theta, height, po, pi_, consistent)
 
 
 def swing_angle_from_double_stance(

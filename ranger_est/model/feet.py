@@ -39,16 +39,20 @@ World x is the walking direction, y is up. With the up-vector ``u(a) = (-sin a, 
 All functions are written with plain arithmetic and ``numpy`` ufuncs (``sin``, ``cos``,
 ``sqrt``, ``arctan2``, ``arccos``), so they accept floats, arrays, and any array-like type that
 implements those ufuncs (the gait generator passes Taylor jets through them to get exact
-derivatives). Positions are returned as ``(x, y)`` tuples of such objects.
+derivatives). Positions are returned as ``(x, y)`` tuples of such objects. The scalar ones are
+registered with :func:`numba.extending.register_jitable`, so compiled code (the double-stance
+solver of :mod:`.double_stance`) calls them as they are, on a :data:`FootGeometry`.
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 from enum import IntEnum
 from math import radians
 
 import numpy as np
+from numba.extending import register_jitable
 
 from ..errors import ParameterError
 
@@ -124,7 +128,17 @@ class WalkerGeometry:
         """Hip height of a leg standing upright at the retracted stop on its arc, m."""
         return self.leg_length_m + self.sole_radius_m - self.ankle_to_centre_m
 
+    def compiled(self) -> FootGeometry:
+        """The geometry as the record compiled code takes (:data:`FootGeometry`)."""
+        return FootGeometry(self.l1, self.l2, self.sole_radius_m, self.heel_angle_rad, self.toe_angle_rad)
 
+
+#: The geometry as compiled code takes it: a named tuple with the attribute names the functions
+#: of this module read (``l1``, ``l2``, ``sole_radius_m``, ``heel_angle_rad``, ``toe_angle_rad``).
+FootGeometry = namedtuple("FootGeometry", ("l1", "l2", "sole_radius_m", "heel_angle_rad", "toe_angle_rad"))
+
+
+@register_jitable
 def up_vector(angle):
     """``u(angle) = (-sin angle, cos angle)``: the unit vector ``angle`` CCW from vertical up."""
     return -np.sin(angle), np.cos(angle)
@@ -135,6 +149,7 @@ def foot_orientation(theta, psi):
     return theta - psi
 
 
+@register_jitable
 def ground_sole_angle(theta, psi):
     """Sole angle of the arc point whose outward normal points straight down, rad.
 
@@ -158,12 +173,14 @@ def lowest_part(geometry: WalkerGeometry, theta, psi) -> np.ndarray:
     return code
 
 
+@register_jitable
 def ankle_to_centre(geometry: WalkerGeometry, theta, psi):
     """Virtual centre O relative to the ankle A: ``l1 u(theta - psi)``, m, ``(x, y)``."""
     ux, uy = up_vector(theta - psi)
     return geometry.l1 * ux, geometry.l1 * uy
 
 
+@register_jitable
 def centre_to_sole(geometry: WalkerGeometry, theta, psi, sole_angle):
     """Sole point at ``sole_angle`` relative to the virtual centre: ``-R u(f + alpha)``, m."""
     ux, uy = up_vector(theta - psi + sole_angle)
@@ -192,12 +209,14 @@ def centre_to_contact(geometry: WalkerGeometry, theta, psi, part: SoleContact):
     return centre_to_sole(geometry, theta, psi, contact_sole_angle(geometry, theta, psi, part))
 
 
+@register_jitable
 def hip_to_ankle(geometry: WalkerGeometry, theta):
     """Ankle A relative to the hip H: ``-l2 u(theta)``, m."""
     ux, uy = up_vector(theta)
     return -geometry.l2 * ux, -geometry.l2 * uy
 
 
+@register_jitable
 def hip_to_centre(geometry: WalkerGeometry, theta, psi):
     """Virtual centre O relative to the hip H, m."""
     ax, ay = hip_to_ankle(geometry, theta)

@@ -109,3 +109,7 @@ class RobotParameters:
         b_new = (self.m_b * self.b + delta_m * self.l) / m_new
         I_new = self.I_b + self.m_b * (b_new - self.b) ** 2 + delta_m * (self.l - b_new) ** 2
         return replace(self, m_b=m_new, b=b_new, I_b=I_new)
+
+
+#: The robot of Table 1, the shared default of the simulation functions.
+TABLE1_ROBOT = RobotParameters()

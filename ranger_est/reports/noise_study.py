@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fusion.table_two import TableTwoIntegration
-from ..records import ROBOT_MODES, model_state
+from ..model.truth_record import model_state
+from ..records import ROBOT_MODES
 from ..sensors.gyro_noise import CALIBRATION_S, TRIAL_S
 from ..sensors.parameters import SensorSuiteParameters
 from ..sensors.suite import SensorSuite, commands_from_truth

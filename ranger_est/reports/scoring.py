@@ -18,7 +18,7 @@ from ..datasets.dataset import Dataset
 from ..datasets.replay import estimator_context
 from ..fusion import registry
 from ..fusion.base import STATE_NAMES, Estimates
-from ..records import model_state
+from ..model.truth_record import model_state
 from . import metrics
 from .report import EXPECTED_ESTIMATORS, BenchSettings
 

@@ -16,16 +16,14 @@ All three give the same bytes (tested). Packing of parameters into arrays is in
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from numba import types
 from numba.extending import overload, register_jitable
 
+from ..jit import kernel
 from .accelerometer import accel_code, misaligned, specific_force
 from .adc import clip, round_half_up
 from .contact import contact_bit, contact_raw
@@ -428,22 +426,8 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
 
 # The compiled batch loop. It runs without numba's reference counting (NRT): the kernel allocates
 # nothing, and counting references to the argument arrays at every helper call would otherwise
-# take most of the time. numba's on-disk cache notices edits to this file only, not to the model
-# functions it calls, so the cache is used only while MODEL_SOURCES_SHA256 matches their sources
-# (``tests/test_sensors_suite.py`` checks it; after editing a model module, update the digest).
-MODEL_MODULES = ("adc.py", "gyro.py", "accelerometer.py", "contact.py", "encoder.py", "filters.py")
-MODEL_SOURCES_SHA256 = "2b53e7675c2325c26d2bb6254ee2e5678fb66f80e604f7e0ddc49ea1662033ed"
-
-
-def model_sources_digest() -> str:
-    """SHA-256 over the sources of the per-tick model modules (in :data:`MODEL_MODULES` order)."""
-    digest = hashlib.sha256()
-    for name in MODEL_MODULES:
-        digest.update((Path(__file__).parent / name).read_bytes())
-    return digest.hexdigest()
-
-
-@numba.njit(cache=model_sources_digest() == MODEL_SOURCES_SHA256, _nrt=False)
+# take most of the time. Its cache follows every model module it inlines (ranger_est.jit).
+@kernel(_nrt=False)
 def run_batch(truth, commands, commands_from_truth, noise, frames, hidden, keep_hidden,
               kf, ki, fc, sf, si, fz):  # pragma: no cover
     """Compiled :func:`tick` over every record of ``truth`` (both the batch and streaming modes).

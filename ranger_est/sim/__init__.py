@@ -15,10 +15,8 @@ from .balance_truth import (
 from .batch import (
     DEFAULT_CRITERION,
     ENGINES,
-    TABLE1_ROBOT,
     BalanceCriterion,
     BatchResult,
-    plant_coefficients,
     simulate_batch,
 )
 from .linear import closed_loop_matrix, simulate_linear
@@ -35,14 +33,12 @@ __all__ = [
     "push_force",
     "simulate_balance",
     "DEFAULT_CRITERION",
-    "TABLE1_ROBOT",
     "ENGINES",
     "BalanceCriterion",
     "BatchResult",
     "Response",
     "closed_loop_matrix",
     "closed_loop_rhs",
-    "plant_coefficients",
     "simulate_batch",
     "simulate_linear",
     "simulate_nonlinear",

@@ -41,55 +41,23 @@ control tick with RK4 sub-steps, the mode fixed within a sub-step and switched b
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
-import numba
 import numpy as np
 
 from ..errors import ParameterError
+from ..jit import PLANT_OPTIONS, inline, kernel
+from ..model.dynamics import mass_matrix_terms, plant_accelerations, plant_coefficients
+from ..model.integrators import (
+    rk4_increment,
+    rk4_position_increment,
+    rk4_stage2,
+    rk4_stage3,
+    rk4_stage4,
+)
 from ..model.parameters import RobotParameters
-from .batch import _JIT, _plant_accel, _sincos, plant_coefficients
-
-
-def invalidate_stale_cache(module_file: str, dependencies: Sequence[str | os.PathLike]) -> None:
-    """Drop numba's on-disk cache of ``module_file``'s functions when a dependency changed.
-
-    numba keys its cache on the source file of the cached function only; compiled code that
-    inlines functions from other modules (the plant equations of ``batch``, the sensor kernel)
-    would otherwise be reused after those change. A SHA-256 over the dependencies' sources is
-    kept beside the cache; on a mismatch the module's cache entries are deleted (numba then
-    compiles and caches afresh) and the new digest is written.
-    """
-    digest = hashlib.sha256()
-    for dep in (module_file, *dependencies):
-        digest.update(Path(dep).read_bytes())
-    stem = Path(module_file).stem
-    cache_root = numba.config.CACHE_DIR
-    folder = Path(cache_root) if cache_root else Path(module_file).parent / "__pycache__"
-    stamp = folder / f"{stem}.dependencies.sha256"
-    current = digest.hexdigest()
-    try:
-        if stamp.read_text() == current:
-            return
-    except OSError:
-        pass
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        for entry in list(folder.glob(f"{stem}.*.nbi")) + list(folder.glob(f"{stem}.*.nbc")):
-            entry.unlink(missing_ok=True)
-        tmp = stamp.with_suffix(f".{os.getpid()}.part")
-        tmp.write_text(current)
-        os.replace(tmp, stamp)
-    except OSError:
-        pass  # an unwritable cache folder: numba will not cache there either
-
-
-invalidate_stale_cache(__file__, [Path(__file__).parent / "batch.py"])
+from ..model.trig import sincos
 
 #: Hip gear ratio, motor turns per joint turn (hardware facts).
 HIP_GEAR_RATIO = 66.0
@@ -217,7 +185,7 @@ def initial_state(x0, gap_rad: float) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-@numba.njit(inline="always", **_JIT)
+@inline
 def _friction(rate, motor_torque, P):
     level = P[P_COULOMB] + P[P_RATIO] * abs(motor_torque)
     if level == 0.0:
@@ -225,16 +193,15 @@ def _friction(rate, motor_torque, P):
     return -level * math.tanh(rate / P[P_SMOOTH])
 
 
-@numba.njit(inline="always", **_JIT)
+@inline
 def _mass_terms(ph, P):
     """(M11, M12, det M) of the legs at phi (Eqs. 1-2)."""
-    _, c_ph = _sincos(ph)
-    m11 = P[P_C0] - 2.0 * P[P_LB] * c_ph
-    m12 = P[P_M22] - P[P_LB] * c_ph
+    _, c_ph = sincos(ph)
+    m11, m12 = mass_matrix_terms(c_ph, P[P_C0], P[P_M22], P[P_LB])
     return m11, m12, m11 * P[P_M22] - m12 * m12
 
 
-@numba.njit(inline="always", **_JIT)
+@inline
 def derivatives(th, thd, ph, phd, gap, gap_rate, mesh, motor_torque, P):
     """Time derivatives of the plant state and the torque the mesh transmits.
 
@@ -259,14 +226,14 @@ def derivatives(th, thd, ph, phd, gap, gap_rate, mesh, motor_torque, P):
     c0, m22, lb, ga, gb = P[P_C0], P[P_M22], P[P_LB], P[P_GA], P[P_GB]
     if J == 0.0:
         hip = motor_torque + _friction(phd, motor_torque, P)
-        a_th, a_ph = _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, hip, q_theta)
+        a_th, a_ph = plant_accelerations(th, thd, ph, phd, hip, q_theta, c0, m22, lb, ga, gb)
         return a_th, a_ph, 0.0, hip
     if mesh == 0.0:
-        a_th, a_ph = _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, 0.0, q_theta)
+        a_th, a_ph = plant_accelerations(th, thd, ph, phd, 0.0, q_theta, c0, m22, lb, ga, gb)
         drive = motor_torque + _friction(phd + gap_rate, motor_torque, P)
         return a_th, a_ph, drive / J - a_ph, 0.0
     drive = motor_torque + _friction(phd, motor_torque, P)
-    a_th, a_ph = _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, drive, q_theta)
+    a_th, a_ph = plant_accelerations(th, thd, ph, phd, drive, q_theta, c0, m22, lb, ga, gb)
     # Rotor inertia J on the joint coordinate: (M + J e2 e2^T) q_ddot = M a. Sherman-Morrison with
     # M^-1 e2 = [-M12, M11] / det gives q_ddot = a - J a_phi / (1 + J M11 / det) M^-1 e2.
     m11, m12, det = _mass_terms(ph, P)
@@ -276,29 +243,33 @@ def derivatives(th, thd, ph, phd, gap, gap_rate, mesh, motor_torque, P):
     return a_th, a_ph, 0.0, drive - J * a_ph
 
 
-@numba.njit(inline="always", **_JIT)
+@inline
 def _rk4(X, mesh, torque, P, h, a1, b1, c1):
     """One RK4 step of the six continuous states with the mesh mode held; (a1, b1, c1) are the
     accelerations at the start (the first stage, already evaluated by the caller)."""
     th, thd, ph, phd, g, gd = X[TH], X[THD], X[PH], X[PHD], X[GAP], X[GAP_RATE]
     hh = 0.5 * h
-    a2, b2, c2, _ = derivatives(th + hh * thd, thd + hh * a1, ph + hh * phd, phd + hh * b1,
-                                g + hh * gd, gd + hh * c1, mesh, torque, P)
-    a3, b3, c3, _ = derivatives(th + hh * (thd + hh * a1), thd + hh * a2, ph + hh * (phd + hh * b1),
-                                phd + hh * b2, g + hh * (gd + hh * c1), gd + hh * c2, mesh, torque, P)
-    a4, b4, c4, _ = derivatives(th + h * (thd + hh * a2), thd + h * a3, ph + h * (phd + hh * b2),
-                                phd + h * b3, g + h * (gd + hh * c2), gd + h * c3, mesh, torque, P)
-    sixth = 1.0 / 6.0
-    # RK4 for y' = f(y) with y = [q, q_dot]: q += h (q_dot + h (k1 + k2 + k3) / 6).
-    X[TH] = th + h * (thd + h * (a1 + a2 + a3) * sixth)
-    X[PH] = ph + h * (phd + h * (b1 + b2 + b3) * sixth)
-    X[GAP] = g + h * (gd + h * (c1 + c2 + c3) * sixth)
-    X[THD] = thd + h * (a1 + 2.0 * a2 + 2.0 * a3 + a4) * sixth
-    X[PHD] = phd + h * (b1 + 2.0 * b2 + 2.0 * b3 + b4) * sixth
-    X[GAP_RATE] = gd + h * (c1 + 2.0 * c2 + 2.0 * c3 + c4) * sixth
+    th2, thd2 = rk4_stage2(th, thd, hh, a1)
+    ph2, phd2 = rk4_stage2(ph, phd, hh, b1)
+    g2, gd2 = rk4_stage2(g, gd, hh, c1)
+    a2, b2, c2, _ = derivatives(th2, thd2, ph2, phd2, g2, gd2, mesh, torque, P)
+    th3, thd3 = rk4_stage3(th, thd, hh, a1, a2)
+    ph3, phd3 = rk4_stage3(ph, phd, hh, b1, b2)
+    g3, gd3 = rk4_stage3(g, gd, hh, c1, c2)
+    a3, b3, c3, _ = derivatives(th3, thd3, ph3, phd3, g3, gd3, mesh, torque, P)
+    th4, thd4 = rk4_stage4(th, thd, h, hh, a2, a3)
+    ph4, phd4 = rk4_stage4(ph, phd, h, hh, b2, b3)
+    g4, gd4 = rk4_stage4(g, gd, h, hh, c2, c3)
+    a4, b4, c4, _ = derivatives(th4, thd4, ph4, phd4, g4, gd4, mesh, torque, P)
+    X[TH] = rk4_position_increment(th, thd, h, a1, a2, a3, True)
+    X[PH] = rk4_position_increment(ph, phd, h, b1, b2, b3, True)
+    X[GAP] = rk4_position_increment(g, gd, h, c1, c2, c3, True)
+    X[THD] = rk4_increment(thd, h, a1, a2, a3, a4, True)
+    X[PHD] = rk4_increment(phd, h, b1, b2, b3, b4, True)
+    X[GAP_RATE] = rk4_increment(gd, h, c1, c2, c3, c4, True)
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _collide(X, side, P):
     """Plastic collision of the gears at ``gap = side * h``: momenta conserved, rotor at leg rate."""
     J = P[P_INERTIA]
@@ -315,7 +286,7 @@ def _collide(X, side, P):
     X[MESH] = side
 
 
-@numba.njit(inline="always", **_JIT)
+@inline
 def _start(X, torque, P):
     """Mesh mode of the next sub-step and the derivatives at its start.
 
@@ -337,7 +308,7 @@ def _start(X, torque, P):
     return mesh, a, b, c, hip
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _substep(X, torque, P, h):
     """Advance the plant by one sub-step ``h`` under the saturated motor torque ``torque``.
 
@@ -365,7 +336,7 @@ def _substep(X, torque, P, h):
     return hip
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def advance(X, command_nm, P, dt, substeps):
     """Integrate the plant over one control tick with the command held (zero-order hold).
 
@@ -397,7 +368,7 @@ def advance(X, command_nm, P, dt, substeps):
     return total / substeps
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def snapshot(X, torque, P):
     """(theta_ddot, phi_ddot, hip_torque_nm) of the state ``X`` under the motor command ``torque``.
 

@@ -24,8 +24,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..control.lqr import DEFAULT_DESIGN, BalanceDesign
-from ..model.parameters import RobotParameters
-from .batch import DEFAULT_CRITERION, TABLE1_ROBOT, BalanceCriterion, simulate_batch
+from ..model.parameters import TABLE1_ROBOT, RobotParameters
+from .batch import DEFAULT_CRITERION, BalanceCriterion, simulate_batch
 
 #: State names, in the order of x = [theta, theta_dot, phi, phi_dot].
 STATES = ("theta", "theta_dot", "phi", "phi_dot")

@@ -14,7 +14,8 @@ computed from the state at tick k and held for the tick (zero-order hold). Two d
 
 Both enter Eq. 1 as the generalized force on theta, Q = tau - F l cos(theta) (the virtual work of
 F is F d(x_hip) with x_hip = -l sin(theta)); they are held over each tick like the torque. The
-state is integrated by RK4 at ``dt_s`` (numba, compiled once and cached).
+state is integrated by RK4 at ``dt_s`` (the equations, RK4 step and law of :mod:`ranger_est.model`
+and :mod:`ranger_est.control.laws`, compiled once and cached).
 
 Which design: the paper's final design (:data:`PAPER_FINAL_DESIGN`: delta m2 = 0.2 kg at the swing
 foot, centre-of-mass output, R = 0.3) is the controller Section 5 implemented on the robot, so it
@@ -27,14 +28,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import scipy.signal
 
+from ..control.laws import saturate, state_feedback
 from ..control.lqr import PAPER_FINAL_DESIGN, BalanceDesign
-from ..model.parameters import RobotParameters
-from ..records import balance_truth
-from .batch import _JIT, DEFAULT_CRITERION, TABLE1_ROBOT, _plant_accel, plant_coefficients
+from ..jit import PLANT_OPTIONS, kernel
+from ..model.dynamics import plant_accelerations, plant_coefficients
+from ..model.integrators import (
+    rk4_increment,
+    rk4_position_increment,
+    rk4_stage2,
+    rk4_stage3,
+    rk4_stage4,
+)
+from ..model.parameters import TABLE1_ROBOT, RobotParameters
+from ..model.truth_record import balance_truth
+from .batch import DEFAULT_CRITERION
 
 
 @dataclass(frozen=True)
@@ -169,7 +179,7 @@ def push_force(
     return force
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _balance_kernel(x0, coeffs, gain, saturation, leg_length, tau, force, dt):
     n = tau.size
     state = np.empty((n, 4))
@@ -180,27 +190,30 @@ def _balance_kernel(x0, coeffs, gain, saturation, leg_length, tau, force, dt):
     a, ad, b, bd = x0[0], x0[1], x0[2], x0[3]
     h = 0.5 * dt
     for k in range(n):
-        u = -(gain[0] * a + gain[1] * ad + gain[2] * b + gain[3] * bd)
-        u = min(max(u, -saturation), saturation)
+        u = saturate(state_feedback(gain[0], gain[1], gain[2], gain[3], a, ad, b, bd), saturation)
         state[k, 0], state[k, 1], state[k, 2], state[k, 3] = a, ad, b, bd
         torque[k] = u
+        # Generalized force on theta, held over the tick but evaluated at each stage's theta.
         q_force[k] = tau[k] - force[k] * leg_length * np.cos(a)
-        a1, b1 = _plant_accel(a, ad, b, bd, c0, m22, lb, ga, gb, u, q_force[k])
+        a1, b1 = plant_accelerations(a, ad, b, bd, u, q_force[k], c0, m22, lb, ga, gb)
         state_dot[k, 0], state_dot[k, 1], state_dot[k, 2], state_dot[k, 3] = ad, a1, bd, b1
-        q2 = tau[k] - force[k] * leg_length * np.cos(a + h * ad)
-        a2, b2 = _plant_accel(a + h * ad, ad + h * a1, b + h * bd, bd + h * b1,
-                              c0, m22, lb, ga, gb, u, q2)
-        q3 = tau[k] - force[k] * leg_length * np.cos(a + h * (ad + h * a1))
-        a3, b3 = _plant_accel(a + h * (ad + h * a1), ad + h * a2, b + h * (bd + h * b1),
-                              bd + h * b2, c0, m22, lb, ga, gb, u, q3)
-        q4 = tau[k] - force[k] * leg_length * np.cos(a + dt * (ad + h * a2))
-        a4, b4 = _plant_accel(a + dt * (ad + h * a2), ad + dt * a3, b + dt * (bd + h * b2),
-                              bd + dt * b3, c0, m22, lb, ga, gb, u, q4)
+        a_2, ad_2 = rk4_stage2(a, ad, h, a1)
+        b_2, bd_2 = rk4_stage2(b, bd, h, b1)
+        q2 = tau[k] - force[k] * leg_length * np.cos(a_2)
+        a2, b2 = plant_accelerations(a_2, ad_2, b_2, bd_2, u, q2, c0, m22, lb, ga, gb)
+        a_3, ad_3 = rk4_stage3(a, ad, h, a1, a2)
+        b_3, bd_3 = rk4_stage3(b, bd, h, b1, b2)
+        q3 = tau[k] - force[k] * leg_length * np.cos(a_3)
+        a3, b3 = plant_accelerations(a_3, ad_3, b_3, bd_3, u, q3, c0, m22, lb, ga, gb)
+        a_4, ad_4 = rk4_stage4(a, ad, dt, h, a2, a3)
+        b_4, bd_4 = rk4_stage4(b, bd, dt, h, b2, b3)
+        q4 = tau[k] - force[k] * leg_length * np.cos(a_4)
+        a4, b4 = plant_accelerations(a_4, ad_4, b_4, bd_4, u, q4, c0, m22, lb, ga, gb)
         a, ad, b, bd = (
-            a + dt * (ad + dt * (a1 + a2 + a3) / 6.0),
-            ad + dt * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0,
-            b + dt * (bd + dt * (b1 + b2 + b3) / 6.0),
-            bd + dt * (b1 + 2.0 * b2 + 2.0 * b3 + b4) / 6.0,
+            rk4_position_increment(a, ad, dt, a1, a2, a3, False),
+            rk4_increment(ad, dt, a1, a2, a3, a4, False),
+            rk4_position_increment(b, bd, dt, b1, b2, b3, False),
+            rk4_increment(bd, dt, b1, b2, b3, b4, False),
         )
     return state, state_dot, torque, q_force
 

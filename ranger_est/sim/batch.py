@@ -11,19 +11,21 @@ over the foot mass delta m2 of Section 4.5 runs in one batch too) and its own to
 law is evaluated continuously, at every stage of the integrator, as in the ODE-based simulation of
 the paper; the torque is not held between steps.
 
-Integration is classical fixed-step RK4 at ``dt_s``. After every step each trial is checked for a
+Integration is classical fixed-step RK4 at ``dt_s``. The equations (:func:`ranger_est.model.dynamics.plant_accelerations`),
+the RK4 step (:mod:`ranger_est.model.integrators`) and the law (:mod:`ranger_est.control.laws`)
+are the package's single sources, inlined here. After every step each trial is checked for a
 fall (``|theta| > fall_angle_rad``, or a non-finite state) and a fallen trial stops at once. A
 trial that has not fallen after ``horizon_s`` is *balanced* (:class:`BalanceCriterion`).
 
 Two interchangeable implementations, tested equal to each other and to ``solve_ivp``:
 
 ``engine="numba"``
-    Compiled with numba (``cache=True``: the first call in a fresh environment compiles for a few
-    seconds, later processes load the cached machine code). Trials are dealt round-robin to one
+    Compiled with numba (:func:`ranger_est.jit.kernel`: the first call in a fresh environment
+    compiles for a few seconds, later processes load the cached machine code). Trials are dealt round-robin to one
     worker per thread (``prange``); each worker advances ``_LANES`` trials side by side so the
     compiler vectorizes the RK4 stages across them, and refills a lane with the next trial as soon
     as its trial falls or reaches the horizon. Sine and cosine use a branch-free fdlibm-style
-    kernel (:func:`_sincos`, within 1 ulp of libm) so the lane loop vectorizes.
+    kernel (:func:`ranger_est.model.trig.sincos`, within 1 ulp of libm) so the lane loop vectorizes.
 ``engine="numpy"``
     Plain numpy, vectorized over the trials still running (fallen trials are dropped from the
     arrays), with ``numpy.sin``/``numpy.cos``.
@@ -37,13 +39,26 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from ..control.laws import saturate, state_feedback
+from ..jit import PLANT_OPTIONS, inline, kernel
+from ..model.dynamics import (
+    generalized_forces,
+    mass_matrix_terms,
+    plant_accelerations,
+    plant_coefficients,
+    solve_mass_reciprocal,
+)
+from ..model.integrators import (
+    rk4_increment,
+    rk4_position_increment,
+    rk4_stage2,
+    rk4_stage3,
+    rk4_stage4,
+)
 from ..model.parameters import RobotParameters
 
 #: Names accepted by ``engine=``.
 ENGINES = ("numba", "numpy")
-
-#: Plant coefficients per trial, the only combinations of Table 1 the equations of motion use.
-COEFFICIENT_NAMES = ("m11_0", "m22", "m_b_l_b", "g_ma_a_mb_l", "g_mb_b")
 
 
 @dataclass(frozen=True)
@@ -119,33 +134,6 @@ class BatchResult:
 
 #: The default balance criterion (|theta| < 0.5 rad for 30 s).
 DEFAULT_CRITERION = BalanceCriterion()
-#: The robot of Table 1, shared default of the simulation functions.
-TABLE1_ROBOT = RobotParameters()
-
-
-def plant_coefficients(params: RobotParameters) -> np.ndarray:
-    """The five plant constants of Eqs. 1-2 used by the kernels (:data:`COEFFICIENT_NAMES`).
-
-    ``M11 = m11_0 - 2 m_b l b cos(phi)``, ``M12 = m22 - m_b l b cos(phi)``, ``M22 = m22``; gravity
-    enters as ``g (m_a a + m_b l) sin(theta)`` and ``g m_b b sin(theta + phi)``.
-
-    Returns
-    -------
-    (5,) float array: [I_a + I_b + m_a a^2 + m_b (l^2 + b^2) (kg m^2), I_b + m_b b^2 (kg m^2),
-    m_b l b (kg m^2), g (m_a a + m_b l) (N m), g m_b b (N m)].
-    """
-    p = params
-    return np.array(
-        [
-            p.I_a + p.I_b + p.m_a * p.a**2 + p.m_b * (p.l**2 + p.b**2),
-            p.I_b + p.m_b * p.b**2,
-            p.m_b * p.l * p.b,
-            p.g * (p.m_a * p.a + p.m_b * p.l),
-            p.g * p.m_b * p.b,
-        ]
-    )
-
-
 # ---------------------------------------------------------------------------------------------
 # numba kernels
 # ---------------------------------------------------------------------------------------------
@@ -155,65 +143,21 @@ _LANES = 16
 # Layout of the per-lane parameter block P (rows) and state block S (rows) of a worker.
 _P_ROWS = 15  # 5 plant coefficients, 4 gains, 4 offsets, saturation, alive flag
 _S_ROWS = 5  # theta, theta_dot, phi, phi_dot, commanded torque at the start of the step
-_JIT = dict(cache=True, error_model="numpy", fastmath={"contract"})
-
-# fdlibm's __kernel_sin / __kernel_cos minimax coefficients on [-pi/4, pi/4] and the three-part
-# Cody-Waite split of pi/2 (FreeBSD msun, k_sin.c, k_cos.c, e_rem_pio2.c).
-_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
-_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
-_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
-_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
-_PIO2_1, _PIO2_2, _PIO2_2T = 1.57079632673412561417e00, 6.07710050630396597660e-11, 2.02226624879595063154e-21
-_INV_PIO2 = 6.36619772367581382433e-01
 
 
-@numba.njit(inline="always", **_JIT)
-def _sincos(x):
-    """(sin x, cos x) without branches, within 1 ulp of libm for |x| < 1e5 rad."""
-    k = np.rint(x * _INV_PIO2)
-    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_2T  # x - k pi/2 to ~1e-19 absolute
-    z = r * r
-    s = r + z * r * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
-    hz = 0.5 * z
-    w = 1.0 - hz
-    c = w + (((1.0 - w) - hz) + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6))))))
-    q = np.int64(k) & 3
-    sin_x = s if (q & 1) == 0 else c
-    cos_x = c if (q & 1) == 0 else s
-    sin_x = -sin_x if (q & 2) != 0 else sin_x
-    cos_x = -cos_x if ((q + 1) & 2) != 0 else cos_x
-    return sin_x, cos_x
-
-
-@numba.njit(inline="always", **_JIT)
-def _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, torque, q_theta):
-    """(theta_ddot, phi_ddot) of Eqs. 1-2 with hip torque ``torque`` and an external generalized
-    force ``q_theta`` on theta, N m; ``c0, m22, lb, ga, gb`` are :func:`plant_coefficients`."""
-    s_ph, c_ph = _sincos(ph)
-    s_th, c_th = _sincos(th)
-    s_thph = s_th * c_ph + c_th * s_ph
-    m11 = c0 - 2.0 * lb * c_ph
-    m12 = m22 - lb * c_ph
-    g_inner = gb * s_thph
-    rhs1 = -lb * s_ph * (2.0 * thd * phd + phd * phd) + ga * s_th - g_inner + q_theta
-    rhs2 = torque + lb * s_ph * thd * thd - g_inner
-    inv_det = 1.0 / (m11 * m22 - m12 * m12)
-    return (m22 * rhs1 - m12 * rhs2) * inv_det, (m11 * rhs2 - m12 * rhs1) * inv_det
-
-
-@numba.njit(inline="always", **_JIT)
+@inline
 def _closed_loop_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat):
     """Commanded torque and (theta_ddot, phi_ddot) under the saturated LQR law.
 
     ``k*`` are the gains and ``o*`` the measurement offsets.
     """
-    u = -(k0 * (th + o0) + k1 * (thd + o1) + k2 * (ph + o2) + k3 * (phd + o3))
-    applied = min(max(u, -sat), sat)
-    theta_ddot, phi_ddot = _plant_accel(th, thd, ph, phd, c0, m22, lb, ga, gb, applied, 0.0)
+    u = state_feedback(k0, k1, k2, k3, th + o0, thd + o1, ph + o2, phd + o3)
+    theta_ddot, phi_ddot = plant_accelerations(th, thd, ph, phd, saturate(u, sat), 0.0,
+                                               c0, m22, lb, ga, gb)
     return u, theta_ddot, phi_ddot
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _rk4_lanes(S, P, dt):
     """One RK4 step of every lane whose alive flag P[14] is set; S[4] gets the step-start torque.
 
@@ -221,7 +165,6 @@ def _rk4_lanes(S, P, dt):
     stages, LLVM vectorizes it across lanes.
     """
     h = 0.5 * dt
-    sixth = 1.0 / 6.0
     for l in range(_LANES):
         c0, m22, lb, ga, gb = P[0, l], P[1, l], P[2, l], P[3, l], P[4, l]
         k0, k1, k2, k3 = P[5, l], P[6, l], P[7, l], P[8, l]
@@ -231,28 +174,30 @@ def _rk4_lanes(S, P, dt):
         u, a1, b1 = _closed_loop_accel(
             a, ad, b, bd, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat
         )
+        a_2, ad_2 = rk4_stage2(a, ad, h, a1)
+        b_2, bd_2 = rk4_stage2(b, bd, h, b1)
         _, a2, b2 = _closed_loop_accel(
-            a + h * ad, ad + h * a1, b + h * bd, bd + h * b1,
-            c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat,
+            a_2, ad_2, b_2, bd_2, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat,
         )
+        a_3, ad_3 = rk4_stage3(a, ad, h, a1, a2)
+        b_3, bd_3 = rk4_stage3(b, bd, h, b1, b2)
         _, a3, b3 = _closed_loop_accel(
-            a + h * (ad + h * a1), ad + h * a2, b + h * (bd + h * b1), bd + h * b2,
-            c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat,
+            a_3, ad_3, b_3, bd_3, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat,
         )
+        a_4, ad_4 = rk4_stage4(a, ad, dt, h, a2, a3)
+        b_4, bd_4 = rk4_stage4(b, bd, dt, h, b2, b3)
         _, a4, b4 = _closed_loop_accel(
-            a + dt * (ad + h * a2), ad + dt * a3, b + dt * (bd + h * b2), bd + dt * b3,
-            c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat,
+            a_4, ad_4, b_4, bd_4, c0, m22, lb, ga, gb, k0, k1, k2, k3, o0, o1, o2, o3, sat,
         )
         live = P[14, l] > 0.0
-        # RK4 for x' = f(x) with x = [q, q_dot]: q += dt (q_dot + dt (k1 + k2 + k3) / 6).
-        S[0, l] = a + dt * (ad + dt * (a1 + a2 + a3) * sixth) if live else a
-        S[2, l] = b + dt * (bd + dt * (b1 + b2 + b3) * sixth) if live else b
-        S[1, l] = ad + dt * (a1 + 2.0 * a2 + 2.0 * a3 + a4) * sixth if live else ad
-        S[3, l] = bd + dt * (b1 + 2.0 * b2 + 2.0 * b3 + b4) * sixth if live else bd
+        S[0, l] = rk4_position_increment(a, ad, dt, a1, a2, a3, True) if live else a
+        S[2, l] = rk4_position_increment(b, bd, dt, b1, b2, b3, True) if live else b
+        S[1, l] = rk4_increment(ad, dt, a1, a2, a3, a4, True) if live else ad
+        S[3, l] = rk4_increment(bd, dt, b1, b2, b3, b4, True) if live else bd
         S[4, l] = u
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _load_lane(S, P, l, i, x0, coeffs, gains, offsets, saturation):
     for q in range(4):
         S[q, l] = x0[i, q]
@@ -264,17 +209,13 @@ def _load_lane(S, P, l, i, x0, coeffs, gains, offsets, saturation):
     P[14, l] = 1.0
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _commanded_torque(x, P, l):
-    return -(
-        P[5, l] * (x[0] + P[9, l])
-        + P[6, l] * (x[1] + P[10, l])
-        + P[7, l] * (x[2] + P[11, l])
-        + P[8, l] * (x[3] + P[12, l])
-    )
+    return state_feedback(P[5, l], P[6, l], P[7, l], P[8, l], x[0] + P[9, l], x[1] + P[10, l],
+                          x[2] + P[11, l], x[3] + P[12, l])
 
 
-@numba.njit(**_JIT)
+@kernel(**PLANT_OPTIONS)
 def _worker(w, n_workers, x0, coeffs, gains, offsets, saturation, dt, n_steps, fall_angle,
             final, fall_step, peak):
     """Run trials w, w + n_workers, ... through ``_LANES`` refillable lanes."""
@@ -324,7 +265,7 @@ def _worker(w, n_workers, x0, coeffs, gains, offsets, saturation, dt, n_steps, f
                     n_live -= 1
 
 
-@numba.njit(parallel=True, **_JIT)
+@kernel(parallel=True, **PLANT_OPTIONS)
 def _run_numba(x0, coeffs, gains, offsets, saturation, dt, n_steps, fall_angle, n_workers):
     n = x0.shape[0]
     final = np.empty((n, 4))
@@ -343,22 +284,19 @@ def _run_numba(x0, coeffs, gains, offsets, saturation, dt, n_steps, fall_angle, 
 
 
 def _closed_loop_accel_numpy(x, coeffs, gains, offsets, saturation):
-    """Vectorized twin of :func:`_closed_loop_accel`: x (m, 4) -> u, theta_ddot, phi_ddot (m,)."""
+    """Vectorized twin of :func:`_closed_loop_accel`: x (m, 4) -> u, theta_ddot, phi_ddot (m,),
+    the same equations with ``numpy.sin``/``numpy.cos``."""
     th, thd, ph, phd = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
-    u = -np.einsum("ij,ij->i", gains, x + offsets)
-    applied = np.clip(u, -saturation, saturation)
+    y = x + offsets
+    u = state_feedback.py_func(*gains.T, *y.T)
     s_ph, c_ph = np.sin(ph), np.cos(ph)
     s_th = np.sin(th)
     s_thph = s_th * c_ph + np.cos(th) * s_ph
-    lb = coeffs[:, 2]
-    m22 = coeffs[:, 1]
-    m11 = coeffs[:, 0] - 2.0 * lb * c_ph
-    m12 = m22 - lb * c_ph
-    gb = coeffs[:, 4] * s_thph
-    rhs1 = -lb * s_ph * (2.0 * thd * phd + phd * phd) + coeffs[:, 3] * s_th - gb
-    rhs2 = applied + lb * s_ph * thd * thd - gb
-    inv_det = 1.0 / (m11 * m22 - m12 * m12)
-    return u, (m22 * rhs1 - m12 * rhs2) * inv_det, (m11 * rhs2 - m12 * rhs1) * inv_det
+    c0, m22, lb, ga, gb = coeffs.T
+    m11, m12 = mass_matrix_terms.py_func(c_ph, c0, m22, lb)
+    r1, r2 = generalized_forces.py_func(s_th, s_ph, s_thph, thd, phd,
+                                        np.clip(u, -saturation, saturation), 0.0, lb, ga, gb, False)
+    return (u, *solve_mass_reciprocal.py_func(m11, m12, m22, r1, r2))
 
 
 def _run_numpy(x0, coeffs, gains, offsets, saturation, dt, n_steps, fall_angle):
@@ -374,24 +312,22 @@ def _run_numpy(x0, coeffs, gains, offsets, saturation, dt, n_steps, fall_angle):
     def accel(y):
         return _closed_loop_accel_numpy(y, c, k, o, s)
 
+    stage2, stage3, stage4 = rk4_stage2.py_func, rk4_stage3.py_func, rk4_stage4.py_func
+    position, rate = rk4_position_increment.py_func, rk4_increment.py_func
     for step in range(1, n_steps + 1):
         u, a1, b1 = accel(x)
         np.maximum(peak[idx], np.abs(u), out=u)
         peak[idx] = u
         th, thd, ph, phd = x.T
-        _, a2, b2 = accel(np.stack([th + h * thd, thd + h * a1, ph + h * phd, phd + h * b1], 1))
-        _, a3, b3 = accel(
-            np.stack([th + h * (thd + h * a1), thd + h * a2, ph + h * (phd + h * b1), phd + h * b2], 1)
-        )
-        _, a4, b4 = accel(
-            np.stack([th + dt * (thd + h * a2), thd + dt * a3, ph + dt * (phd + h * b2), phd + dt * b3], 1)
-        )
+        _, a2, b2 = accel(np.stack([*stage2(th, thd, h, a1), *stage2(ph, phd, h, b1)], 1))
+        _, a3, b3 = accel(np.stack([*stage3(th, thd, h, a1, a2), *stage3(ph, phd, h, b1, b2)], 1))
+        _, a4, b4 = accel(np.stack([*stage4(th, thd, dt, h, a2, a3), *stage4(ph, phd, dt, h, b2, b3)], 1))
         x = np.stack(
             [
-                th + dt * (thd + dt * (a1 + a2 + a3) / 6.0),
-                thd + dt * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0,
-                ph + dt * (phd + dt * (b1 + b2 + b3) / 6.0),
-                phd + dt * (b1 + 2.0 * b2 + 2.0 * b3 + b4) / 6.0,
+                position(th, thd, dt, a1, a2, a3, True),
+                rate(thd, dt, a1, a2, a3, a4, True),
+                position(ph, phd, dt, b1, b2, b3, True),
+                rate(phd, dt, b1, b2, b3, b4, True),
             ],
             1,
         )

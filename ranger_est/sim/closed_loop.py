@@ -50,7 +50,6 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -67,6 +66,7 @@ from ..control.designs import (
 )
 from ..control.designs import create as create_controller
 from ..control.designs import spec as controller_spec
+from ..control.laws import delayed_state_feedback, saturate, state_feedback
 from ..errors import ParameterError
 from ..fusion import complementary_kernel, ekf_kernel, legacy_kernel
 from ..fusion import registry as estimators
@@ -82,9 +82,11 @@ from ..fusion.frontend import (
     convert_tick,
 )
 from ..fusion.legacy import LegacyEstimator
-from ..fusion.oracle import TruthPassthrough
+from ..fusion.oracle import TruthPassthrough, truth_estimate
+from ..jit import kernel
 from ..model.parameters import RobotParameters
-from ..records import ROBOT_MODES, TRUTH_DTYPE, balance_truth, empty_frames
+from ..model.truth_record import balance_truth, truth_geometry, write_balance_truth
+from ..records import ROBOT_MODES, TRUTH_DTYPE, empty_frames
 from ..sensors import kernel as sensor_kernel
 from ..sensors.parameters import SensorSuiteParameters
 from ..sensors.random_stream import draw_ticks
@@ -97,14 +99,6 @@ from ..sensors.suite import (
 from . import actuator as act
 from .actuator import ActuatorParameters
 from .batch import DEFAULT_CRITERION
-
-# The compiled loops inline the sensor kernel, the estimators' kernels, the LQG kernel and the
-# actuator: drop their on-disk cache whenever any of those packages' sources change.
-_PACKAGE = Path(__file__).resolve().parent.parent
-act.invalidate_stale_cache(__file__, sorted(
-    [*(_PACKAGE / "sensors").glob("*.py"), *(_PACKAGE / "fusion").glob("*.py"),
-     *(_PACKAGE / "model").glob("*.py"), _PACKAGE / "sim" / "actuator.py",
-     _PACKAGE / "sim" / "batch.py", _PACKAGE / "control" / "designs.py"]))
 
 #: Names accepted by ``engine=``.
 ENGINES = ("auto", "compiled", "fused", "plain")
@@ -491,41 +485,10 @@ def dominant_frequency_hz(signal: np.ndarray, dt_s: float, min_hz: float = 0.2) 
 # ---------------------------------------------------------------------------------------------
 
 
-#: Compile options of the fused tick and the compiled loops: numba's defaults (no fastmath
-#: contraction, the Python error model). With them the truth fields and the inlined sensor,
-#: estimator and LQG kernels round exactly as the plain path's numpy and kernel calls do; with
-#: ``error_model="numpy"`` the firmware filters' outputs measurably differed in the last bit.
-_EXACT = dict(cache=True)
-
-
-@numba.njit(**_EXACT)
-def _fill_truth(truth, k, t_s, X, a_th, a_ph, hip, l, g, m_a, a, m_b, b, total_mass):
-    """Write truth[k] exactly as :func:`ranger_est.records.balance_truth` computes it."""
-    tr = truth[k]
-    th, thd, thdd = X[0], X[1], a_th
-    ps, psd, psdd = th + X[2], thd + X[3], thdd + a_ph
-    tr["t_s"] = t_s
-    tr["theta_outer"] = th
-    tr["theta_inner"] = ps
-    tr["theta_outer_dot"] = thd
-    tr["theta_inner_dot"] = psd
-    tr["theta_outer_ddot"] = thdd
-    tr["theta_inner_ddot"] = psdd
-    s = np.sin(th)
-    c = np.cos(th)
-    tr["hip_x"] = -l * s
-    tr["hip_y"] = l * c
-    tr["hip_x_dot"] = -l * c * thd
-    tr["hip_y_dot"] = -l * s * thd
-    tr["hip_x_ddot"] = -l * (c * thdd - s * thd**2)
-    tr["hip_y_ddot"] = -l * (s * thdd + c * thd**2)
-    y_acc_outer = -(s * thdd + c * thd**2)
-    y_acc_inner_rel = np.sin(ps) * psdd + np.cos(ps) * psd**2
-    m_y_com_ddot = m_a * a * y_acc_outer + m_b * (l * y_acc_outer + b * y_acc_inner_rel)
-    tr["load_outer_n"] = total_mass * g + m_y_com_ddot
-    tr["contact_outer"] = 1
-    tr["stance"] = 0
-    tr["hip_torque_nm"] = hip
+# Compile options of the fused tick and the compiled loops: numba's defaults (no fastmath
+# contraction, the Python error model). With them the truth fields and the inlined sensor,
+# estimator and LQG kernels round exactly as the plain path's numpy and kernel calls do; with
+# ``error_model="numpy"`` the firmware filters' outputs measurably differed in the last bit.
 
 
 # ---------------------------------------------------------------------------------------------
@@ -574,8 +537,7 @@ class _Plant:
                                   + tuple(sensor_kernel.initial_state(config.sensors, realization)))
             self.noise = draw_ticks(realization.noise_seed, n_ticks)
             self.hidden = np.zeros((1, len(sensor_kernel.HIDDEN_NAMES)))
-            p = plant
-            self.geometry = (p.l, p.g, p.m_a, p.a, p.m_b, p.b, p.total_mass)
+            self.geometry = truth_geometry(plant)
             self.pwm = (float(self.drive.pwm_per_nm), float(self.drive.pwm_limit), self.mesh_scale)
 
     def tick(self, k: int) -> None:
@@ -623,8 +585,7 @@ def _plant_sense(k, X, P, dt, substeps, release_tick, applied, modes, transmitte
     a_k = applied[k]
     gap[k] = X[act.GAP]
     a_th, a_ph, hip = act.snapshot(X, a_k, P)
-    l, g, m_a, a, m_b, b, total_mass = geometry
-    _fill_truth(truth, k, k * dt, X, a_th, a_ph, hip, l, g, m_a, a, m_b, b, total_mass)
+    write_balance_truth(truth, k, k * dt, X[0], X[1], a_th, X[2], X[3], a_ph, hip, geometry)
     cm = commands[k]
     cm["hip_torque_cmd_nm"] = a_k
     pwm_per_nm, pwm_limit, mesh_scale = pwm
@@ -634,7 +595,7 @@ def _plant_sense(k, X, P, dt, substeps, release_tick, applied, modes, transmitte
     sensor_kernel.tick(truth, k, commands, k, 0, noise, k, frames, k, hidden, 0, kf, ki, fc, sf, si, fz)
 
 
-@numba.njit(**_EXACT)
+@kernel
 def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted, gap, geometry,
                 pwm, truth, commands, frames, noise, hidden, kernel_arrays):
     """One compiled call per tick (fused engine): :func:`_plant_sense`."""
@@ -646,22 +607,6 @@ def _tick_fused(k, X, P, dt, substeps, release_tick, applied, modes, transmitted
 #: Estimators the compiled engine runs inside its loop, by registry name.
 COMPILED_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
 _EST_TRUTH, _EST_LEGACY, _EST_COMPLEMENTARY, _EST_EKF = range(4)
-
-
-@register_jitable
-def _truth_estimate(frames, truth, k, estimates):
-    """The ``truth`` oracle's record of tick k (as :meth:`TruthPassthrough.run_truth` writes it)."""
-    tr = truth[k]
-    out = estimates[k]
-    out["t_ms"] = frames[k]["t_ms"]
-    out["theta"] = tr["theta_outer"]
-    out["theta_dot"] = tr["theta_outer_dot"]
-    out["phi"] = tr["theta_inner"] - tr["theta_outer"]
-    out["phi_dot"] = tr["theta_inner_dot"] - tr["theta_outer_dot"]
-    out["stance"] = tr["stance"]
-    inner = tr["stance"] == 1
-    out["stance_leg_angle"] = tr["theta_inner"] if inner else tr["theta_outer"]
-    out["swing_leg_angle"] = tr["theta_outer"] if inner else tr["theta_inner"]
 
 
 @register_jitable
@@ -701,10 +646,10 @@ def _control(k, balancing, law, gain, estimates, lqg_state, front, command, plan
         x0, x1, x2, x3 = row["theta"], row["theta_dot"], row["phi"], row["phi_dot"]
         if math.isfinite(x0 + x1 + x2 + x3):
             if law == LAW_STATIC:
-                c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3), -sat), sat)
+                c_k = saturate(state_feedback(gain[0], gain[1], gain[2], gain[3], x0, x1, x2, x3), sat)
             elif law == LAW_DELAYED:
-                c_k = min(max(-(gain[0] * x0 + gain[1] * x1 + gain[2] * x2 + gain[3] * x3
-                                + gain[4] * applied[k]), -sat), sat)
+                c_k = saturate(delayed_state_feedback(gain[0], gain[1], gain[2], gain[3], gain[4],
+                                                      x0, x1, x2, x3, applied[k]), sat)
     if balancing:
         command[k] = c_k
 
@@ -722,7 +667,7 @@ def _finish(fall_tick, n_total, plant):
 # step the compiled engine cannot take).
 
 
-@numba.njit(**_EXACT)
+@kernel
 def _loop_truth_legacy(est_kind, n_cal, n_total, delay, fall_angle, plant, estimates, legacy,
                        law, gain, lqg_state, front, command):
     trace, lP, lV, lW, lI = legacy
@@ -731,14 +676,14 @@ def _loop_truth_legacy(est_kind, n_cal, n_total, delay, fall_angle, plant, estim
         if _begin_tick(k, n_cal, delay, fall_angle, command, plant):
             return k
         if est_kind == _EST_TRUTH:
-            _truth_estimate(frames, truth, k, estimates)
+            truth_estimate(frames, truth, k, estimates)
         else:
             legacy_kernel.tick_compiled(frames[k:k + 1], 0, estimates, k, trace, 0, 1, lP, lV, lW, lI)
         _control(k, k >= n_cal, law, gain, estimates, lqg_state, front, command, plant)
     return _finish(-1, n_total, plant)
 
 
-@numba.njit(**_EXACT)
+@kernel
 def _loop_complementary(n_cal, n_total, delay, fall_angle, plant, estimates, state, law, gain,
                         lqg_state, front, command):
     cP, cC, cU, cS, cF, cFC, cG, cZ = state
@@ -751,7 +696,7 @@ def _loop_complementary(n_cal, n_total, delay, fall_angle, plant, estimates, sta
     return _finish(-1, n_total, plant)
 
 
-@numba.njit(**_EXACT)
+@kernel
 def _loop_ekf(n_cal, n_total, delay, fall_angle, plant, estimates, state, law, gain, lqg_state,
               front, command):
     memory, consts, active, covs = state

@@ -29,7 +29,7 @@ import numpy as np
 from ..control.lqr import PAPER_FINAL_DESIGN, BalanceDesign
 from ..errors import ParameterError
 from ..model.parameters import RobotParameters
-from ..records import balance_truth
+from ..model.truth_record import balance_truth
 from .balance_truth import DEFAULT_DISTURBANCE, BalanceDisturbance, simulate_balance
 from .gait import INNER, GaitParameters, plan_steps, truth_at_times
 

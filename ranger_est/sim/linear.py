@@ -12,8 +12,8 @@ import scipy.linalg
 
 from ..control.lqr import DEFAULT_DESIGN, BalanceDesign
 from ..model.linear import linearize
-from ..model.parameters import RobotParameters
-from .batch import DEFAULT_CRITERION, TABLE1_ROBOT, BalanceCriterion
+from ..model.parameters import TABLE1_ROBOT, RobotParameters
+from .batch import DEFAULT_CRITERION, BalanceCriterion
 from .nonlinear import Response, _as_state
 
 

@@ -18,8 +18,8 @@ from scipy.integrate import solve_ivp
 
 from ..control.lqr import DEFAULT_DESIGN, BalanceDesign
 from ..model.dynamics import state_derivative
-from ..model.parameters import RobotParameters
-from .batch import DEFAULT_CRITERION, TABLE1_ROBOT, BalanceCriterion
+from ..model.parameters import TABLE1_ROBOT, RobotParameters
+from .batch import DEFAULT_CRITERION, BalanceCriterion
 
 
 @dataclass(frozen=True)
