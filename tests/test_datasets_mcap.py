@@ -3,11 +3,15 @@
 import io
 import json
 import os
+import struct
+import time
 import tracemalloc
 
 import jsonschema
 import numpy as np
 import pytest
+import zstandard
+from foreign_mcap import write_foreign
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -18,6 +22,7 @@ from ranger_est.datasets.dataset import read_dataset, write_dataset
 from ranger_est.datasets.mcap_log import (
     CHUNK_SIZE,
     FRAMES_TOPIC,
+    MAGIC,
     TRUTH_TOPIC,
     LogReader,
     LogWriter,
@@ -131,13 +136,16 @@ def test_truncated_file_gives_one_line_error_and_salvage_recovers_intact_chunks(
     reader = LogReader(bad, salvage=True)
     n_ticks = sum(len(b.frames) for b in reader.ticks())
     report = reader.salvage_report
-    # Every message of the five intact chunks comes back; the cut chunk's are lost, and with
-    # no summary left their number is estimated from the chunk's declared size.
+    # Every message of the five intact chunks comes back; everything from the cut chunk on is
+    # lost, and with no summary left the lost ticks are counted from the last recovered frame's
+    # t_ms to the metadata's duration (6 s at 2 ms: the synthetic log's last tick is at 5998 ms,
+    # so one tick too many) and the messages at the recovered messages per tick.
     assert report.truncated and not report.lost_exact
     assert report.messages_recovered == sum(_messages_in(path, c) for c in chunks[:5])
-    assert n_ticks == (report.messages_recovered + 1) // 2
-    true_lost = _messages_in(path, chunks[5])
-    assert abs(report.messages_lost - true_lost) <= 0.05 * true_lost + 1
+    assert n_ticks == (report.messages_recovered + 1) // 2 == report.frames_recovered
+    assert report.frames_lost == 3000 - n_ticks + 1
+    true_lost = 6000 - report.messages_recovered
+    assert abs(report.messages_lost - true_lost) <= 0.01 * true_lost
     salvaged = read_dataset(bad, salvage=True)
     np.testing.assert_array_equal(salvaged.frames.tobytes(), data.frames[: len(salvaged)].tobytes())
 
@@ -253,3 +261,68 @@ def test_a_corrupt_record_length_is_resynchronized_at_the_next_intact_chunk(log,
     assert report.damaged[0].length == chunks[3].chunk_start_offset - chunks[2].chunk_start_offset
     assert report.lost_exact and report.messages_lost == _messages_in(path, chunks[2])
     assert report.messages_recovered == 6000 - report.messages_lost and n > 2900
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", opcode, len(body)) + body
+
+
+_HEAD = MAGIC + _record(1, struct.pack("<II", 0, 0))  # magic and an empty header record
+
+
+def test_a_small_chunk_declaring_a_gibibyte_is_refused_in_bounded_memory(tmp_path):
+    zeros = zstandard.ZstdCompressor().compress(b"\0" * (1 << 30))  # 1 GiB in about 32 KB
+    body = struct.pack("<QQQII", 0, 0, 1 << 30, 1, 4) + b"zstd" + struct.pack("<Q", len(zeros)) + zeros
+    path = tmp_path / "gib.mcap"
+    path.write_bytes(_HEAD + _record(6, body) + MAGIC)
+    assert path.stat().st_size < 40_000
+    tracemalloc.start()
+    with pytest.raises(LogError, match=r"declares an uncompressed size of 1073741824 bytes, more than "
+                       r"the limit of 16777216 \(raise it with --max-record-bytes"):
+        read_dataset(path)
+    reader = LogReader(path, salvage=True)
+    list(reader.messages())
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 5 * 2**20
+    assert [d.offset for d in reader.salvage_report.damaged] == [len(_HEAD)]
+    # Raised above the declared size, the limit lets the chunk be checked: its CRC is wrong.
+    with pytest.raises(LogError, match="fails its CRC check"):
+        read_dataset(path, max_record_bytes=2**31)
+
+
+def test_the_resynchronization_scan_is_linear_in_the_file_size(tmp_path):
+    # A record declaring more than the file, then 4 MB of chunk opcodes each declaring 2 MB:
+    # the old scan read 2 MB at each of them (hundreds of seconds).
+    unit = b"\x06" + struct.pack("<Q", 2_000_000)
+    path = tmp_path / "scan.mcap"
+    path.write_bytes(_HEAD + struct.pack("<BQ", 6, 10**12) + unit * (4_000_000 // len(unit)))
+    start = time.perf_counter()
+    with pytest.raises(LogError, match="truncated: the file ends at byte 4000030"):
+        LogReader(path)
+    reader = LogReader(path, salvage=True)
+    list(reader.messages())
+    assert time.perf_counter() - start < 2.0
+    assert len(reader.salvage_report.damaged) == 1 and reader.salvage_report.truncated
+
+
+def test_damage_is_listed_once_and_a_file_with_nothing_intact_is_not_salvaged(log, tmp_path):
+    # Another writer's log without metadata, its first chunk damaged and its tail cut: the
+    # channels come from the first intact chunk, found by a pass of its own.
+    _, data = log
+    path = tmp_path / "plain.mcap"
+    write_foreign(path, data, metadata="none")
+    chunks = _chunks(path)
+    raw = bytearray(path.read_bytes()[: chunks[6].chunk_start_offset + 100])
+    raw[chunks[0].chunk_start_offset + chunks[0].chunk_length - 10] ^= 0x01
+    bad = tmp_path / "first.mcap"
+    bad.write_bytes(bytes(raw))
+    report = salvage_log(bad, tmp_path / "fixed.mcap")
+    offsets = [d["offset"] for d in report["damaged"]]
+    assert offsets == [chunks[0].chunk_start_offset, chunks[6].chunk_start_offset]
+    junk = tmp_path / "junk.bin"
+    junk.write_bytes(bytes(range(256)) * 100)
+    with pytest.raises(LogError, match=r"junk.bin: nothing to salvage: no intact chunk holds a message "
+                       r"\(byte 0: the file does not start with the MCAP magic\)"):
+        salvage_log(junk, tmp_path / "empty.mcap")
+    assert not (tmp_path / "empty.mcap").exists()

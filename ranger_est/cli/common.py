@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
@@ -43,6 +44,26 @@ def float_list(text: str) -> list[float]:
     if not out:
         raise ValueError("empty list of numbers")
     return out
+
+
+def add_max_record_bytes(parser) -> None:
+    """Add ``--max-record-bytes`` (the log reader's limit on a record's declared size)."""
+    from ..datasets.record_scan import DEFAULT_MAX_RECORD_BYTES
+
+    def positive_int(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of bytes")
+        return value
+
+    parser.add_argument(
+        "--max-record-bytes", type=positive_int, default=DEFAULT_MAX_RECORD_BYTES, metavar="N",
+        help=f"largest MCAP record or chunk (uncompressed) to load, bytes (default "
+             f"{DEFAULT_MAX_RECORD_BYTES}); a larger one is refused as damage",
+    )
 
 
 def progress(items: Iterable[T], total: int, label: str) -> Iterator[T]:

@@ -12,7 +12,7 @@ from ..datasets.quality import InputPolicy
 from ..datasets.ranger_daq import DEFAULT_HARDWARE, import_daq
 from ..datasets.salvage import salvage_log
 from ..sensors.profiles import PROFILES
-from .common import human_number, print_json
+from .common import add_max_record_bytes, human_number, print_json
 
 
 def register(subparsers) -> None:
@@ -43,6 +43,7 @@ def register(subparsers) -> None:
     p = sub.add_parser("info", help="channels, counts, time range, truth, bad input of a log")
     p.add_argument("file", help="an .mcap log")
     p.add_argument("--salvage", action="store_true", help="read past damaged chunks, count losses")
+    add_max_record_bytes(p)
     p.add_argument("--gap-ms", type=float, default=None, help="gap threshold, ms (default 20)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_info)
@@ -65,6 +66,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="output .mcap")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--salvage", action="store_true", help="mcap: recover every intact chunk")
+    add_max_record_bytes(p)
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_import)
 
@@ -86,6 +88,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", help="output path (default: FILE with the .csv suffix)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--salvage", action="store_true", help="read past damaged chunks")
+    add_max_record_bytes(p)
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_export)
 
@@ -125,7 +128,7 @@ def _generate(args: argparse.Namespace) -> int:
 
 def _info(args: argparse.Namespace) -> int:
     policy = InputPolicy() if args.gap_ms is None else InputPolicy(gap_ms=args.gap_ms)
-    doc = log_info(args.file, salvage=args.salvage, policy=policy)
+    doc = log_info(args.file, salvage=args.salvage, policy=policy, max_record_bytes=args.max_record_bytes)
     if args.json:
         print_json(doc)
         return 0
@@ -166,6 +169,8 @@ def _info(args: argparse.Namespace) -> int:
 def _print_salvage(report: dict) -> None:
     lost = report["messages_lost"]
     lost_text = "unknown" if lost is None else (str(lost) if report["lost_exact"] else f"about {lost}")
+    if report.get("frames_lost") is not None:
+        lost_text += f" ({report['frames_lost']} of {report['frames_recovered'] + report['frames_lost']} ticks)"
     print(f"salvage: {report['messages_recovered']} messages recovered, {lost_text} lost, "
           f"{len(report['damaged'])} damaged region(s)" + (", file truncated" if report["truncated"] else ""))
     for d in report["damaged"]:
@@ -193,7 +198,7 @@ def _import(args: argparse.Namespace) -> int:
     else:
         if not args.salvage:
             raise ValueError("--format mcap rewrites a damaged log and needs --salvage")
-        doc = salvage_log(args.file, args.out, force=args.force)
+        doc = salvage_log(args.file, args.out, force=args.force, max_record_bytes=args.max_record_bytes)
         text = None
     if args.json:
         print_json(doc)
@@ -229,7 +234,8 @@ def _export(args: argparse.Namespace) -> int:
     out = args.out
     if out is None:
         out = args.file[:-5] + ".csv" if args.file.endswith(".mcap") else args.file + ".csv"
-    doc = csv_log.export_csv(args.file, out, force=args.force, salvage=args.salvage)
+    doc = csv_log.export_csv(args.file, out, force=args.force, salvage=args.salvage,
+                             max_record_bytes=args.max_record_bytes)
     doc["out"] = out
     if args.json:
         print_json(doc)

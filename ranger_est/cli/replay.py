@@ -7,7 +7,7 @@ import argparse
 from ..datasets.quality import InputPolicy
 from ..datasets.replay import SCORE_NAMES, replay
 from ..fusion.registry import available, parse_names
-from .common import print_json, print_log_shows, progress
+from .common import add_max_record_bytes, print_json, print_log_shows, progress
 
 _LABELS = ("rms theta", "rms phi", "rms theta'", "rms phi'", "max |theta|", "|theta| 10s",
            "|theta| 60s", "|theta| end")
@@ -29,6 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="output .mcap")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--salvage", action="store_true", help="read past damaged chunks of LOG")
+    add_max_record_bytes(p)
     p.add_argument("--gap-ms", type=float, default=None, help="gap threshold, ms (default 20)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_replay)
@@ -43,6 +44,7 @@ def _replay(args: argparse.Namespace) -> int:
         args.out,
         force=args.force,
         salvage=args.salvage,
+        max_record_bytes=args.max_record_bytes,
         policy=policy,
         progress=progress,
     )

@@ -30,6 +30,7 @@ from .atomic import atomic_output
 from .log_reader import LogReader
 from .log_writer import LogWriter
 from .metadata import LogMetadata
+from .record_scan import DEFAULT_MAX_RECORD_BYTES
 from .schema import SCHEMA_VERSION
 from .topics import EXTRA_PREFIX
 
@@ -48,14 +49,20 @@ def _cell(value) -> str:
 
 
 def export_csv(
-    log: str | os.PathLike, out: str | os.PathLike, *, force: bool = False, salvage: bool = False
+    log: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    force: bool = False,
+    salvage: bool = False,
+    max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
 ) -> dict:
     """Write a log's frames (and truth) as CSV; returns counts (ticks, truth, extra messages skipped).
 
     Streaming: one block of ticks in memory at a time. Ticks whose truth message was lost
-    (salvaged logs) get empty truth cells.
+    (salvaged logs) get empty truth cells. ``max_record_bytes``: see
+    :class:`~ranger_est.datasets.log_reader.LogReader`.
     """
-    reader = LogReader(log, salvage=salvage)
+    reader = LogReader(log, salvage=salvage, max_record_bytes=max_record_bytes)
     with_truth = reader.has_truth
     frame_names = [f.name for f in FRAME_FIELDS]
     truth_names = [f.name for f in TRUTH_FIELDS] if with_truth else []

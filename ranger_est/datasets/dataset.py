@@ -11,6 +11,7 @@ from ..records import FRAME_DTYPE, TRUTH_DTYPE
 from .log_reader import LogReader
 from .log_writer import LogWriter
 from .metadata import LogMetadata
+from .record_scan import DEFAULT_MAX_RECORD_BYTES
 from .topics import FRAMES_TOPIC, TRUTH_TOPIC
 
 
@@ -55,13 +56,16 @@ def write_dataset(path: str | os.PathLike, dataset: Dataset, *, force: bool = Fa
             log.write_ticks(dataset.frames[start:stop], truth)
 
 
-def read_dataset(path: str | os.PathLike, *, salvage: bool = False) -> Dataset:
+def read_dataset(
+    path: str | os.PathLike, *, salvage: bool = False, max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES
+) -> Dataset:
     """Read a whole log into memory (frames, truth, metadata).
 
     Ticks whose truth message is missing (salvaged logs) keep NaN truth. A log without the
-    ``ranger_est`` metadata record gets ``LogMetadata(source="unknown")``.
+    ``ranger_est`` metadata record gets ``LogMetadata(source="unknown")``. ``max_record_bytes``:
+    see :class:`~ranger_est.datasets.log_reader.LogReader`.
     """
-    reader = LogReader(path, salvage=salvage)
+    reader = LogReader(path, salvage=salvage, max_record_bytes=max_record_bytes)
     reader.require(FRAMES_TOPIC)
     frames, truth = [], []
     for block in reader.ticks(block_size=4096):

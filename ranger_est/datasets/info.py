@@ -10,11 +10,16 @@ from .log_reader import LogReader
 from .metadata import to_jsonable
 from .plausibility import PlausibilityCounter, log_profile
 from .quality import InputMonitor, InputPolicy
+from .record_scan import DEFAULT_MAX_RECORD_BYTES
 from .topics import FRAMES_TOPIC, TRUTH_TOPIC
 
 
 def log_info(
-    path: str | os.PathLike, *, salvage: bool = False, policy: InputPolicy | None = None
+    path: str | os.PathLike,
+    *,
+    salvage: bool = False,
+    policy: InputPolicy | None = None,
+    max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
 ) -> dict:
     """Summarize a log in one streaming pass (JSON-ready).
 
@@ -26,6 +31,8 @@ def log_info(
         Read past damaged chunks and report what was lost (``"salvage"`` entry).
     policy : InputPolicy
         Gap threshold used to count gaps (default :class:`InputPolicy`).
+    max_record_bytes : int
+        Largest record the reader loads (:class:`~ranger_est.datasets.log_reader.LogReader`).
 
     Returns
     -------
@@ -39,7 +46,7 @@ def log_info(
         ``metadata``, other metadata ``records`` (e.g. a replay's scores) and,
         with ``salvage``, the salvage report.
     """
-    reader = LogReader(path, salvage=salvage)
+    reader = LogReader(path, salvage=salvage, max_record_bytes=max_record_bytes)
     monitor = InputMonitor(policy)
     profile, declared = log_profile(reader.metadata)
     plausibility = PlausibilityCounter(profile)

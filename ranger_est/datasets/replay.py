@@ -36,6 +36,7 @@ from .log_writer import LogWriter, estimate_values
 from .metadata import LogMetadata
 from .plausibility import log_profile
 from .quality import InputMonitor, InputPolicy
+from .record_scan import DEFAULT_MAX_RECORD_BYTES
 from .sparse import ReadingIntervals, RobotEstimates, sparsity
 from .topics import FRAMES_TOPIC, error_topic, estimate_topic
 
@@ -203,6 +204,7 @@ def replay(
     options: dict | None = None,
     progress: Callable[[Iterable, int, str], Iterator] | None = None,
     block_size: int = 256,
+    max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
 ) -> ReplayResult:
     """Replay a log through registered estimators and write their estimates and errors to ``out``.
 
@@ -226,6 +228,8 @@ def replay(
         ``progress(blocks, total, label)`` wrapper for a progress bar (``cli.common.progress``).
     block_size : int
         Frames decoded at a time.
+    max_record_bytes : int
+        Largest record the reader loads (:class:`~ranger_est.datasets.log_reader.LogReader`).
 
     Returns
     -------
@@ -233,7 +237,7 @@ def replay(
     """
     if not estimators:
         raise ValueError("no estimator named")
-    reader = LogReader(log, salvage=salvage)
+    reader = LogReader(log, salvage=salvage, max_record_bytes=max_record_bytes)
     reader.require(FRAMES_TOPIC)
     context = estimator_context(reader.metadata, options)
     models = {name: registry.create(name, context) for name in estimators}

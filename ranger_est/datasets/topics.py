@@ -18,6 +18,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from .schema import READABLE_VERSIONS, parse_schema_name, schema_name
+
 FRAMES_TOPIC = "/ranger/frames"
 TRUTH_TOPIC = "/ranger/truth"
 ESTIMATE_PREFIX = "/ranger/estimate/"
@@ -68,3 +70,34 @@ class ChannelInfo:
     kind: str | None
     schema: str
     version: int | None
+
+
+def channel_kind(topic: str, schema: str, schema_encoding: str, message_encoding: str) -> tuple[str | None, int | None]:
+    """Kind and schema version of a channel; ``ValueError`` when a ranger_est topic has the wrong schema.
+
+    A ranger_est topic needs the schema of its kind (``ranger_est.KIND.vN``, N readable),
+    schema encoding ``jsonschema`` and message encoding ``json``; any other topic is not a
+    ranger_est one (kind and version None) and is ignored by the reader.
+    """
+    kind = topic_kind(topic)
+    if kind is None:
+        return None, None
+    expected = f"{schema_name(kind, 1)[:-1]}N (jsonschema) with json messages"
+    try:
+        schema_kind, version = parse_schema_name(schema)
+    except ValueError:
+        schema_kind, version = None, None
+    if schema_kind != kind:
+        found = f"schema {schema!r}" if schema else "no schema"
+        raise ValueError(f"{topic} has {found}; a ranger_est log needs {expected}")
+    if version not in READABLE_VERSIONS:
+        raise ValueError(
+            f"{topic} uses schema {schema}; this library reads version(s) "
+            f"{', '.join(map(str, READABLE_VERSIONS))} only"
+        )
+    if schema_encoding != "jsonschema" or message_encoding != "json":
+        raise ValueError(
+            f"{topic} has schema encoding {schema_encoding!r} and message encoding "
+            f"{message_encoding!r}; a ranger_est log needs {expected}"
+        )
+    return kind, version
