@@ -178,13 +178,14 @@ def test_replay_of_a_truncated_log_needs_salvage(log, tmp_path):
 def test_cli_json_is_exactly_the_documented_document(log, tmp_path, capsys):
     path, _ = log
     out = tmp_path / "cli.mcap"
-    assert main(["replay", str(path), "--estimators", "truth,test_constant", "--out", str(out), "--json"]) == 0
+    assert main(["replay", str(path), "--estimators", "truth,test_constant", "--out", str(out), "--json",
+                 "--quiet"]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     assert set(doc) == {"ticks", "estimators"} and doc["ticks"] == N
     assert list(doc["estimators"]) == ["truth", "test_constant"]
     assert list(doc["estimators"]["test_constant"]) == list(SCORE_NAMES)
-    assert captured.err == ""  # no progress bar when stderr is not a terminal
+    assert captured.err == ""  # --quiet: no progress lines on stderr
     assert main(["replay", str(path), "--estimators", "truth", "--out", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err
     assert main(["replay", str(path), "--estimators", "nope", "--out", str(out), "--force"]) == 2

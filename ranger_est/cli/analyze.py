@@ -15,7 +15,7 @@ from ..sim.analyses import (
     max_measurement_offset,
 )
 from ..sim.batch import DEFAULT_CRITERION, ENGINES, BalanceCriterion
-from .common import float_list, print_json, progress
+from .common import float_list, print_json
 
 _KEY = {"damping": "eigenvalues", "basin": "max_initial", "robustness": "max_offset"}
 
@@ -59,7 +59,7 @@ def _analyze(args: argparse.Namespace) -> int:
         criterion = BalanceCriterion(fall_angle_rad=args.fall_angle, horizon_s=args.seconds)
         fn = max_initial_condition if args.analysis == "basin" else max_measurement_offset
         values = fn(args.state, R, output=args.output, foot_mass_kg=args.foot_mass, tol=args.tol,
-                    criterion=criterion, engine=args.engine, progress=progress)
+                    criterion=criterion, engine=args.engine, progress=args.progress)
         for r, v in zip(R, values, strict=True):
             rows.append({"R": float(r), _KEY[args.analysis]: float(v), "state": args.state,
                          "unit": STATE_UNITS[args.state]})

@@ -20,7 +20,7 @@ from ..control.designs import available as controllers_available
 from ..fusion.registry import available as estimators_available
 from ..sim.closed_loop import RELEASES, ClosedLoopConfig, HandlingProcedure
 from ..sim.monte_carlo import compare, run_study, summarize, write_comparison
-from .common import print_json, progress
+from .common import print_json
 
 #: Estimators and controllers ``--compare`` runs when they are registered.
 COMPARE_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
@@ -145,7 +145,7 @@ def _single(args: argparse.Namespace, executor: Executor | None) -> int:
     pair = (args.estimator, args.controller)
     start = time.perf_counter()
     results = run_study(config, [pair], args.seed, trials, executor=executor, workers=args.workers,
-                        progress=progress)[pair]
+                        progress=args.progress)[pair]
     summary = summarize(results).as_json()
     if args.json:
         summary["seed"] = args.seed
@@ -179,7 +179,7 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     config = _config(args)
     start = time.perf_counter()
     comparison = compare(config, estimators, controllers, args.seed, trials, executor=executor,
-                         workers=args.workers, progress=progress)
+                         workers=args.workers, progress=args.progress)
     written = write_comparison(args.out, comparison, force=args.force)
     doc = comparison.as_json()
     doc.pop("config")

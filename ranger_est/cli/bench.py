@@ -8,7 +8,7 @@ from ..reports.bench import bench
 from ..reports.log_report import bench_log
 from ..reports.render import check_outputs, write_report
 from ..reports.report import BenchSettings
-from .common import print_json, print_log_shows, progress
+from .common import print_json, print_log_shows
 
 
 def _names(text: str | None) -> tuple[str, ...]:
@@ -36,7 +36,8 @@ def register(subparsers) -> None:
     p.add_argument("--datasets", default=None, help="comma-separated datasets: registered scenarios and rest-standby (default: all)")
     p.add_argument("--estimators", default=None, help="comma-separated estimator names (default: all)")
     p.add_argument("--log", default=None, help="report on this .mcap log instead of the datasets")
-    p.add_argument("--quick", action="store_true", help="3 trials of 12 s, closed loop 2 trials of 5 s (< 1 min)")
+    p.add_argument("--quick", action="store_true", help="3 trials of 12 s, closed loop 2 trials of 5 s (about 1 min with a warm "
+                        "numba cache, minutes on a first run: docs/reports.md)")
     p.add_argument("--trials", type=int, default=None, help="trials per dataset (default 10; quick 3)")
     p.add_argument("--controllers", default=None,
                    help="closed-loop controllers, comma-separated, or 'none' (default lqr,robust; quick lqr)")
@@ -62,7 +63,7 @@ def _bench(args: argparse.Namespace) -> int:
     if args.log is not None:
         report = bench_log(args.log, settings.estimators, settings)
     else:
-        report = bench(settings, progress=progress)
+        report = bench(settings, progress=args.progress)
     paths = write_report(report, args.out, force=args.force)
     too_sparse = (report.results.get("log") or {}).get("too_sparse") or {}
     if args.json:

@@ -10,7 +10,7 @@ from ..reports.paper_figures import (
     figure_builders,
     write_paper_figures,
 )
-from .common import print_json, progress
+from .common import print_json
 
 
 def register(subparsers) -> None:
@@ -32,7 +32,7 @@ def register(subparsers) -> None:
 def _figures(args: argparse.Namespace) -> int:
     only = [name.strip() for name in args.only.split(",") if name.strip()] or None
     settings = QUICK_SETTINGS if args.quick else DEFAULT_SETTINGS
-    paths = write_paper_figures(args.out, settings=settings, force=args.force, only=only, progress=progress)
+    paths = write_paper_figures(args.out, settings=settings, force=args.force, only=only, progress=args.progress)
     if args.json:
         print_json({"out": args.out, "quick": args.quick, "files": [str(p) for p in paths]})
         return 0

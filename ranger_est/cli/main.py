@@ -4,6 +4,10 @@ Every module in this package other than ``main`` and ``common`` is a subcommand:
 ``register(subparsers)``, which adds its parser and sets ``handler`` (a function taking the
 parsed arguments and returning the exit code). Errors in the user's input (``ValueError``,
 ``OSError``) are reported as one line on stderr with exit code 2, never as a traceback.
+
+Every subcommand takes ``--quiet``; otherwise ``args.progress`` is the
+:class:`~.common.ProgressRenderer` the handler passes to the library's ``progress=`` parameters,
+and numba's compile events of this process print the compile notice once.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import sys
 
 from .. import __version__
 from ..errors import OutputExistsError
+from .common import add_quiet, compile_notices, progress_for
 
 _NOT_COMMANDS = {"main", "common"}
 
@@ -32,15 +37,29 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name in _NOT_COMMANDS:
             continue
         importlib.import_module(f"{__package__}.{info.name}").register(subparsers)
+    _add_quiet_to_leaves(subparsers)
     return parser
+
+
+def _add_quiet_to_leaves(subparsers: argparse._SubParsersAction) -> None:
+    """``--quiet`` on every command that runs (not on a group such as ``dataset``)."""
+    for parser in dict.fromkeys(subparsers.choices.values()):
+        nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if nested:
+            for group in nested:
+                _add_quiet_to_leaves(group)
+        else:
+            add_quiet(parser)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.progress = progress_for(args)
     try:
-        return int(args.handler(args) or 0)
+        with compile_notices(args.progress):
+            return int(args.handler(args) or 0)
     except OutputExistsError as exc:
         print(f"ranger-est {args.command}: error: {exc.cli_message()}", file=sys.stderr)
         return 2

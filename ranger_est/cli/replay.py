@@ -7,7 +7,7 @@ import argparse
 from ..datasets.quality import InputPolicy
 from ..datasets.replay import SCORE_NAMES, replay
 from ..fusion.registry import available, parse_names
-from .common import add_max_record_bytes, print_json, print_log_shows, progress
+from .common import add_max_record_bytes, print_json, print_log_shows
 
 _LABELS = ("rms theta", "rms phi", "rms theta'", "rms phi'", "max |theta|", "|theta| 10s",
            "|theta| 60s", "|theta| end")
@@ -46,7 +46,7 @@ def _replay(args: argparse.Namespace) -> int:
         salvage=args.salvage,
         max_record_bytes=args.max_record_bytes,
         policy=policy,
-        progress=progress,
+        progress=args.progress,
     )
     if args.json:
         print_json(result.as_json())

@@ -6,7 +6,7 @@ import argparse
 
 from ..reports.noise_study import rest_noise_study
 from ..sensors.gyro_noise import PAPER_TABLE_3, PAPER_TABLE_4
-from .common import print_json, progress
+from .common import print_json
 
 
 def register(subparsers) -> None:
@@ -40,7 +40,7 @@ def _noise(args: argparse.Namespace) -> int:
         raise ValueError(f"--seconds must be positive, got {args.seconds}")
     result = rest_noise_study(
         trials=args.trials, seconds=args.seconds, seed=args.seed,
-        progress=None if args.json else (lambda items, total: progress(items, total, "trials")),
+        progress=None if args.progress is None else (lambda items, total: args.progress(items, total, "trials")),
     )
     summary = result.summary()
     if args.json:

@@ -108,6 +108,7 @@ def bench(settings: BenchSettings = BenchSettings(), progress: Progress | None =
             "estimators": {n: scores[n].summary() for n in names},
         }
         pngs.update(dataset_figures(dataset_name, plotted_t, plotted, scores, settings))
+    next(items, None)  # past the last job: a progress wrapper sees it finish
     if "rest-standby" in datasets:
         results["noise_study"] = _noise_study_section(settings)
     results["legacy_figures"], legacy_pngs = legacy_section(walking_first, names)

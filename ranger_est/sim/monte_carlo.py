@@ -143,7 +143,7 @@ def _trial_task(config: ClosedLoopConfig, estimator: str, controller: str, seed:
 
 
 def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine: str,
-             executor: Executor) -> None:
+             executor: Executor, progress: Progress | None = None) -> None:
     """Compile (and cache on disk) each estimator's loop once, one estimator per worker, before
     the trials start: the workers then load the compiled code instead of each compiling every
     loop (the loops of different estimators are separate functions, so they compile in parallel).
@@ -154,7 +154,11 @@ def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine:
     loops: dict[str, tuple[str, str]] = {}
     for est, ctrl in sorted(pairs, key=lambda p: _COMPILE_ORDER.get(p[0], len(_COMPILE_ORDER))):
         loops.setdefault("truth-legacy" if est in ("truth", "legacy") else est, (est, ctrl))
-    for future in [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine) for est, ctrl in loops.values()]:
+    futures = [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine) for est, ctrl in loops.values()]
+    finished: Iterable = as_completed(futures)
+    if progress is not None:
+        finished = progress(finished, len(futures), "warm-up")
+    for future in finished:
         future.result()
 
 
@@ -231,7 +235,7 @@ def run_study(
     if own:
         executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
                                        mp_context=multiprocessing.get_context("spawn"))
-        _warm_up(config, pairs, engine, executor)
+        _warm_up(config, pairs, engine, executor, progress)
     try:
         futures = {
             executor.submit(_trial_task, config, est, ctrl, seed, i, engine): (est, ctrl, i)
@@ -275,7 +279,7 @@ def run_variants(
     if own:
         executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
                                        mp_context=multiprocessing.get_context("spawn"))
-        _warm_up(next(iter(variants.values())), pairs, "auto", executor)
+        _warm_up(next(iter(variants.values())), pairs, "auto", executor, progress)
     try:
         out = {}
         items = progress(variants.items(), len(variants), "variants") if progress is not None else variants.items()
