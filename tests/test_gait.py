@@ -273,4 +273,4 @@ def test_logs_name_the_gait_record_by_its_public_path():
 
     stored = to_jsonable(HEEL_GAIT)
     assert stored["__dataclass__"] == "ranger_est.sim.gait.GaitParameters"
-    assert from_jsonable(stored) == HEEL_GAIT
+    assert from_jsonable(stored, (GaitParameters,)) == HEEL_GAIT

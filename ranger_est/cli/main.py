@@ -3,7 +3,8 @@
 Every module in this package other than ``main`` and ``common`` is a subcommand: it defines
 ``register(subparsers)``, which adds its parser and sets ``handler`` (a function taking the
 parsed arguments and returning the exit code). Errors in the user's input (``ValueError``,
-``OSError``) are reported as one line on stderr with exit code 2, never as a traceback.
+``OSError``, and a ``MemoryError`` from a run too long for the machine) are reported as one line
+on stderr with exit code 2, never as a traceback.
 
 Every subcommand takes ``--quiet``; otherwise ``args.progress`` is the
 :class:`~.common.ProgressRenderer` the handler passes to the library's ``progress=`` parameters,
@@ -65,6 +66,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (ValueError, OSError) as exc:
         print(f"ranger-est {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:  # a run too long for this machine (numpy names the allocation)
+        print(f"ranger-est {args.command}: error: out of memory: {exc}; ask for a shorter run",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ranger-est {args.command}: interrupted", file=sys.stderr)

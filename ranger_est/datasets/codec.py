@@ -24,6 +24,18 @@ _dumps = orjson.dumps
 # Python counts as an int: JSON Schema does not).
 _NUMERIC_TYPES = frozenset({int, float})
 
+#: Largest |t_ms|: its log time, t_ms in ns, must fit MCAP's uint64 (about 584 years).
+MAX_T_MS = (2**64 - 1) // 1_000_000
+
+
+def integer_range(dtype: str, name: str) -> tuple[int, int]:
+    """Values an integer field may take: +-:data:`MAX_T_MS` for ``t_ms``, else its dtype's range
+    (``u1``: 0..255, as the schema files say)."""
+    if name == "t_ms":
+        return -MAX_T_MS, MAX_T_MS
+    info = np.iinfo(np.dtype(dtype))
+    return int(info.min), int(info.max)
+
 
 class RecordCodec:
     """Encoder/decoder of one message kind (``frame``, ``truth``, ``estimate``, ``error``, ``extra``).
@@ -45,8 +57,7 @@ class RecordCodec:
             f.name for f in fields if f.name == time_field or not f.dtype.startswith("f")
         )
         self._int_range = {
-            f.name: (int(np.iinfo(f.dtype).min), int(np.iinfo(f.dtype).max))
-            for f in fields if not f.dtype.startswith("f")
+            f.name: integer_range(f.dtype, f.name) for f in fields if not f.dtype.startswith("f")
         }
 
     # ----------------------------------------------------------------------------- encoding
@@ -173,7 +184,9 @@ class RecordCodec:
         missing = sorted({n for d in docs for n in self.required if n not in d})
         return f"{where}: {self.kind} message(s) lack the required field(s) {', '.join(missing)}"
 
-    def _apply_nonfinite(self, out: np.ndarray, i: int, marks: str, where: str) -> None:
+    def _apply_nonfinite(self, out: np.ndarray, i: int, marks, where: str) -> None:
+        if type(marks) is not str:
+            raise LogError(f"{where}: {NONFINITE_KEY} of a {self.kind} message holds {marks!r:.40}, not a string")
         for mark in marks.split(";"):
             name, _, value = mark.partition("=")
             if name not in self.float_names or value not in ("+inf", "-inf"):

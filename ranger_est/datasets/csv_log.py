@@ -25,8 +25,9 @@ import numpy as np
 
 from .. import __version__
 from ..errors import LogError
-from ..records import FRAME_DTYPE, FRAME_FIELDS, TRUTH_DTYPE, TRUTH_FIELDS
+from ..records import FRAME_DTYPE, FRAME_FIELDS, TRUTH_DTYPE, TRUTH_FIELDS, Field
 from .atomic import atomic_output
+from .codec import integer_range
 from .log_reader import LogReader
 from .log_writer import LogWriter
 from .metadata import LogMetadata
@@ -91,8 +92,8 @@ def export_csv(
     return {"ticks": ticks, "truth": with_truth, "extra_channels_not_exported": extra}
 
 
-def _parse(value: str, dtype: str, where: str):
-    if dtype.startswith("f"):
+def _parse(value: str, field: Field, where: str):
+    if field.dtype.startswith("f"):
         if value == "":
             return math.nan
         try:
@@ -100,43 +101,71 @@ def _parse(value: str, dtype: str, where: str):
         except ValueError:
             raise LogError(f"{where}: {value!r} is not a number") from None
     try:
-        return int(value)
+        number = int(value)
     except ValueError:
         raise LogError(f"{where}: {value!r} is not an integer") from None
+    low, high = integer_range(field.dtype, field.name)
+    if not low <= number <= high:
+        raise LogError(f"{where}: {number} is outside {low}..{high}")
+    return number
 
 
-def _read_rows(path: str | os.PathLike) -> tuple[dict | None, list[str], Iterator[tuple[int, list[str]]]]:
-    """Metadata document, header and (line number, cells) of the rows."""
-    f = open(path, newline="", encoding="utf-8")  # closed by the rows generator
-    metadata = None
+def _read_rows(path: str | os.PathLike) -> tuple[dict | None, int, list[str], Iterator[tuple[int, list[str]]]]:
+    """Metadata document and its line, header and (line number, cells) of the rows.
+
+    A UTF-8 byte-order mark at the start is ignored (spreadsheets write one).
+    """
+    try:
+        f = open(path, newline="", encoding="utf-8-sig")  # closed by the rows generator
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    metadata, metadata_line = None, 0
     line_no = 0
     header = None
-    for line in f:
-        line_no += 1
-        if line.startswith(_METADATA_PREFIX):
-            try:
-                metadata = json.loads(line[len(_METADATA_PREFIX) :])
-            except json.JSONDecodeError as exc:
-                f.close()
-                raise LogError(f"{path}:{line_no}: the metadata comment is not valid JSON ({exc})") from None
-        elif line.startswith("#") or not line.strip():
-            continue
-        else:
-            header = next(csv.reader([line]))
-            break
+    try:
+        for line in f:
+            line_no += 1
+            if line.startswith(_METADATA_PREFIX):
+                metadata_line = line_no
+                try:
+                    metadata = json.loads(line[len(_METADATA_PREFIX) :])
+                except (json.JSONDecodeError, RecursionError) as exc:
+                    detail = exc if isinstance(exc, json.JSONDecodeError) else "nested too deeply"
+                    raise LogError(f"{path}:{line_no}: the metadata comment is not valid JSON ({detail})") from None
+            elif line.startswith("#") or not line.strip():
+                continue
+            else:
+                header = next(csv.reader([line]))
+                break
+    except (UnicodeDecodeError, csv.Error) as exc:
+        f.close()
+        raise LogError(f"{path}:{line_no + 1}: {_csv_problem(exc)}") from None
+    except LogError:
+        f.close()
+        raise
     if header is None:
         f.close()
         raise LogError(f"{path}: no header row (expected the frame field names, e.g. t_ms)")
 
     def rows():
         with f:
-            n = line_no
-            for cells in csv.reader(f):
-                n += 1
-                if cells:
-                    yield n, cells
+            reader = csv.reader(f)
+            try:
+                for cells in reader:
+                    if cells:
+                        yield line_no + reader.line_num, cells
+            except (UnicodeDecodeError, csv.Error) as exc:
+                raise LogError(f"{path}:{line_no + reader.line_num + 1}: {_csv_problem(exc)}") from None
 
-    return metadata, header, rows()
+    return metadata, metadata_line, header, rows()
+
+
+def _csv_problem(exc: Exception) -> str:
+    if isinstance(exc, UnicodeDecodeError):
+        return f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x})"
+    if "field larger than field limit" in str(exc):
+        return f"a cell is longer than {csv.field_size_limit()} characters"
+    return f"not CSV ({exc})"
 
 
 def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> dict:
@@ -146,7 +175,7 @@ def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bo
     or all absent; unknown columns are an error, so a misspelt name is never ignored.
     Returns counts: ticks, truth.
     """
-    metadata_doc, header, rows = _read_rows(csv_path)
+    metadata_doc, metadata_line, header, rows = _read_rows(csv_path)
     frame_names = [f.name for f in FRAME_FIELDS]
     truth_names = [f.name for f in TRUTH_FIELDS]
     known = set(frame_names) | {TRUTH_PREFIX + n for n in truth_names}
@@ -163,9 +192,9 @@ def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bo
         absent = [TRUTH_PREFIX + n for n in truth_names if n not in truth_present]
         raise LogError(f"{csv_path}: truth columns are partial; missing {', '.join(absent)}")
     with_truth = bool(truth_present)
-    frame_cols = [(header.index(f.name), f.name, f.dtype) for f in FRAME_FIELDS]
-    truth_cols = [(header.index(TRUTH_PREFIX + f.name), f.name, f.dtype) for f in TRUTH_FIELDS] if with_truth else []
-    metadata = _metadata_from(metadata_doc, csv_path)
+    frame_cols = [(header.index(f.name), f) for f in FRAME_FIELDS]
+    truth_cols = [(header.index(TRUTH_PREFIX + f.name), f) for f in TRUTH_FIELDS] if with_truth else []
+    metadata = _metadata_from(metadata_doc, metadata_line, csv_path)
     ticks = 0
     with LogWriter(out, metadata, truth=with_truth, force=force) as log:
         block_frames, block_truth = [], []
@@ -173,11 +202,11 @@ def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bo
             if len(cells) != len(header):
                 raise LogError(f"{csv_path}:{line_no}: {len(cells)} cells, the header has {len(header)}")
             where = f"{csv_path}:{line_no}"
-            block_frames.append(tuple(_parse(cells[i], dt, f"{where} {n}") for i, n, dt in frame_cols))
+            block_frames.append(tuple(_parse(cells[i], f, f"{where} {f.name}") for i, f in frame_cols))
             if with_truth:
-                if not any(cells[i] for i, _, _ in truth_cols):
+                if not any(cells[i] for i, _ in truth_cols):
                     raise LogError(f"{where}: the truth cells are empty (a tick whose truth was lost)")
-                block_truth.append(tuple(_parse(cells[i], dt, f"{where} truth.{n}") for i, n, dt in truth_cols))
+                block_truth.append(tuple(_parse(cells[i], f, f"{where} truth.{f.name}") for i, f in truth_cols))
             if len(block_frames) == 4096:
                 _flush(log, block_frames, block_truth, with_truth)
                 ticks += 4096
@@ -196,12 +225,13 @@ def _flush(log: LogWriter, frames: list, truth: list, with_truth: bool) -> None:
     truth.clear()
 
 
-def _metadata_from(doc: dict | None, csv_path) -> LogMetadata:
+def _metadata_from(doc, line_no: int, csv_path) -> LogMetadata:
     notes = {"imported_from": os.fspath(csv_path)}
     if doc is None:
         return LogMetadata(source="csv", notes=notes)
-    record = {k: json.dumps(v) for k, v in doc.items()}
-    record["topics"] = "{}"
-    original, _ = LogMetadata.from_record(record)
+    try:
+        original, _ = LogMetadata.from_document(doc)
+    except LogError as exc:
+        raise LogError(f"{csv_path}:{line_no}: {exc}") from None
     merged = {**original.notes, **notes, "original_source": original.source}
     return replace(original, source="csv", notes=merged, library_version=__version__)

@@ -17,9 +17,10 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from .. import __version__
+from ..errors import ParameterError
 from ..fusion.base import Estimate
 from .atomic import atomic_output
-from .codec import codec
+from .codec import MAX_T_MS, codec
 from .metadata import METADATA_NAME, LogMetadata, to_jsonable
 from .schema import schema_file, schema_name
 from .topics import FRAMES_TOPIC, TRUTH_TOPIC, error_topic, estimate_topic, extra_topic, topic_kind
@@ -27,8 +28,13 @@ from .topics import FRAMES_TOPIC, TRUTH_TOPIC, error_topic, estimate_topic, extr
 #: Uncompressed bytes per chunk (about 40 ticks of frames and truth): a crash loses little.
 CHUNK_SIZE = 64 * 1024
 
+#: Most channels an MCAP file holds (channel ids are uint16, 0 is not used; specification).
+MAX_CHANNELS = 65535
+
 
 def _log_time_ns(t_ms: int) -> int:
+    if not -MAX_T_MS <= t_ms <= MAX_T_MS:
+        raise ParameterError(f"t_ms {t_ms} is outside +-{MAX_T_MS} (its log time in ns must fit 64 bits)")
     return t_ms * 1_000_000 if t_ms > 0 else 0
 
 
@@ -83,6 +89,10 @@ class LogWriter:
         topics += [extra_topic(c) for c in extra_channels]
         if len(set(topics)) != len(topics):
             raise ValueError("a topic is named twice (duplicate estimator or channel name)")
+        if len(topics) > MAX_CHANNELS:
+            raise ParameterError(f"LogWriter: {len(topics)} topics; an MCAP file holds at most {MAX_CHANNELS}")
+        if not isinstance(metadata, LogMetadata):
+            raise ParameterError(f"LogWriter: metadata must be a LogMetadata, got {type(metadata).__name__}")
         self.path = Path(path)
         self._context = atomic_output(path, force=force)
         stream = self._context.__enter__()
@@ -128,6 +138,8 @@ class LogWriter:
         frame_ch = self.channel(FRAMES_TOPIC)
         payloads = codec("frame").encode(frames)
         t_ms = frames["t_ms"].tolist()
+        if t_ms and not -MAX_T_MS <= min(t_ms) <= max(t_ms) <= MAX_T_MS:
+            _log_time_ns(max(t_ms, key=abs))  # raises, naming it
         if truth is None:
             for t, p in zip(t_ms, payloads, strict=True):
                 self.add(frame_ch, t, p)

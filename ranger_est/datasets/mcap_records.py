@@ -169,7 +169,7 @@ def decode_record(values: dict[str, str]) -> dict:
     for key, text in values.items():
         try:
             out[key] = from_jsonable(json.loads(text))
-        except (json.JSONDecodeError, LogError):
+        except (json.JSONDecodeError, RecursionError, LogError):
             out[key] = text
     return out
 

@@ -15,6 +15,7 @@ import importlib
 import json
 import math
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -53,43 +54,179 @@ def to_jsonable(value):
     raise TypeError(f"cannot store a {type(value).__name__} in log metadata: {value!r}")
 
 
-def from_jsonable(value):
-    """Inverse of :func:`to_jsonable`; only ``ranger_est`` dataclasses are rebuilt."""
+#: Tags of encoded values (see :func:`to_jsonable`) and the keys each tagged object has.
+_TAGS = {
+    "__dataclass__": {"__dataclass__", "fields"},
+    "__ndarray__": {"__ndarray__", "dtype"},
+    "__float__": {"__float__"},
+    "__tuple__": {"__tuple__"},
+}
+_FLOAT_TEXTS = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+@cache
+def field_classes() -> dict[str, tuple[type, ...]]:
+    """The parameter-record classes each metadata field may hold.
+
+    ``robot`` / ``nominal_robot`` hold a :class:`~ranger_est.model.RobotParameters`,
+    ``sensors`` / ``nominal_sensors`` a :class:`~ranger_est.sensors.SensorSuiteParameters`,
+    ``scenario_parameters`` (and the values of its dict) the generators' own records; ``notes``
+    none. Inside a record, a field holds a record of its default's class only. Nothing else is
+    ever built from a log.
+    """
+    from ..control.lqr import BalanceDesign
+    from ..model.parameters import RobotParameters
+    from ..sensors.parameters import SensorSuiteParameters
+    from ..sim.balance_truth import BalanceDisturbance
+    from ..sim.closed_loop import ClosedLoopConfig
+    from ..sim.encoder_calibration import EncoderCalibrationParameters
+    from ..sim.gait import GaitParameters
+
+    scenario = (BalanceDesign, BalanceDisturbance, ClosedLoopConfig, EncoderCalibrationParameters,
+                GaitParameters, RobotParameters, SensorSuiteParameters)
+    return {
+        "robot": (RobotParameters,),
+        "nominal_robot": (RobotParameters,),
+        "sensors": (SensorSuiteParameters,),
+        "nominal_sensors": (SensorSuiteParameters,),
+        "scenario_parameters": scenario,
+    }
+
+
+def from_jsonable(value, allowed: tuple[type, ...] = (), where: str = "metadata"):
+    """Inverse of :func:`to_jsonable`, checking every tag.
+
+    Parameters
+    ----------
+    value
+        JSON-decoded data.
+    allowed : tuple of classes
+        Parameter-record classes that may be built here (:func:`field_classes`); any other
+        ``__dataclass__`` is an error.
+    where : str
+        What ``value`` is, named in error messages (``metadata field robot.m_b``).
+
+    Raises
+    ------
+    LogError
+        A malformed tag (``{"__tuple__": 5}``, an unknown or non-numeric ``__ndarray__`` dtype,
+        a ``__float__`` other than inf, -inf, nan), a record of a class the field does not take,
+        or a record whose fields do not fit its class.
+    """
     if isinstance(value, list):
-        return [from_jsonable(v) for v in value]
+        return [from_jsonable(v, allowed, f"{where}[{i}]") for i, v in enumerate(value)]
     if not isinstance(value, dict):
         return value
-    if "__dataclass__" in value:
-        return _build_dataclass(value["__dataclass__"], value.get("fields", {}))
-    if "__ndarray__" in value:
-        return np.array(from_jsonable(value["__ndarray__"]), dtype=value["dtype"])
-    if "__float__" in value:
-        return float(value["__float__"])
-    if "__tuple__" in value:
-        return tuple(from_jsonable(v) for v in value["__tuple__"])
-    return {k: from_jsonable(v) for k, v in value.items()}
+    tag = next((t for t in _TAGS if t in value), None)
+    if tag is None:
+        return {k: from_jsonable(v, allowed, f"{where}.{k}") for k, v in value.items()}
+    extra = sorted(set(value) - _TAGS[tag])
+    if extra:
+        raise LogError(f"{where}: a {tag} value has the unknown key(s) {', '.join(extra)}")
+    body = value[tag]
+    if tag == "__dataclass__":
+        return _build_record(body, value.get("fields", {}), allowed, where)
+    if tag == "__ndarray__":
+        return _build_array(body, value.get("dtype"), where)
+    if tag == "__float__":
+        if body not in _FLOAT_TEXTS:
+            raise LogError(f"{where}: __float__ holds {body!r}; it takes 'inf', '-inf' or 'nan'")
+        return _FLOAT_TEXTS[body]
+    if not isinstance(body, list):
+        raise LogError(f"{where}: __tuple__ holds a {_json_type(body)}, not a list")
+    return tuple(from_jsonable(v, allowed, f"{where}[{i}]") for i, v in enumerate(body))
 
 
-def _build_dataclass(path: str, fields: dict):
+def _json_type(value) -> str:
+    names = {dict: "object", list: "list", str: "string", bool: "boolean", type(None): "null"}
+    return names.get(type(value), "number")
+
+
+def _build_array(data, dtype_text, where: str) -> np.ndarray:
+    try:
+        dtype = np.dtype(dtype_text) if isinstance(dtype_text, str) else None
+    except (TypeError, ValueError):
+        dtype = None
+    if dtype is None or dtype.kind not in "biuf" or dtype.shape or dtype.itemsize > 16:
+        raise LogError(f"{where}: __ndarray__ dtype {dtype_text!r} is not a numeric scalar type")
+    try:
+        return np.array(from_jsonable(data, (), where), dtype=dtype)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise LogError(f"{where}: __ndarray__ data do not fit dtype {dtype_text} ({exc})") from None
+
+
+def _resolve(path, where: str) -> type:
+    if not isinstance(path, str):
+        raise LogError(f"{where}: __dataclass__ holds a {_json_type(path)}, not a class name")
     module_name, _, qualname = path.rpartition(".")
     if not (module_name == "ranger_est" or module_name.startswith("ranger_est.")):
-        raise LogError(f"metadata names the class {path!r}, which is not part of ranger_est")
+        raise LogError(f"{where}: names the class {path!r}, which is not part of ranger_est")
     try:
         obj = importlib.import_module(module_name)
         for part in qualname.split("."):
             obj = getattr(obj, part)
-    except (ImportError, AttributeError):
-        raise LogError(f"metadata names the class {path!r}, which this library lacks") from None
-    if not dataclasses.is_dataclass(obj):
-        raise LogError(f"metadata names {path!r}, which is not a parameter record")
-    known = {f.name for f in dataclasses.fields(obj)}
-    unknown = sorted(set(fields) - known)
+    except (ImportError, AttributeError, ValueError):
+        raise LogError(f"{where}: names the class {path!r}, which this library lacks") from None
+    return obj
+
+
+def _build_record(path, fields, allowed: tuple[type, ...], where: str):
+    cls = _resolve(path, where)
+    if cls not in allowed:
+        takes = " or ".join(c.__name__ for c in allowed) if allowed else "no parameter record"
+        raise LogError(f"{where}: holds a {path}; this field takes {takes}")
+    if not isinstance(fields, dict):
+        raise LogError(f"{where}: the fields of {cls.__name__} are a {_json_type(fields)}, not an object")
+    init = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(fields) - set(init))
     if unknown:
-        raise LogError(f"metadata for {path} has unknown field(s) {', '.join(unknown)}")
+        raise LogError(f"{where}: {cls.__name__} has no field(s) {', '.join(unknown)}")
+    kwargs = {}
+    for name, value in fields.items():
+        default = _default(init[name])
+        inner = (type(default),) if dataclasses.is_dataclass(default) else ()
+        kwargs[name] = _like(from_jsonable(value, inner, f"{where}.{name}"), default, f"{where}.{name}")
     try:
-        return obj(**{k: from_jsonable(v) for k, v in fields.items()})
+        return cls(**kwargs)
     except (TypeError, ValueError) as exc:
-        raise LogError(f"metadata for {path} is invalid: {exc}") from None
+        raise LogError(f"{where}: invalid {cls.__name__} ({exc})") from None
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _like(value, default, where: str):
+    """``value`` checked against the type of the field's default (a float field takes an int)."""
+    if default is None or dataclasses.is_dataclass(default):
+        return value
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif isinstance(default, tuple):
+        ok = isinstance(value, tuple)
+        kinds = {type(d) for d in default}
+        if ok and len(kinds) == 1 and default and not dataclasses.is_dataclass(default[0]):
+            value = tuple(_like(v, default[0], f"{where}[{i}]") for i, v in enumerate(value))
+    else:
+        ok = isinstance(value, type(default))
+    if not ok:
+        expected = type(default).__name__
+        raise LogError(f"{where}: holds {_describe(value)}; the field takes a {expected}")
+    return value
+
+
+def _describe(value) -> str:
+    text = repr(value)
+    return f"the {type(value).__name__} {text[:60]}{'...' if len(text) > 60 else ''}"
 
 
 @dataclass(frozen=True)
@@ -150,12 +287,26 @@ class LogMetadata:
     @classmethod
     def from_record(cls, record: dict[str, str]) -> tuple[LogMetadata, dict[int, str]]:
         """Parse an MCAP metadata map; returns the metadata and the channel id -> topic map."""
-        try:
-            doc = {k: json.loads(v) for k, v in record.items()}
-        except json.JSONDecodeError as exc:
-            raise LogError(f"the {METADATA_NAME} metadata record is not valid JSON ({exc})") from None
+        doc = {}
+        for key, text in record.items():
+            try:
+                doc[key] = json.loads(text)
+            except (json.JSONDecodeError, RecursionError) as exc:
+                detail = exc if isinstance(exc, json.JSONDecodeError) else "nested too deeply"
+                raise LogError(f"the {METADATA_NAME} metadata field {key} is not valid JSON ({detail})") from None
+        return cls.from_document(doc)
+
+    @classmethod
+    def from_document(cls, doc) -> tuple[LogMetadata, dict[int, str]]:
+        """Check and build a JSON-decoded metadata document (what :meth:`to_document` gives).
+
+        Every entry is type-checked against ``metadata.v1.json`` and the parameter records
+        against :func:`field_classes`; a problem is a one-line :class:`LogError` naming the field.
+        """
+        if not isinstance(doc, dict):
+            raise LogError(f"the {METADATA_NAME} metadata is a JSON {_json_type(doc)}, not an object")
         version = doc.get("schema_version")
-        if version not in READABLE_VERSIONS:
+        if isinstance(version, bool) or version not in READABLE_VERSIONS:
             raise LogError(
                 f"log schema version {version!r} is not readable by ranger_est {__version__} "
                 f"(reads {', '.join(map(str, READABLE_VERSIONS))})"
@@ -163,9 +314,74 @@ class LogMetadata:
         missing = [k for k in ("source", "library_version") if k not in doc]
         if missing:
             raise LogError(f"the {METADATA_NAME} metadata record lacks {', '.join(missing)}")
-        topics = {int(k): v for k, v in doc.pop("topics", {}).items()}
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(doc) - known)
+        unknown = sorted(set(doc) - known - {"topics"})
         if unknown:
             raise LogError(f"the {METADATA_NAME} metadata record has unknown key(s) {', '.join(unknown)}")
-        return cls(**{k: from_jsonable(v) for k, v in doc.items()}), topics
+        classes = field_classes()
+        values = {}
+        try:
+            for name, value in doc.items():
+                if name == "topics":
+                    continue
+                where = f"metadata field {name}"
+                values[name] = _checked_field(name, from_jsonable(value, classes.get(name, ()), where),
+                                              classes.get(name, ()), where)
+        except RecursionError:
+            raise LogError(f"the {METADATA_NAME} metadata is nested too deeply") from None
+        try:
+            meta = cls(**values)
+        except ValueError as exc:
+            raise LogError(f"the {METADATA_NAME} metadata is invalid ({exc})") from None
+        return meta, _topics(doc.get("topics", {}))
+
+
+#: JSON types of the metadata's plain fields (``metadata.v1.json``); None means null allowed.
+_FIELD_TYPES: dict[str, tuple] = {
+    "source": (str,),
+    "library_version": (str,),
+    "schema_version": (int,),
+    "scenario": (str, None),
+    "seed": (int, None),
+    "seconds": (int, float, None),
+    "mode": (str,),
+    "tick_period_ms": (int, float, None),
+    "notes": (dict,),
+}
+
+
+#: Numeric fields that must be positive (a duration, a tick period) or, for the seed, not negative.
+_POSITIVE = {"seconds", "tick_period_ms", "seed"}
+
+
+def _checked_field(name: str, value, classes: tuple[type, ...], where: str):
+    if name in _FIELD_TYPES:
+        types = _FIELD_TYPES[name]
+        ok = (value is None and None in types) or (
+            not isinstance(value, bool) and isinstance(value, tuple(t for t in types if t is not None))
+        )
+        if ok and value is not None and name in _POSITIVE:
+            ok = math.isfinite(value) and value > 0 if float in types else value >= 0
+        if not ok:
+            raise LogError(f"{where}: holds {_describe(value)}; see metadata.v1.json")
+        return float(value) if isinstance(value, int) and float in types else value
+    if name == "scenario_parameters" and isinstance(value, dict):
+        return value
+    if value is not None and not isinstance(value, classes):
+        takes = " or ".join(c.__name__ for c in classes)
+        raise LogError(f"{where}: holds {_describe(value)}; the field takes a {takes} or null")
+    return value
+
+
+def _topics(topics) -> dict[int, str]:
+    """The channel map ``{"1": "/ranger/frames", ...}`` with its ids as ints (MCAP: uint16)."""
+    if not isinstance(topics, dict):
+        raise LogError(f"metadata field topics: holds a JSON {_json_type(topics)}; it maps channel ids to topics")
+    out = {}
+    for key, topic in topics.items():
+        if not (key.isdigit() and 0 < int(key) < 1 << 16) or not isinstance(topic, str):
+            raise LogError(
+                f"metadata field topics: {key!r}: {topic!r} is not a channel id (1-65535) and a topic"
+            )
+        out[int(key)] = topic
+    return out

@@ -17,6 +17,7 @@ Scores per estimator (null where the log is too short or has no truth):
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import __version__
-from ..errors import LogError
+from ..errors import LogError, ParameterError
 from ..fusion import registry
 from ..fusion.base import ESTIMATE_FIELDS, EstimatorContext
 from ..model.parameters import RobotParameters
@@ -235,8 +236,10 @@ def replay(
     -------
     ReplayResult
     """
-    if not estimators:
-        raise ValueError("no estimator named")
+    if isinstance(estimators, str) or not estimators:
+        raise ParameterError(f"estimators must be a non-empty list of names, got {estimators!r}")
+    if isinstance(block_size, bool) or not isinstance(block_size, numbers.Integral) or block_size < 1:
+        raise ParameterError(f"block_size must be a positive integer, got {block_size!r}")
     reader = LogReader(log, salvage=salvage, max_record_bytes=max_record_bytes)
     reader.require(FRAMES_TOPIC)
     context = estimator_context(reader.metadata, options)

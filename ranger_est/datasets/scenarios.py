@@ -29,6 +29,8 @@ the full hold and ramp (under 4 x :data:`HOLD_S`) shortens each to a quarter of 
 
 from __future__ import annotations
 
+import numbers
+import operator
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -36,6 +38,7 @@ import numpy as np
 
 from .. import __version__
 from ..control.lqr import PAPER_FINAL_DESIGN
+from ..errors import ParameterError
 from ..model.parameters import RobotParameters
 from ..records import ROBOT_MODES
 from ..sensors import SensorSuite, SensorSuiteParameters
@@ -271,11 +274,31 @@ def generate(name: str, seed: int, seconds: float, *, overrides: Mapping[str, ob
     """
     try:
         scenario = _SCENARIOS[name]
-    except KeyError:
+    except (KeyError, TypeError):
         known = ", ".join(_SCENARIOS) or "none"
         raise ValueError(f"unknown scenario {name!r}; registered: {known}") from None
-    if not (seconds > 0.0) or seconds == float("inf"):
-        raise ValueError(f"seconds must be a positive finite duration, got {seconds!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return scenario.make(seed, float(seconds), resolve_overrides(overrides))
+    seconds = check_duration(seconds)
+    try:
+        index = -1 if isinstance(seed, bool) else operator.index(seed)  # numpy integers too
+    except TypeError:
+        index = -1
+    if index < 0:
+        raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = index
+    return scenario.make(seed, seconds, resolve_overrides(overrides))
+
+
+#: Longest scenario generated, s: a generator holds the whole run in memory, about 0.5 MB per
+#: second of robot time at the 1 ms sensor loop (measured with tracemalloc), so an hour takes
+#: about 2 GB.
+MAX_SECONDS = 3600.0
+
+
+def check_duration(seconds) -> float:
+    """``seconds`` as a float in (0, :data:`MAX_SECONDS`], or :class:`ParameterError` naming it."""
+    if isinstance(seconds, bool) or not isinstance(seconds, numbers.Real) or not 0.0 < seconds <= MAX_SECONDS:
+        raise ParameterError(
+            f"seconds must be a positive duration of at most {MAX_SECONDS:g} s (a scenario is "
+            f"generated in memory, about 0.5 MB per second), got {seconds!r}"
+        )
+    return float(seconds)

@@ -23,9 +23,9 @@ def render_markdown(blocks: list) -> str:
     for block in blocks:
         kind = block[0]
         if kind in ("h1", "h2", "h3"):
-            out.append("#" * int(kind[1]) + " " + block[1])
+            out.append("#" * int(kind[1]) + " " + _md_text(block[1]).replace("\n", " "))
         elif kind == "p":
-            out.append(block[1])
+            out.append(_md_text(block[1]))
         elif kind == "table":
             header, rows = block[1], block[2]
             lines = ["| " + " | ".join(_md_cell(h) for h in header) + " |", "|" + "---|" * len(header)]
@@ -37,7 +37,14 @@ def render_markdown(blocks: list) -> str:
 
 
 def _md_cell(value) -> str:
-    return str(value).replace("|", "\\|")
+    return _md_text(str(value)).replace("|", "\\|").replace("\n", " ")
+
+
+def _md_text(text: str) -> str:
+    """Text with ``code`` spans as Markdown: outside the spans ``&``, ``<`` and ``>`` become
+    entities, so a file name (a log's path) cannot inject HTML, backticks in it or not."""
+    parts = text.split("`")
+    return "`".join(p if i % 2 else html.escape(p, quote=False) for i, p in enumerate(parts))
 
 
 def _inline_code(text: str) -> str:

@@ -29,8 +29,11 @@ Definitions (see ``docs/reports.md``):
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
+
+from ..errors import ParameterError
 
 #: The paper's Table 3: magnitude of the angle error after 10 s of integration drift, rad.
 PAPER_TABLE3 = {"theta": {"mean_rad": 0.02, "max_rad": 0.075}, "phi": {"mean_rad": 0.035, "max_rad": 0.04}}
@@ -104,6 +107,13 @@ class BenchSettings:
     timing: bool = False
 
     def __post_init__(self) -> None:
+        for name in ("trials", "seed", "closed_loop_trials", "workers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ParameterError(f"BenchSettings.{name} must be an integer, got {value!r}")
+        for name in ("drift_marks_s", "noise_fractions"):
+            if not all(isinstance(v, numbers.Real) and math.isfinite(v) for v in getattr(self, name)):
+                raise ParameterError(f"BenchSettings.{name} must be finite numbers, got {getattr(self, name)!r}")
         if self.trials < 1:
             raise ValueError(f"BenchSettings.trials must be at least 1, got {self.trials}")
         if self.workers < 1:

@@ -41,6 +41,7 @@ class DerivedDataset:
     def generate(self, seed: int, seconds: float, *, overrides: Mapping[str, object] | None = None) -> Dataset:
         """``seconds`` of integration after the calibration (ticks from 0 to calibration + seconds);
         ``overrides``: robot and sensor parameters (:func:`ranger_est.datasets.scenarios.generate`)."""
+        scenarios.check_duration(seconds)
         data = scenarios.generate(self.scenario, seed, seconds + self.calibration_s, overrides=overrides)
         frames = data.frames.copy()
         t_s = frame_times_s(frames)

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..records import FRAME_DTYPE, FRAME_FIELDS, Field
 from . import kernel
 from .parameters import (
@@ -237,6 +238,8 @@ class SensorSuite:
     """
 
     def __init__(self, params: SensorSuiteParameters | None = None) -> None:
+        if params is not None and not isinstance(params, SensorSuiteParameters):
+            raise ParameterError(f"SensorSuite: params must be a SensorSuiteParameters, got {params!r}")
         self.params = params or SensorSuiteParameters()
 
     def realize(self, rng) -> SensorRealization:
