@@ -33,11 +33,16 @@ def register(subparsers) -> None:
     noise.set_defaults(handler=_noise)
 
 
+#: Longest trial, s: a trial's truth and frames are held in memory (about 0.5 MB per second).
+MAX_SECONDS = 600.0
+
+
 def _noise(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise ValueError(f"--trials must be at least 1, got {args.trials}")
-    if not args.seconds > 0.0:
-        raise ValueError(f"--seconds must be positive, got {args.seconds}")
+    if not 0.0 < args.seconds <= MAX_SECONDS:
+        raise ValueError(f"--seconds must be positive and at most {MAX_SECONDS:g} (each trial is generated in "
+                         f"memory, about 0.5 MB per second), got {args.seconds}")
     result = rest_noise_study(
         trials=args.trials, seconds=args.seconds, seed=args.seed,
         progress=None if args.progress is None else (lambda items, total: args.progress(items, total, "trials")),

@@ -44,7 +44,14 @@ def register(subparsers) -> None:
     p.set_defaults(handler=_simulate)
 
 
+#: Most samples a run holds in memory (an hour at the default 1 ms; the trajectory is kept whole).
+MAX_SAMPLES = 3_600_000
+
+
 def _simulate(args: argparse.Namespace) -> int:
+    if args.dt > 0 and args.seconds / args.dt > MAX_SAMPLES:
+        raise ValueError(f"--seconds {args.seconds:g} at --dt {args.dt:g} is {args.seconds / args.dt:.3g} samples; "
+                         f"at most {MAX_SAMPLES:,} are simulated (the trajectory is held in memory)")
     design = BalanceDesign(R=args.R, output=args.output, foot_mass_kg=args.foot_mass,
                            saturation_nm=args.saturation)
     criterion = BalanceCriterion(fall_angle_rad=args.fall_angle, horizon_s=args.seconds)

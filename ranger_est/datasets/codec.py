@@ -10,6 +10,7 @@ array.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -19,6 +20,10 @@ from ..errors import LogError
 from .schema import FIELD_TABLES, NONFINITE_KEY
 
 _dumps = orjson.dumps
+
+
+def _not_json(token: str):
+    raise ValueError(f"{token} is not JSON")
 
 # Python types of the decoded JSON values a number or integer field accepts (not bool, which
 # Python counts as an int: JSON Schema does not).
@@ -120,7 +125,11 @@ class RecordCodec:
         try:
             return orjson.loads(payload)
         except orjson.JSONDecodeError as exc:
-            raise LogError(f"{where}: message {index} of the block is not valid JSON ({exc})") from None
+            error = exc
+        try:  # valid JSON orjson cannot hold (an integer beyond 64 bits): the field check names it
+            return json.loads(payload, parse_constant=_not_json)
+        except (ValueError, RecursionError):
+            raise LogError(f"{where}: message {index} of the block is not valid JSON ({error})") from None
 
     def from_docs(self, docs: list, where: str) -> np.ndarray:
         """Fill a structured array from decoded JSON objects (absent float fields become NaN).

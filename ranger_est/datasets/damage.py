@@ -193,7 +193,10 @@ class LossTally:
             report.lost_exact = True
             return
         lost = {cid: n for cid, n in self.gaps.items() if n}
-        tail = [d for d in report.damaged if d.offset > self.last_intact and d.kind != "other"]
+        # Damage after the last intact chunk hides lost messages if it may hold chunks: a chunk,
+        # unknown bytes, or anything at all when the file is cut short (its tail is gone).
+        tail = [d for d in report.damaged
+                if d.offset > self.last_intact and (d.kind != "other" or report.truncated)]
         exact = not tail
         period_ns = self._period_ns(tick_period_ms)
         frames_lost = None
@@ -248,6 +251,8 @@ class LossTally:
         """Messages in damaged chunks after the last intact one, at the intact chunks' density."""
         total = 0
         for d in tail:
+            if d.kind == "other":
+                continue  # an index or summary record: no messages
             if d.kind == "chunk" and d.uncompressed_size:
                 total += round(d.uncompressed_size * self.intact_messages / max(self.intact_uncompressed, 1))
             else:

@@ -200,8 +200,16 @@ class LogReader:
             while pos + 9 <= footer_pos:
                 f.seek(pos)
                 opcode, length = HEADER.unpack(f.read(9))
-                if pos + 9 + length > footer_pos or length > self.max_record_bytes:
-                    raise ValueError("a record runs past the summary section or the size limit")
+                if pos + 9 + length > footer_pos:
+                    raise ValueError("a record runs past the summary section")
+                if length > self.max_record_bytes:
+                    if not self.salvage:
+                        raise LogError(
+                            f"{self.path}: the {opcode_name(opcode)} record at byte {pos} declares {length} "
+                            f"bytes, more than the limit of {self.max_record_bytes} (raise it with "
+                            "--max-record-bytes, max_record_bytes=)"
+                        )
+                    raise ValueError("a summary record over the size limit")
                 if opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.STATISTICS, Opcode.METADATA_INDEX):
                     stream = ReadDataStream(io.BytesIO(f.read(length)))
                     if opcode == Opcode.SCHEMA:
