@@ -281,8 +281,8 @@ def cli_case(name, argv, error, files=(), kind="cli", code=2, recovery=None):
 
             assert re.search(error, lines[-1]), lines[-1]
             assert "Traceback" not in result.stderr
-            if not result.argparse:
-                assert len(lines) == 1, result.stderr  # our own errors are one line
+            if not result.argparse:  # one error line (progress stage lines may come before it)
+                assert [line for line in lines if ": error: " in line] == lines[-1:], result.stderr
         if recovery is not None:
             recovery(result)
 
