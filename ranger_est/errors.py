@@ -27,3 +27,11 @@ class OutputExistsError(ValueError):
 
     def cli_message(self) -> str:
         return f"{self.existing}; use --force to overwrite"
+
+
+class PluginError(ValueError):
+    """An estimator plugin cannot be loaded, or its estimator cannot be re-created in a worker."""
+
+
+class PluginWarning(UserWarning):
+    """An installed estimator plugin (entry point) failed to load; the other estimators still work."""

@@ -20,7 +20,7 @@ from ..control.designs import available as controllers_available
 from ..fusion.registry import available as estimators_available
 from ..sim.closed_loop import RELEASES, ClosedLoopConfig, HandlingProcedure
 from ..sim.monte_carlo import compare, run_study, summarize, write_comparison
-from .common import print_json
+from .common import add_plugin_option, print_json
 
 #: Estimators and controllers ``--compare`` runs when they are registered.
 COMPARE_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
@@ -66,6 +66,7 @@ def register(subparsers) -> None:
     p.add_argument("--estimator-options", default=None, metavar="JSON",
                    help='options of the estimator in the loop, e.g. \'{"hip_encoder_noise_counts": 90}\'')
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    add_plugin_option(p)
     p.set_defaults(handler=_balance)
 
 

@@ -8,7 +8,7 @@ from ..reports.bench import bench
 from ..reports.log_report import bench_log
 from ..reports.render import check_outputs, write_report
 from ..reports.report import BenchSettings
-from .common import print_json, print_log_shows
+from .common import add_plugin_option, print_json, print_log_shows
 
 
 def _names(text: str | None) -> tuple[str, ...]:
@@ -46,6 +46,7 @@ def register(subparsers) -> None:
     p.add_argument("--timing", action="store_true", help="measure estimator throughput (not reproducible)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report in DIR")
     p.add_argument("--json", action="store_true", help="print results.json's document on stdout")
+    add_plugin_option(p)
     p.set_defaults(handler=_bench)
 
 

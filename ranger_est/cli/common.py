@@ -37,6 +37,14 @@ def human_number(value: Any, significant: int = 12) -> str:
     return f"{x:.{significant}g}"
 
 
+def add_plugin_option(parser: argparse.ArgumentParser, dest: str = "plugins") -> None:
+    """``--plugin MODULE`` (repeatable): import MODULE, which registers estimators, first."""
+    parser.add_argument(
+        "--plugin", action="append", default=[], dest=dest, metavar="MODULE",
+        help="import MODULE first: a plugin that registers estimators (repeatable; docs/extending.md)",
+    )
+
+
 def float_list(text: str) -> list[float]:
     """Parse ``"0.01,0.03,0.1"`` into floats, naming the entry that is not a number."""
     out = []

@@ -9,6 +9,10 @@ on stderr with exit code 2, never as a traceback.
 Every subcommand takes ``--quiet``; otherwise ``args.progress`` is the
 :class:`~.common.ProgressRenderer` the handler passes to the library's ``progress=`` parameters,
 and numba's compile events of this process print the compile notice once.
+
+``--plugin MODULE`` (before or after the subcommand, repeatable) imports a module that registers
+estimators (:mod:`ranger_est.fusion.registry`) before the parser is built, so its estimators
+appear in every command's help and run in every command, worker processes included.
 """
 
 from __future__ import annotations
@@ -17,10 +21,12 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import warnings
 
 from .. import __version__
-from ..errors import OutputExistsError
-from .common import add_quiet, compile_notices, progress_for
+from ..errors import OutputExistsError, PluginWarning
+from ..fusion import registry
+from .common import add_plugin_option, add_quiet, compile_notices, progress_for
 
 _NOT_COMMANDS = {"main", "common"}
 
@@ -32,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="State estimation, sensor fusion and balance simulation for the Cornell Ranger.",
     )
     parser.add_argument("--version", action="version", version=f"ranger-est {__version__}")
+    add_plugin_option(parser, dest="global_plugins")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     package = importlib.import_module(__package__)
     for info in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
@@ -53,12 +60,38 @@ def _add_quiet_to_leaves(subparsers: argparse._SubParsersAction) -> None:
             add_quiet(parser)
 
 
+def _plugins_named(argv: list[str]) -> list[str]:
+    """The ``--plugin`` modules anywhere on the command line (before the full parser exists)."""
+    pre = argparse.ArgumentParser(prog="ranger-est", add_help=False, allow_abbrev=False)
+    pre.add_argument("--plugin", action="append", default=[])
+    return pre.parse_known_args(argv)[0].plugin
+
+
+def _load_plugins(modules: list[str]) -> None:
+    """Load the plugins (and the installed ones); a broken installed plugin is one warning line."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PluginWarning)
+        registry.load_plugins(modules)
+    for w in caught:
+        if issubclass(w.category, PluginWarning):
+            print(f"ranger-est: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        _load_plugins(_plugins_named(argv))
+    except ValueError as exc:
+        print(f"ranger-est: error: {exc}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     args.progress = progress_for(args)
     try:
+        registry.load_plugins(args.global_plugins + getattr(args, "plugins", []))
         with compile_notices(args.progress):
             return int(args.handler(args) or 0)
     except OutputExistsError as exc:

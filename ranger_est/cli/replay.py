@@ -7,7 +7,7 @@ import argparse
 from ..datasets.quality import InputPolicy
 from ..datasets.replay import SCORE_NAMES, replay
 from ..fusion.registry import available, parse_names
-from .common import add_max_record_bytes, print_json, print_log_shows
+from .common import add_max_record_bytes, add_plugin_option, print_json, print_log_shows
 
 _LABELS = ("rms theta", "rms phi", "rms theta'", "rms phi'", "max |theta|", "|theta| 10s",
            "|theta| 60s", "|theta| end")
@@ -32,6 +32,7 @@ def register(subparsers) -> None:
     add_max_record_bytes(p)
     p.add_argument("--gap-ms", type=float, default=None, help="gap threshold, ms (default 20)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    add_plugin_option(p)
     p.set_defaults(handler=_replay)
 
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..model.parameters import RobotParameters
+from ..sensors.parameters import SensorSuiteParameters
 from ..sensors.profiles import DEFAULT_PROFILE
 
 #: Names of the four model-convention state components, in state order.
@@ -119,6 +121,11 @@ class Estimator(ABC):
     #: consecutive blocks equals the ``step`` loop; ``replay`` then calls ``run`` per block.
     stateless: bool = False
 
+    #: True for an estimator that reads the truth (an oracle, a test double): ``step(frame,
+    #: truth_record)`` and ``run(frames, truth)``. Replay, bench and the closed loop then pass the
+    #: truth, and skip or refuse it on a log without truth; no other estimator ever sees truth.
+    needs_truth: bool = False
+
     @abstractmethod
     def reset(self) -> None:
         """Forget all state; the next ``step`` starts a new run."""
@@ -141,9 +148,9 @@ class EstimatorContext:
     ----------
     robot : RobotParameters
         Nominal model parameters (the estimator's, which may differ from the plant's).
-    sensors : object
-        Nominal sensor-suite parameters (``ranger_est.sensors.SensorSuiteParameters``): the
-        conversion constants an estimator believes, not necessarily the true ones.
+    sensors : SensorSuiteParameters
+        Nominal sensor-suite parameters: an estimator reads only ``sensors.nominal``, the
+        conversion constants it believes, not necessarily the true ones.
     mode : str
         ``"balance"`` (outer legs on the ground, Table 2 mapping) or ``"walking"``.
     options : dict
@@ -154,8 +161,8 @@ class EstimatorContext:
         nominal parameters unless the log recorded its own. Default: the paper's robot.
     """
 
-    robot: object
-    sensors: object
+    robot: RobotParameters
+    sensors: SensorSuiteParameters
     mode: str = "balance"
     options: dict = field(default_factory=dict)
     hardware: str = DEFAULT_PROFILE

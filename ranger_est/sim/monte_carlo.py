@@ -7,6 +7,12 @@ one task: a module-level function of picklable arguments, so it runs on a local 
 default: one worker per core), on threads, or on a Dask cluster (``client.get_executor()``).
 Results are put back in trial order, so the summary does not depend on the executor, the number
 of workers or the completion order.
+
+A worker process knows the built-in estimators and the installed plugins (entry points); every
+task carries the modules that registered the others (``--plugin`` modules, ``plugins=``), which
+the worker imports first (:func:`ranger_est.fusion.registry.worker_plugins`). An estimator
+registered in ``__main__`` cannot travel: running it on a process pool or Dask raises
+:class:`~ranger_est.errors.PluginError` before any work starts; threads share this process.
 """
 
 from __future__ import annotations
@@ -15,11 +21,12 @@ import math
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..fusion import registry
 from .closed_loop import ClosedLoopConfig, TrialResult, TrialSeeds, run_trial
 
 Progress = Callable[[Iterable, int, str], Iterator]
@@ -137,13 +144,25 @@ def summarize(results: Sequence[TrialResult]) -> PairSummary:
 
 
 def _trial_task(config: ClosedLoopConfig, estimator: str, controller: str, seed: int, trial: int,
-                engine: str) -> TrialResult:
-    """One trial (module level, so that it pickles for process pools and Dask)."""
+                engine: str, plugins: tuple[str, ...] = ()) -> TrialResult:
+    """One trial (module level, so that it pickles for process pools and Dask), after importing
+    the plugin modules that register its estimator in a fresh worker."""
+    registry.load_plugins(plugins)
     return run_trial(config, estimator, controller, seed, trial, engine=engine)
 
 
+def _shipped_plugins(pairs: Sequence[tuple[str, str]], plugins: Sequence[str],
+                     executor: Executor | None) -> tuple[str, ...]:
+    """The plugin modules each task carries to ``executor`` (None: a new process pool)."""
+    registry.load_plugins(plugins)
+    if isinstance(executor, ThreadPoolExecutor):  # threads share this process's registry
+        return ()
+    needed = registry.worker_plugins(dict.fromkeys(est for est, _ in pairs))
+    return tuple(dict.fromkeys([*plugins, *needed]))
+
+
 def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine: str,
-             executor: Executor, progress: Progress | None = None) -> None:
+             executor: Executor, plugins: tuple[str, ...], progress: Progress | None = None) -> None:
     """Compile (and cache on disk) each estimator's loop once, one estimator per worker, before
     the trials start: the workers then load the compiled code instead of each compiling every
     loop (the loops of different estimators are separate functions, so they compile in parallel).
@@ -154,7 +173,7 @@ def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine:
     loops: dict[str, tuple[str, str]] = {}
     for est, ctrl in sorted(pairs, key=lambda p: _COMPILE_ORDER.get(p[0], len(_COMPILE_ORDER))):
         loops.setdefault("truth-legacy" if est in ("truth", "legacy") else est, (est, ctrl))
-    futures = [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine) for est, ctrl in loops.values()]
+    futures = [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine, plugins) for est, ctrl in loops.values()]
     finished: Iterable = as_completed(futures)
     if progress is not None:
         finished = progress(finished, len(futures), "warm-up")
@@ -184,6 +203,7 @@ def run_study(
     workers: int | None = None,
     progress: Progress | None = None,
     engine: str = "auto",
+    plugins: Sequence[str] = (),
 ) -> dict[tuple[str, str], list[TrialResult]]:
     """Run ``trials`` seeded trials of every (estimator, controller) pair.
 
@@ -203,10 +223,19 @@ def run_study(
     progress : callable, optional
         ``progress(iterable, total, label)`` wrapper (``cli.common.progress``).
     engine : {"auto", "compiled", "fused", "plain"}
+    plugins : sequence of str
+        Modules that register estimators (``docs/extending.md``): imported here and in every
+        worker before its trials. Those loaded by ``--plugin`` travel without being listed.
 
     Returns
     -------
     dict mapping (estimator, controller) to its list of TrialResult in trial order.
+
+    Raises
+    ------
+    PluginError
+        If a plugin cannot be imported, or an estimator registered in ``__main__`` would have to
+        run in another process (see the module docs).
     """
     if not (isinstance(trials, int) and trials >= 1):
         raise ValueError(f"trials must be a positive integer, got {trials!r}")
@@ -223,6 +252,7 @@ def run_study(
     results: dict[tuple[str, str], list[TrialResult | None]] = {p: [None] * trials for p in pairs}
     total = len(tasks)
     if executor is None and (workers or default_workers()) == 1:
+        registry.load_plugins(plugins)
         done: Iterable = (
             (est, ctrl, i, _trial_task(config, est, ctrl, seed, i, engine)) for est, ctrl, i in tasks
         )
@@ -231,14 +261,15 @@ def run_study(
         for est, ctrl, i, result in done:
             results[(est, ctrl)][i] = result
         return {p: list(r) for p, r in results.items()}
+    shipped = _shipped_plugins(pairs, plugins, executor)
     own = executor is None
     if own:
         executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
                                        mp_context=multiprocessing.get_context("spawn"))
-        _warm_up(config, pairs, engine, executor, progress)
+        _warm_up(config, pairs, engine, executor, shipped, progress)
     try:
         futures = {
-            executor.submit(_trial_task, config, est, ctrl, seed, i, engine): (est, ctrl, i)
+            executor.submit(_trial_task, config, est, ctrl, seed, i, engine, shipped): (est, ctrl, i)
             for est, ctrl, i in tasks
         }
         finished: Iterable = as_completed(futures)
@@ -262,6 +293,7 @@ def run_variants(
     executor: Executor | None = None,
     workers: int | None = None,
     progress: Progress | None = None,
+    plugins: Sequence[str] = (),
 ) -> dict:
     """:func:`run_study` for several loop configurations (a sweep), on one pool.
 
@@ -270,6 +302,8 @@ def run_variants(
     variants : dict key -> ClosedLoopConfig
         The configurations (e.g. one per gyro noise level); every one runs the same seeded
         trials of every pair.
+    plugins : sequence of str
+        As for :func:`run_study`.
 
     Returns
     -------
@@ -277,15 +311,16 @@ def run_variants(
     """
     own = executor is None and (workers or default_workers()) > 1
     if own:
+        shipped = _shipped_plugins(pairs, plugins, None)
         executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
                                        mp_context=multiprocessing.get_context("spawn"))
-        _warm_up(next(iter(variants.values())), pairs, "auto", executor, progress)
+        _warm_up(next(iter(variants.values())), pairs, "auto", executor, shipped, progress)
     try:
         out = {}
         items = progress(variants.items(), len(variants), "variants") if progress is not None else variants.items()
         for key, config in items:
             results = run_study(config, pairs, seed, trials, executor=executor,
-                                workers=1 if executor is None else None)
+                                workers=1 if executor is None else None, plugins=plugins)
             out[key] = {pair: summarize(r) for pair, r in results.items()}
         return out
     finally:
@@ -406,10 +441,12 @@ def compare(
     executor: Executor | None = None,
     workers: int | None = None,
     progress: Progress | None = None,
+    plugins: Sequence[str] = (),
 ) -> Comparison:
     """Run every (estimator, controller) pair on the same seeded trials (:func:`run_study`)."""
     pairs = [(e, c) for e in estimators for c in controllers]
-    results = run_study(config, pairs, seed, trials, executor=executor, workers=workers, progress=progress)
+    results = run_study(config, pairs, seed, trials, executor=executor, workers=workers, progress=progress,
+                        plugins=plugins)
     return Comparison(config, seed, trials, tuple(estimators), tuple(controllers),
                       {p: summarize(r) for p, r in results.items()}, results)
 
