@@ -1,4 +1,4 @@
-"""The bad-input corpus (tests/bad_input_corpus.py): every case gives its expected one-line error
+"""The bad-input corpus (tests/bad_inputs): every case gives its expected one-line error
 or its documented recovery, never a traceback, within 2 s and 300 MB.
 
 Time is the CPU time of the call (this process), which the load of a shared machine does not
@@ -16,7 +16,8 @@ import time
 import tracemalloc
 
 import pytest
-from bad_input_corpus import all_cases, base_csv, base_log, foreign_log, run_cli
+from bad_inputs import all_cases
+from bad_inputs.common import base_csv, base_log, foreign_log, run_cli
 
 from ranger_est.datasets import scenarios
 
