@@ -3,7 +3,8 @@
 Submodules: :mod:`.schema` (JSON Schemas, version), :mod:`.codec` (flat JSON messages),
 :mod:`.metadata` (the ``ranger_est`` record), :mod:`.mcap_log` (the MCAP log's public names,
 implemented in :mod:`.topics`, :mod:`.log_writer`, :mod:`.log_reader`, :mod:`.record_scan`,
-:mod:`.mcap_records` and :mod:`.damage`), :mod:`.dataset` (frames + truth in memory),
+:mod:`.mcap_records`, :mod:`.pairing` and :mod:`.damage`), :mod:`.dataset` (frames + truth in
+memory),
 :mod:`.quality` (bad-input policy), :mod:`.info`, :mod:`.csv_log`, :mod:`.ranger_daq` (lab
 telemetry text), :mod:`.salvage`, :mod:`.scenarios` (named generators) and :mod:`.replay`. Holds no estimator logic.
 """

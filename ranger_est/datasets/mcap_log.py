@@ -6,6 +6,7 @@ The public face of the log format; the work is done in
 * :mod:`.log_writer` — :class:`LogWriter` (metadata record first, zstd chunks, atomic);
 * :mod:`.log_reader` — :class:`LogReader` (streaming, one chunk in memory, damage or salvage);
 * :mod:`.record_scan` and :mod:`.mcap_records` — the record walker and the MCAP record layout;
+* :mod:`.pairing` — frames paired with their truth by log time;
 * :mod:`.damage` — what a salvaging read lost;
 * :mod:`.salvage` — rewriting a damaged log as a clean one.
 
@@ -16,10 +17,10 @@ Layout of a log (see ``docs/datasets.md``):
 * topics ``/ranger/frames`` (raw frames), ``/ranger/truth``, ``/ranger/estimate/NAME``,
   ``/ranger/error/NAME`` and ``/ranger/extra/CHANNEL`` (telemetry channels with no frame field),
   each with the JSON Schema of its kind (:mod:`.schema`), message encoding ``json``;
-* message ``log_time`` = ``t_ms`` in nanoseconds (0 for a negative ``t_ms``; the payload's
-  ``t_ms`` is authoritative and may be out of order in bad logs); ``sequence`` counts the
-  channel's messages from 0, so the k-th frame pairs with the k-th truth record and a gap in the
-  count is a lost message;
+* message ``log_time`` = ``t_ms`` in nanoseconds, a tick's truth record included (0 for a
+  negative ``t_ms``; the payload's ``t_ms`` is authoritative and may be out of order in bad
+  logs), so frames and truth pair by log time; ``sequence`` counts the channel's messages from
+  0, and a gap in the count is a lost message;
 * zstd-compressed chunks of :data:`CHUNK_SIZE` bytes, so a crash loses at most one chunk.
 """
 
