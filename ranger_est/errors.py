@@ -1,4 +1,19 @@
-"""Exceptions for bad input. They subclass ``ValueError`` so the CLI reports them in one line."""
+"""Exceptions for bad input, one type per kind of mistake. All subclass ``ValueError``, so the CLI
+reports each in one line and ``except ValueError`` catches them all.
+
+============================  ===============================================================
+kind of mistake               exception
+============================  ===============================================================
+a parameter out of its range  :class:`ParameterError`: a field of a parameter record, an unknown
+(or an unknown option)        option of one, a numeric argument (trials, durations, tolerances)
+a log file                    :class:`LogError`: unreadable, truncated, corrupt, lacking fields
+an output that exists         :class:`OutputExistsError` (without ``force``)
+an estimator plugin           :class:`PluginError`; :class:`PluginWarning` for a broken one that
+                              was installed, not asked for
+anything else                 ``ValueError``: an unknown name (estimator, controller, dataset,
+                              state), arrays of mismatched shapes
+============================  ===============================================================
+"""
 
 
 class LogError(ValueError):

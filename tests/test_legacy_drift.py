@@ -20,7 +20,7 @@ import pytest
 from ranger_est.fusion.legacy import LegacyEstimator
 from ranger_est.reports.noise_study import rest_noise_study
 from ranger_est.sensors import SensorSuiteParameters
-from ranger_est.sensors.gyro_noise import PAPER_TABLE_3, PAPER_TABLE_4
+from ranger_est.sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
 
 TRIALS = 120
 REFERENCE_TRIALS = 30  # trial i has the same seed in both studies (child i of the seed)
@@ -45,7 +45,7 @@ def test_legacy_drift_equals_the_study_reference_trial_by_trial(studies):
 def test_mean_drift_after_10_s_reproduces_table_3(studies, angle):
     legacy, _ = studies
     drift = np.abs(legacy.drift_theta_rad if angle == "theta" else legacy.drift_phi_rad)
-    target = PAPER_TABLE_3[f"{angle}_mean"]
+    target = PAPER_TABLE3[angle]["mean_rad"]
     assert drift.mean() == pytest.approx(target, rel=0.25)
     # The +-25 % tolerance is more than 2.5 standard errors of a mean of TRIALS trials.
     assert 0.25 * target > 2.5 * drift.std(ddof=1) / np.sqrt(TRIALS)
@@ -57,7 +57,9 @@ def test_theta_drift_maximum_is_of_table_3_size(studies):
     assert 0.04 < np.abs(legacy.drift_theta_rad).max() < 0.12
 
 
-@pytest.mark.parametrize("name", sorted(PAPER_TABLE_4))
-def test_rate_noise_bounds_reproduce_table_4(studies, name):
+@pytest.mark.parametrize("rate", sorted(PAPER_TABLE4))
+@pytest.mark.parametrize("bound", ["p60", "p90"])
+def test_rate_noise_bounds_reproduce_table_4(studies, rate, bound):
     legacy, _ = studies
-    assert legacy.summary()[f"rate_noise_{name}"] == pytest.approx(PAPER_TABLE_4[name], rel=0.25)
+    ours = legacy.summary()[f"rate_noise_{rate.removesuffix('_dot')}_{bound}"]
+    assert ours == pytest.approx(PAPER_TABLE4[rate][f"{bound}_rad_s"], rel=0.25)

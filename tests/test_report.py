@@ -17,13 +17,14 @@ from ranger_est.reports import document
 from ranger_est.reports.bench import bench
 from ranger_est.reports.log_report import bench_log
 from ranger_est.reports.render import render_markdown, write_report
-from ranger_est.reports.report import EXPECTED_ESTIMATORS, PAPER_TABLE3, PAPER_TABLE4, BenchSettings
+from ranger_est.reports.report import EXPECTED_ESTIMATORS, BenchSettings
 from ranger_est.reports.scoring import resolve_estimators
 from ranger_est.reports.standard_datasets import (
     DERIVED_DATASETS,
     generate_dataset,
     resolve_datasets,
 )
+from ranger_est.sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
 
 DRIFT_THETA = 0.002  # rad/s: theta error grows as 0.002 t
 DRIFT_PHI = -0.0035  # rad/s

@@ -13,8 +13,8 @@ from ranger_est.model.truth_record import model_state
 from ranger_est.reports.noise_study import rest_noise_study
 from ranger_est.sensors import GyroImperfections, SensorSuiteParameters
 from ranger_est.sensors.gyro_noise import (
-    PAPER_TABLE_3,
-    PAPER_TABLE_4,
+    PAPER_TABLE3,
+    PAPER_TABLE4,
     derive_gyro_noise,
     gaussian_sigma_from_bounds,
 )
@@ -31,8 +31,8 @@ def paper_study():
 def test_table3_mean_drift_reproduced_within_25_percent(paper_study):
     s = paper_study.summary()
     assert s["trials"] == 100
-    assert abs(s["drift_theta_mean_rad"] / PAPER_TABLE_3["theta_mean"] - 1.0) < 0.25
-    assert abs(s["drift_phi_mean_rad"] / PAPER_TABLE_3["phi_mean"] - 1.0) < 0.25
+    assert abs(s["drift_theta_mean_rad"] / PAPER_TABLE3["theta"]["mean_rad"] - 1.0) < 0.25
+    assert abs(s["drift_phi_mean_rad"] / PAPER_TABLE3["phi"]["mean_rad"] - 1.0) < 0.25
     # the maxima are reported, not matched: 100 trials against the paper's handful (docs/sensors.md)
     assert s["drift_theta_max_rad"] > s["drift_theta_mean_rad"]
     assert s["drift_phi_max_rad"] > s["drift_phi_mean_rad"]
@@ -40,9 +40,11 @@ def test_table3_mean_drift_reproduced_within_25_percent(paper_study):
 
 def test_table4_rate_noise_bounds_reproduced_within_20_percent(paper_study):
     s = paper_study.summary()
-    for ours, paper in (("rate_noise_theta_p60", "theta_p60"), ("rate_noise_theta_p90", "theta_p90"),
-                        ("rate_noise_phi_p60", "phi_p60"), ("rate_noise_phi_p90", "phi_p90")):
-        assert abs(s[ours] / PAPER_TABLE_4[paper] - 1.0) < 0.20, (ours, s[ours])
+    for ours, rate, bound in (("rate_noise_theta_p60", "theta_dot", "p60_rad_s"),
+                              ("rate_noise_theta_p90", "theta_dot", "p90_rad_s"),
+                              ("rate_noise_phi_p60", "phi_dot", "p60_rad_s"),
+                              ("rate_noise_phi_p90", "phi_dot", "p90_rad_s")):
+        assert abs(s[ours] / PAPER_TABLE4[rate][bound] - 1.0) < 0.20, (ours, s[ours])
 
 
 def test_drift_statistics_agree_with_the_derivation(paper_study):

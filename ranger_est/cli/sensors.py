@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..reports.noise_study import rest_noise_study
-from ..sensors.gyro_noise import PAPER_TABLE_3, PAPER_TABLE_4
+from ..sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
 from .common import print_json
 
 
@@ -52,16 +52,16 @@ def _noise(args: argparse.Namespace) -> int:
         print_json(summary)
         return 0
     rows3 = (
-        ("mean |dtheta|", summary["drift_theta_mean_rad"], PAPER_TABLE_3["theta_mean"]),
-        ("max  |dtheta|", summary["drift_theta_max_rad"], PAPER_TABLE_3["theta_max"]),
-        ("mean |dphi|", summary["drift_phi_mean_rad"], PAPER_TABLE_3["phi_mean"]),
-        ("max  |dphi|", summary["drift_phi_max_rad"], PAPER_TABLE_3["phi_max"]),
+        ("mean |dtheta|", summary["drift_theta_mean_rad"], PAPER_TABLE3["theta"]["mean_rad"]),
+        ("max  |dtheta|", summary["drift_theta_max_rad"], PAPER_TABLE3["theta"]["max_rad"]),
+        ("mean |dphi|", summary["drift_phi_mean_rad"], PAPER_TABLE3["phi"]["mean_rad"]),
+        ("max  |dphi|", summary["drift_phi_max_rad"], PAPER_TABLE3["phi"]["max_rad"]),
     )
     rows4 = (
-        ("theta_dot 60 %", summary["rate_noise_theta_p60"], PAPER_TABLE_4["theta_p60"]),
-        ("theta_dot 90 %", summary["rate_noise_theta_p90"], PAPER_TABLE_4["theta_p90"]),
-        ("phi_dot   60 %", summary["rate_noise_phi_p60"], PAPER_TABLE_4["phi_p60"]),
-        ("phi_dot   90 %", summary["rate_noise_phi_p90"], PAPER_TABLE_4["phi_p90"]),
+        ("theta_dot 60 %", summary["rate_noise_theta_p60"], PAPER_TABLE4["theta_dot"]["p60_rad_s"]),
+        ("theta_dot 90 %", summary["rate_noise_theta_p90"], PAPER_TABLE4["theta_dot"]["p90_rad_s"]),
+        ("phi_dot   60 %", summary["rate_noise_phi_p60"], PAPER_TABLE4["phi_dot"]["p60_rad_s"]),
+        ("phi_dot   90 %", summary["rate_noise_phi_p90"], PAPER_TABLE4["phi_dot"]["p90_rad_s"]),
     )
     print(f"{result.trials} trials at rest, {result.calibration_s:g} s gyro calibration, then "
           f"{result.seconds:g} s of Table 2 integration (seed {args.seed})")

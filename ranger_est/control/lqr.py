@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..errors import ParameterError
 from ..model.linear import linearize
 from ..model.parameters import RobotParameters
 from .outputs import OUTPUTS, state_weight
@@ -73,13 +74,13 @@ class BalanceDesign:
 
     def __post_init__(self) -> None:
         if not (self.R > 0.0) or not np.isfinite(self.R):
-            raise ValueError(f"BalanceDesign.R must be a positive finite number, got {self.R!r}")
+            raise ParameterError(f"BalanceDesign.R must be a positive finite number, got {self.R!r}")
         if self.output not in OUTPUTS:
-            raise ValueError(f"BalanceDesign.output must be one of {OUTPUTS}, got {self.output!r}")
+            raise ParameterError(f"BalanceDesign.output must be one of {OUTPUTS}, got {self.output!r}")
         if not (self.foot_mass_kg >= 0.0):
-            raise ValueError(f"BalanceDesign.foot_mass_kg must be >= 0, got {self.foot_mass_kg!r}")
+            raise ParameterError(f"BalanceDesign.foot_mass_kg must be >= 0, got {self.foot_mass_kg!r}")
         if not (self.saturation_nm > 0.0):
-            raise ValueError(f"BalanceDesign.saturation_nm must be > 0, got {self.saturation_nm!r}")
+            raise ParameterError(f"BalanceDesign.saturation_nm must be > 0, got {self.saturation_nm!r}")
 
     def plant(self, params: RobotParameters) -> RobotParameters:
         """The robot this design is for: ``params`` with the foot mass added."""

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..records import FRAME_FIELDS
 
 
@@ -43,7 +44,7 @@ class InputPolicy:
 
     def __post_init__(self) -> None:
         if not (self.gap_ms > 0.0) or self.gap_ms == float("inf"):
-            raise ValueError(f"InputPolicy.gap_ms must be a positive finite number of ms, got {self.gap_ms!r}")
+            raise ParameterError(f"InputPolicy.gap_ms must be a positive finite number of ms, got {self.gap_ms!r}")
 
 
 _FLOAT_FIELDS = tuple(f.name for f in FRAME_FIELDS if f.dtype.startswith("f"))

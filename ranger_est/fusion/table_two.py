@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..sensors.encoder import counts_to_rad
 from ..sensors.gyro import gyro_codes_to_rate_rad_s
 from ..sensors.gyro_noise import CALIBRATION_S
@@ -40,7 +41,7 @@ class TableTwoIntegration:
 
     def __init__(self, nominal: NominalConstants, calibration_s: float = CALIBRATION_S) -> None:
         if not calibration_s > 0.0:
-            raise ValueError(f"calibration_s must be > 0 s (GyroZero needs samples), got {calibration_s!r}")
+            raise ParameterError(f"calibration_s must be > 0 s (GyroZero needs samples), got {calibration_s!r}")
         self.nominal = nominal
         self.calibration_ticks = int(round(calibration_s * nominal.loop_rate_hz))
 

@@ -80,7 +80,8 @@ class WalkerGeometry:
     Attributes
     ----------
     leg_length_m : float
-        l2, hip to ankle joint, m (hardware facts: 0.96).
+        l2, hip to ankle joint, m (hardware facts: 0.96). Not the pendulum model's leg length
+        ``RobotParameters.l`` (foot contact to hip, 1 m).
     ankle_to_centre_m : float
         l1, ankle joint to the sole arc's virtual centre, m (hardware facts: 0.14).
     sole_radius_m : float

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from ..errors import ParameterError
+
 
 @dataclass(frozen=True)
 class RobotParameters:
@@ -28,9 +30,12 @@ class RobotParameters:
     b : float
         Distance from the hip A to the inner centre of mass, m (Table 1: 0.217).
     l : float
-        Leg length, foot contact to hip, m (Table 1: 1).
+        Leg length of the pendulum model, foot contact O to hip A, m (Table 1: 1). Not
+        ``WalkerGeometry.leg_length_m`` (hip to ankle joint, 0.96 m, the feet's kinematics).
     g : float
-        Gravitational acceleration, m/s^2 (Table 1: 9.81).
+        Local gravitational acceleration, m/s^2 (Table 1: 9.81); the accelerometer's nominal
+        ``gravity_m_s2`` is the same quantity. Not ``sensors.parameters.G_STANDARD`` (9.80665,
+        standard gravity: the unit "g" of datasheets).
     """
 
     m_a: float = 3.135
@@ -46,11 +51,11 @@ class RobotParameters:
         for name in ("m_a", "m_b", "I_a", "I_b", "l", "g"):
             value = getattr(self, name)
             if not (value > 0.0) or value != value or value == float("inf"):
-                raise ValueError(f"RobotParameters.{name} must be a positive finite number, got {value!r}")
+                raise ParameterError(f"RobotParameters.{name} must be a positive finite number, got {value!r}")
         for name in ("a", "b"):
             value = getattr(self, name)
             if not (0.0 <= value <= self.l):
-                raise ValueError(
+                raise ParameterError(
                     f"RobotParameters.{name} must lie between 0 and l = {self.l} m, got {value!r}"
                 )
 
@@ -102,7 +107,7 @@ class RobotParameters:
             Added mass, kg (>= 0; the paper's final design uses 0.2).
         """
         if not (delta_m >= 0.0) or delta_m == float("inf"):
-            raise ValueError(f"delta_m must be a non-negative finite mass in kg, got {delta_m!r}")
+            raise ParameterError(f"delta_m must be a non-negative finite mass in kg, got {delta_m!r}")
         if delta_m == 0.0:
             return self
         m_new = self.m_b + delta_m

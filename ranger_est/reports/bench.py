@@ -23,12 +23,13 @@ from .. import __version__
 from ..datasets.dataset import Dataset
 from ..datasets.metadata import to_jsonable
 from ..fusion import registry
+from ..sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
 from . import figures, metrics
 from .closed_loop_section import closed_loop_section
 from .document import bench_document
 from .legacy_section import legacy_section
 from .noise_study import rest_noise_study
-from .report import PAPER_TABLE3, PAPER_TABLE4, BenchSettings, Progress, Report
+from .report import BenchSettings, Progress, Report
 from .scoring import RATES, TrialScores, resolve_estimators, run_estimator, state_errors
 from .standard_datasets import (
     DERIVED_DATASETS,

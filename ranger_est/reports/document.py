@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 
 from .. import strict_json
-from .report import LEGACY, PAPER_TABLE3, PAPER_TABLE4, BenchSettings
+from ..sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
+from .report import LEGACY, BenchSettings
 from .scoring import ANGLES, mark_key
 
 

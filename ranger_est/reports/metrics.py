@@ -27,6 +27,8 @@ import math
 import numpy as np
 from scipy import stats
 
+from ..errors import ParameterError
+
 #: ``robot_mode`` values during which an estimator calibrates rather than integrates
 #: (:data:`ranger_est.records.ROBOT_MODES`: ``cal_gyros`` and ``cal_encoders``).
 CALIBRATION_MODES = (1, 2)
@@ -146,7 +148,7 @@ def abs_quantiles(error: np.ndarray, fractions=(0.6, 0.9)) -> np.ndarray:
     a = a[np.isfinite(a)]
     q = np.asarray(fractions, dtype=float)
     if np.any((q < 0) | (q > 1)):
-        raise ValueError(f"fractions must lie in [0, 1], got {fractions!r}")
+        raise ParameterError(f"fractions must lie in [0, 1], got {fractions!r}")
     if a.size == 0:
         return np.full(q.shape, math.nan)
     return np.quantile(a, q)
@@ -232,7 +234,7 @@ def nees_band(dof: int, n_runs: int = 1, confidence: float = 0.95) -> tuple[floa
         Quantiles (1 - confidence) / 2 and (1 + confidence) / 2 of that distribution.
     """
     if dof < 1 or n_runs < 1 or not (0.0 < confidence < 1.0):
-        raise ValueError(f"need dof >= 1, n_runs >= 1, 0 < confidence < 1; got {dof}, {n_runs}, {confidence}")
+        raise ParameterError(f"need dof >= 1, n_runs >= 1, 0 < confidence < 1; got {dof}, {n_runs}, {confidence}")
     tail = (1.0 - confidence) / 2.0
     k = dof * n_runs
     return float(stats.chi2.ppf(tail, k) / n_runs), float(stats.chi2.ppf(1.0 - tail, k) / n_runs)
@@ -338,7 +340,7 @@ def high_pass_residual(signal: np.ndarray, window_ticks: int) -> np.ndarray:
     """
     x = np.asarray(signal, dtype=float)
     if window_ticks < 3 or window_ticks % 2 == 0:
-        raise ValueError(f"window_ticks must be odd and at least 3, got {window_ticks}")
+        raise ParameterError(f"window_ticks must be odd and at least 3, got {window_ticks}")
     n = x.size
     out = np.full(n, np.nan)
     if n < window_ticks:

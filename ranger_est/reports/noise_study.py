@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..fusion.table_two import TableTwoIntegration
 from ..model.truth_record import model_state
 from ..records import ROBOT_MODES
@@ -119,11 +120,11 @@ def rest_noise_study(
         ``progress(iterable, total)`` wrapper for the trial loop (e.g. ``cli.common.progress``).
     """
     if not (isinstance(trials, int | np.integer) and trials >= 1):
-        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+        raise ParameterError(f"trials must be a positive integer, got {trials!r}")
     if not (math.isfinite(seconds) and seconds > 0.0):
-        raise ValueError(f"seconds must be a positive duration, got {seconds!r}")
+        raise ParameterError(f"seconds must be a positive duration, got {seconds!r}")
     if not (math.isfinite(calibration_s) and calibration_s > 0.0):
-        raise ValueError(f"calibration_s must be a positive duration, got {calibration_s!r}")
+        raise ParameterError(f"calibration_s must be a positive duration, got {calibration_s!r}")
     params = params or SensorSuiteParameters()
     nominal = params.nominal
     if estimator is None:
@@ -134,7 +135,7 @@ def rest_noise_study(
     n = len(truth)
     k0 = int(round(calibration_s * nominal.loop_rate_hz))
     if not 0 < k0 < n:
-        raise ValueError(f"calibration of {k0} ticks leaves no trial in {n} ticks")
+        raise ParameterError(f"calibration of {k0} ticks leaves no trial in {n} ticks")
     mode = np.where(np.arange(n) < k0, ROBOT_MODES["cal_gyros"], ROBOT_MODES["standby"]).astype(float)
     commands = commands_from_truth(truth, nominal, robot_mode=mode)
     true_states = model_state(truth)

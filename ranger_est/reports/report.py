@@ -1,4 +1,5 @@
-"""What a benchmark report is: its settings, the finished report, the paper's reference values.
+"""What a benchmark report is: its settings and the finished report (the paper's reference values,
+Tables 3 and 4, are :data:`ranger_est.sensors.gyro_noise.PAPER_TABLE3` and ``PAPER_TABLE4``).
 
 :func:`ranger_est.reports.bench.bench` generates each standard dataset
 (:mod:`ranger_est.reports.standard_datasets`) for a number of seeded trials, runs every
@@ -35,13 +36,6 @@ from dataclasses import dataclass, field, replace
 
 from ..errors import ParameterError
 
-#: The paper's Table 3: magnitude of the angle error after 10 s of integration drift, rad.
-PAPER_TABLE3 = {"theta": {"mean_rad": 0.02, "max_rad": 0.075}, "phi": {"mean_rad": 0.035, "max_rad": 0.04}}
-#: The paper's Table 4: bounds holding 60 % and 90 % of the rate-gyro noise samples, rad/s.
-PAPER_TABLE4 = {
-    "theta_dot": {"p60_rad_s": 0.004, "p90_rad_s": 0.007},
-    "phi_dot": {"p60_rad_s": 0.012, "p90_rad_s": 0.0175},
-}
 #: Estimators the library's issues call for; those not registered are listed as absent.
 EXPECTED_ESTIMATORS = ("legacy", "complementary", "ekf")
 #: Name of the paper's estimator, whose rows carry the paper's values beside them.
@@ -115,17 +109,17 @@ class BenchSettings:
             if not all(isinstance(v, numbers.Real) and math.isfinite(v) for v in getattr(self, name)):
                 raise ParameterError(f"BenchSettings.{name} must be finite numbers, got {getattr(self, name)!r}")
         if self.trials < 1:
-            raise ValueError(f"BenchSettings.trials must be at least 1, got {self.trials}")
+            raise ParameterError(f"BenchSettings.trials must be at least 1, got {self.trials}")
         if self.workers < 1:
-            raise ValueError(f"BenchSettings.workers must be at least 1, got {self.workers}")
+            raise ParameterError(f"BenchSettings.workers must be at least 1, got {self.workers}")
         if self.seed < 0:
-            raise ValueError(f"BenchSettings.seed must be non-negative, got {self.seed}")
+            raise ParameterError(f"BenchSettings.seed must be non-negative, got {self.seed}")
         if self.seconds is not None and not (0.0 < self.seconds < math.inf):
-            raise ValueError(f"BenchSettings.seconds must be a positive duration, got {self.seconds}")
+            raise ParameterError(f"BenchSettings.seconds must be a positive duration, got {self.seconds}")
         if not self.drift_marks_s or min(self.drift_marks_s) <= 0:
-            raise ValueError(f"BenchSettings.drift_marks_s must be positive times, got {self.drift_marks_s}")
+            raise ParameterError(f"BenchSettings.drift_marks_s must be positive times, got {self.drift_marks_s}")
         if tuple(self.noise_fractions) != tuple(sorted(self.noise_fractions)) or len(self.noise_fractions) != 2:
-            raise ValueError("BenchSettings.noise_fractions must be two increasing fractions (Table 4: 0.6, 0.9)")
+            raise ParameterError("BenchSettings.noise_fractions must be two increasing fractions (Table 4: 0.6, 0.9)")
 
     @property
     def trial_seconds(self) -> float:

@@ -16,13 +16,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import norm
 
+from ..errors import ParameterError
 from .filters import DigitalFilter
 from .parameters import NominalConstants
 
-#: Table 3: approximate angle error after 10 s of integration drift, rad.
-PAPER_TABLE_3 = {"theta_mean": 0.02, "theta_max": 0.075, "phi_mean": 0.035, "phi_max": 0.04}
-#: Table 4: bounds within which 60 % / 90 % of the rate-noise samples lie, rad/s.
-PAPER_TABLE_4 = {"theta_p60": 0.004, "theta_p90": 0.007, "phi_p60": 0.012, "phi_p90": 0.0175}
+#: The paper's Table 3: magnitude of the angle error after 10 s of integration drift, mean and max
+#: over the trials, rad (the form reports write: ``results.json`` ``paper.table3_after_10s``).
+PAPER_TABLE3 = {"theta": {"mean_rad": 0.02, "max_rad": 0.075}, "phi": {"mean_rad": 0.035, "max_rad": 0.04}}
+#: The paper's Table 4: bounds holding 60 % and 90 % of the rate-gyro noise samples, rad/s.
+PAPER_TABLE4 = {
+    "theta_dot": {"p60_rad_s": 0.004, "p90_rad_s": 0.007},
+    "phi_dot": {"p60_rad_s": 0.012, "p90_rad_s": 0.0175},
+}
 #: Length of the gyro calibration at rest before a trial, s (assumption: GyroZero averages for
 #: about one second; the paper does not say how long).
 CALIBRATION_S = 1.0
@@ -94,12 +99,22 @@ def derive_gyro_noise(
     inner - outer with independent gyros, so the inner gyro takes the variance phi has beyond
     theta's. The 2 x 2 linear system per gyro gives (nu, K).
 
+    Parameters
+    ----------
+    table3, table4 : dict, optional
+        Targets replacing entries of :data:`PAPER_TABLE3` / :data:`PAPER_TABLE4`, in their form
+        (e.g. ``{"phi": {"mean_rad": 0.03}}``); only ``mean_rad`` and the bounds enter.
+    seconds, calibration_s : float
+        Trial length after calibration and calibration length, s.
+    nominal : NominalConstants, optional
+        Loop rate, gyro scale and firmware filter (default: the nominal constants).
+
     Returns
     -------
     GyroNoiseDerivation
     """
-    t3 = {**PAPER_TABLE_3, **(table3 or {})}
-    t4 = {**PAPER_TABLE_4, **(table4 or {})}
+    t3 = {angle: {**row, **(table3 or {}).get(angle, {})} for angle, row in PAPER_TABLE3.items()}
+    t4 = {rate: {**row, **(table4 or {}).get(rate, {})} for rate, row in PAPER_TABLE4.items()}
     nom = nominal or NominalConstants()
     fs, T, Tc = nom.loop_rate_hz, float(seconds), float(calibration_s)
     gamma = DigitalFilter.butterworth(nom.filters.order, nom.filters.gyro_cutoff_hz, fs).noise_gain()
@@ -112,19 +127,19 @@ def derive_gyro_noise(
     ])
     offset = np.array([gamma**2 * q2 + quant_level / Tc, quant_level * (T + T * T / Tc)])
 
-    sigma_rate_theta = gaussian_sigma_from_bounds(t4["theta_p60"], t4["theta_p90"])
-    sigma_rate_phi = gaussian_sigma_from_bounds(t4["phi_p60"], t4["phi_p90"])
-    sigma_drift_theta = t3["theta_mean"] * math.sqrt(math.pi / 2.0)
-    sigma_drift_phi = t3["phi_mean"] * math.sqrt(math.pi / 2.0)
+    sigma_rate_theta = gaussian_sigma_from_bounds(t4["theta_dot"]["p60_rad_s"], t4["theta_dot"]["p90_rad_s"])
+    sigma_rate_phi = gaussian_sigma_from_bounds(t4["phi_dot"]["p60_rad_s"], t4["phi_dot"]["p90_rad_s"])
+    sigma_drift_theta = t3["theta"]["mean_rad"] * math.sqrt(math.pi / 2.0)
+    sigma_drift_phi = t3["phi"]["mean_rad"] * math.sqrt(math.pi / 2.0)
     inner_rate2 = sigma_rate_phi**2 - sigma_rate_theta**2
     inner_drift2 = sigma_drift_phi**2 - sigma_drift_theta**2
     if inner_rate2 <= 0.0 or inner_drift2 <= 0.0:
-        raise ValueError("phi's noise and drift must exceed theta's (phi = inner - outer gyro)")
+        raise ParameterError("phi's noise and drift must exceed theta's (phi = inner - outer gyro)")
 
     def solve(rate2: float, drift2: float) -> tuple[float, float]:
         nu2, k2 = np.linalg.solve(system, np.array([rate2, drift2]) - offset)
         if nu2 <= 0.0 or k2 <= 0.0:
-            raise ValueError(f"no positive noise/random-walk pair meets the targets (nu^2={nu2:.3g}, K^2={k2:.3g})")
+            raise ParameterError(f"no positive noise/random-walk pair meets the targets (nu^2={nu2:.3g}, K^2={k2:.3g})")
         return math.sqrt(nu2), math.sqrt(k2)
 
     nu_o, k_o = solve(sigma_rate_theta**2, sigma_drift_theta**2)

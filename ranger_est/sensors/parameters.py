@@ -22,8 +22,11 @@ import math
 from dataclasses import dataclass, field, fields, replace
 
 from ..errors import ParameterError
+from ..model.parameters import TABLE1_ROBOT
 
-G_STANDARD = 9.80665  # m/s^2 per g, for datasheet figures quoted in g
+#: Standard gravity, m/s^2 per g: the unit "g" of datasheet figures (CGPM 1901). Not the model's
+#: local gravity ``RobotParameters.g`` = 9.81 m/s^2 (Table 1), which the accelerometer measures.
+G_STANDARD = 9.80665
 
 
 def _check(record: object, name: str, ok: bool, expected: str) -> None:
@@ -189,9 +192,12 @@ class AccelerometerNominal:
         Mounting point on the outer-leg axis, measured from the foot end, m (assumption: the
         robot controller sits on the outer legs, C-1.2, about 0.3 m below the hip).
     leg_length_m : float
-        Foot-to-hip length of the outer legs, m (paper Table 1: l = 1 m).
+        Foot-contact-to-hip length of the outer legs, m: the pendulum model's ``l``
+        (``RobotParameters.l``, paper Table 1: 1 m), not ``WalkerGeometry.leg_length_m`` (hip to
+        ankle joint, 0.96 m).
     gravity_m_s2 : float
-        Gravitational acceleration, m/s^2 (paper Table 1: g = 9.81).
+        Local gravitational acceleration, m/s^2: the model's ``g`` (``RobotParameters.g``, paper
+        Table 1: 9.81), not the datasheet unit :data:`G_STANDARD`.
     x_axis_enabled : bool
         Whether the optional second axis exists (hardware option; off: the paper's robot has
         only the Z accelerometer). When off, the X fields of the frames are NaN.
@@ -202,8 +208,8 @@ class AccelerometerNominal:
     sensitivity_v_per_m_s2: float = 1.0 * (3.3 / 5.0) / G_STANDARD
     range_m_s2: float = 1.7 * G_STANDARD
     distance_from_foot_m: float = 0.7
-    leg_length_m: float = 1.0
-    gravity_m_s2: float = 9.81
+    leg_length_m: float = TABLE1_ROBOT.l
+    gravity_m_s2: float = TABLE1_ROBOT.g
     x_axis_enabled: bool = False
 
     def __post_init__(self) -> None:
@@ -526,7 +532,7 @@ class ContactImperfections:
 
     unloaded_raw: float = 700.0
     loaded_raw: float = 7000.0
-    reference_load_n: float = (3.135 + 2.4015) * 9.81
+    reference_load_n: float = TABLE1_ROBOT.total_mass * TABLE1_ROBOT.g
     heel_corner_gain: float = 0.5
     noise_std_raw: float = 20.0
     raw_max: float = 8190.0

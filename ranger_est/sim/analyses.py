@@ -24,6 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..control.lqr import DEFAULT_DESIGN, BalanceDesign
+from ..errors import ParameterError
 from ..model.parameters import TABLE1_ROBOT, RobotParameters
 from .batch import DEFAULT_CRITERION, BalanceCriterion, simulate_batch
 
@@ -148,7 +149,7 @@ def boundary_search(
     if kind not in SEARCH_KINDS:
         raise ValueError(f"unknown search kind {kind!r}; expected one of {', '.join(SEARCH_KINDS)}")
     if not (tol > 0.0):
-        raise ValueError(f"tol must be positive, got {tol!r}")
+        raise ParameterError(f"tol must be positive, got {tol!r}")
     n = len(designs)
     gains = np.array([d.gain(params) for d in designs]).reshape(n, 4)
     plants = [d.plant(params) for d in designs]

@@ -33,6 +33,7 @@ import scipy.signal
 
 from ..control.laws import saturate, state_feedback
 from ..control.lqr import PAPER_FINAL_DESIGN, BalanceDesign
+from ..errors import ParameterError
 from ..jit import PLANT_OPTIONS, kernel
 from ..model.dynamics import plant_accelerations, plant_coefficients
 from ..model.integrators import (
@@ -85,11 +86,11 @@ class BalanceDisturbance:
         for name in ("torque_std_nm", "push_rate_hz", "push_impulse_ns"):
             value = getattr(self, name)
             if not (value >= 0.0) or not np.isfinite(value):
-                raise ValueError(f"BalanceDisturbance.{name} must be a finite number >= 0, got {value!r}")
+                raise ParameterError(f"BalanceDisturbance.{name} must be a finite number >= 0, got {value!r}")
         for name in ("torque_bandwidth_hz", "push_duration_s"):
             value = getattr(self, name)
             if not (value > 0.0) or not np.isfinite(value):
-                raise ValueError(f"BalanceDisturbance.{name} must be a positive number, got {value!r}")
+                raise ParameterError(f"BalanceDisturbance.{name} must be a positive number, got {value!r}")
 
 
 #: The default disturbances.

@@ -40,6 +40,7 @@ import numba
 import numpy as np
 
 from ..control.laws import saturate, state_feedback
+from ..errors import ParameterError
 from ..jit import PLANT_OPTIONS, inline, kernel
 from ..model.dynamics import (
     generalized_forces,
@@ -86,16 +87,16 @@ class BalanceCriterion:
 
     def __post_init__(self) -> None:
         if not (0.0 < self.fall_angle_rad < np.pi) or not np.isfinite(self.fall_angle_rad):
-            raise ValueError(
+            raise ParameterError(
                 f"BalanceCriterion.fall_angle_rad must lie in (0, pi) rad, got {self.fall_angle_rad!r}"
             )
         if not (self.horizon_s > 0.0) or not np.isfinite(self.horizon_s):
-            raise ValueError(f"BalanceCriterion.horizon_s must be positive, got {self.horizon_s!r}")
+            raise ParameterError(f"BalanceCriterion.horizon_s must be positive, got {self.horizon_s!r}")
 
     def n_steps(self, dt_s: float) -> int:
         """Number of integration steps of ``dt_s`` that cover the horizon (at least one)."""
         if not (dt_s > 0.0) or not np.isfinite(dt_s):
-            raise ValueError(f"dt_s must be a positive time step in seconds, got {dt_s!r}")
+            raise ParameterError(f"dt_s must be a positive time step in seconds, got {dt_s!r}")
         return max(1, int(round(self.horizon_s / dt_s)))
 
 
