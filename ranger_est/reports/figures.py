@@ -203,19 +203,15 @@ def gyro_calibration(
         _finish(ax, "", "integrated - kinematic (rad)")
         ax.legend(loc="upper right", fontsize="small")
         ax.set_title("(a) agreement at heel-strike")
-    ax_gain, ax_offset = axes
-    for label, y in gain_ratio.items():
-        ax_gain.plot(step_s, y, lw=1.0, label=label)
-    ax_gain.axhline(1.0, color="k", lw=0.6)
-    _finish(ax_gain, "", gain_label)
-    ax_gain.legend(loc="lower right", fontsize="small")
-    ax_gain.set_title("(b) gyro gains")
-    for label, y in offset_rad_s.items():
-        ax_offset.plot(step_s, y, lw=1.0, label=label)
-    ax_offset.axhline(0.0, color="k", lw=0.6)
-    _finish(ax_offset, "time t (s)", offset_label)
-    ax_offset.legend(loc="upper right", fontsize="small")
-    ax_offset.set_title("(c) gyro offsets")
+    gyro_panels = ((gain_ratio, 1.0, "", gain_label, "lower right", "(b) gyro gains"),
+                   (offset_rad_s, 0.0, "time t (s)", offset_label, "upper right", "(c) gyro offsets"))
+    for ax, (series, reference, xlabel, ylabel, corner, caption) in zip(axes, gyro_panels, strict=True):
+        for label, y in series.items():
+            ax.plot(step_s, y, lw=1.0, label=label)
+        ax.axhline(reference, color="k", lw=0.6)
+        _finish(ax, xlabel, ylabel)
+        ax.legend(loc=corner, fontsize="small")
+        ax.set_title(caption)
     fig.suptitle(title)
     return fig
 

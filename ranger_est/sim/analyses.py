@@ -197,33 +197,19 @@ def boundary_search(
     return np.where(unbounded, np.inf, lo)
 
 
-def boundary_sweep(
-    kind: str,
-    state: str,
-    R,
-    *,
-    output: str = "theta",
-    foot_mass_kg=0.0,
-    params: RobotParameters = TABLE1_ROBOT,
-    criterion: BalanceCriterion = DEFAULT_CRITERION,
-    dt_s: float = 1e-3,
-    tol: float = 1e-4,
-    engine: str = "numba",
-    progress: Progress | None = None,
-) -> np.ndarray:
+def boundary_sweep(kind: str, state: str, R, *, output: str = "theta", foot_mass_kg=0.0,
+                   **search) -> np.ndarray:
     """:func:`boundary_search` over the designs of ``R`` and ``foot_mass_kg`` (broadcast together).
 
     Returns the largest balancing initial value (``kind="initial"``) or measurement offset
     (``"offset"``) of ``state`` with the broadcast shape of ``R`` and ``foot_mass_kg``, in the
-    state's unit; ``output`` is the LQR output of every design (:func:`designs_for`). See
-    :func:`boundary_search` for the other arguments.
+    state's unit; ``output`` is the LQR output of every design (:func:`designs_for`). The other
+    keyword arguments are :func:`boundary_search`'s (``params``, ``criterion``, ``dt_s``, ``tol``,
+    ``engine``, ``progress``).
     """
     shape = np.broadcast_shapes(np.shape(R), np.shape(foot_mass_kg))
     designs = designs_for(R, output=output, foot_mass_kg=foot_mass_kg)
-    return boundary_search(
-        designs, state, kind, params=params, criterion=criterion, dt_s=dt_s, tol=tol,
-        engine=engine, progress=progress,
-    ).reshape(shape)
+    return boundary_search(designs, state, kind, **search).reshape(shape)
 
 
 def max_initial_condition(state: str, R, **options) -> np.ndarray:
