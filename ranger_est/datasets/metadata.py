@@ -16,12 +16,17 @@ import json
 import math
 from dataclasses import dataclass, field
 from functools import cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import __version__
 from ..errors import LogError
 from .schema import READABLE_VERSIONS, SCHEMA_VERSION
+
+if TYPE_CHECKING:  # annotations only: importing the sensor package loads numba
+    from ..model.parameters import RobotParameters
+    from ..sensors.parameters import SensorSuiteParameters
 
 #: Name of the MCAP metadata record.
 METADATA_NAME = "ranger_est"
@@ -261,10 +266,10 @@ class LogMetadata:
     seconds: float | None = None
     mode: str = "balance"
     tick_period_ms: float | None = None
-    robot: object | None = None
-    sensors: object | None = None
-    nominal_robot: object | None = None
-    nominal_sensors: object | None = None
+    robot: RobotParameters | None = None
+    sensors: SensorSuiteParameters | None = None
+    nominal_robot: RobotParameters | None = None
+    nominal_sensors: SensorSuiteParameters | None = None
     scenario_parameters: object | None = None
     notes: dict = field(default_factory=dict)
     library_version: str = __version__
