@@ -1,7 +1,7 @@
 """Closed-loop balance with the EKF in the loop, against the same loop from off-the-shelf parts (issue 7).
 
 * Trial-seconds simulated per wall second (one core) of the closed loop of
-  :mod:`ranger_est.sim.closed_loop` with the EKF in the loop and the paper's LQR, the library's
+  :mod:`ranger_est.loop` with the EKF in the loop and the paper's LQR, the library's
   compiled engine (plant, sensor suite, EKF kernel and law in one numba loop), against the same
   loop assembled from public pieces the usual way (peer): ``scipy.integrate.solve_ivp`` (DOP853)
   integrating Eqs. 1-2 over each 1 ms tick with the torque held, the truth record of
@@ -27,13 +27,14 @@ from scipy.integrate import solve_ivp
 from ranger_est.control.designs import create as create_controller
 from ranger_est.fusion import registry
 from ranger_est.fusion.base import EstimatorContext
+from ranger_est.loop.actuator import ActuatorParameters
+from ranger_est.loop.config import ClosedLoopConfig, HandlingProcedure, TrialSeeds
+from ranger_est.loop.engines import run_trial
 from ranger_est.model import state_derivative
 from ranger_est.model.truth_record import balance_truth
 from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuite
 from ranger_est.sensors.suite import empty_commands, hip_pwm_from_torque
-from ranger_est.sim.actuator import ActuatorParameters
-from ranger_est.sim.closed_loop import ClosedLoopConfig, HandlingProcedure, TrialSeeds, run_trial
 
 IDEAL = ClosedLoopConfig(actuator=ActuatorParameters.ideal(), hip_encoder="joint",
                          procedure=HandlingProcedure(calibration_s=0.5))

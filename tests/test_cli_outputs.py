@@ -17,12 +17,13 @@ from ranger_est.cli.common import human_number
 from ranger_est.cli.main import main
 from ranger_est.control import DEFAULT_DESIGN
 from ranger_est.datasets.dataset import write_dataset
+from ranger_est.loop.config import ClosedLoopConfig, HandlingProcedure
+from ranger_est.loop.monte_carlo import compare
 from ranger_est.model import RobotParameters
+from ranger_est.reports.closed_loop import write_comparison
 from ranger_est.reports.paper_figures import figure_builders
 from ranger_est.sim import BalanceCriterion
 from ranger_est.sim.batch import simulate_batch
-from ranger_est.sim.closed_loop import ClosedLoopConfig, HandlingProcedure
-from ranger_est.sim.monte_carlo import compare, write_comparison
 from ranger_est.sim.nonlinear import simulate_nonlinear
 
 PACKAGE = Path(__file__).resolve().parents[1] / "ranger_est"

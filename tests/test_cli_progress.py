@@ -144,8 +144,8 @@ def test_balance_shows_its_stages_in_a_pipe_and_quiet_silences_them(capsys):
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_the_library_prints_nothing_itself(capfd, workers):
-    from ranger_est.sim.closed_loop import ClosedLoopConfig, HandlingProcedure
-    from ranger_est.sim.monte_carlo import run_study
+    from ranger_est.loop.config import ClosedLoopConfig, HandlingProcedure
+    from ranger_est.loop.monte_carlo import run_study
 
     config = ClosedLoopConfig(balance_s=0.3, procedure=HandlingProcedure(calibration_s=0.1))
     calls = []

@@ -9,17 +9,13 @@ from scipy.integrate import solve_ivp
 
 from ranger_est.control import PAPER_FINAL_DESIGN, designs
 from ranger_est.errors import ParameterError
+from ranger_est.loop.actuator import ActuatorParameters
+from ranger_est.loop.config import ClosedLoopConfig, HandlingProcedure, TrialSeeds
+from ranger_est.loop.engines import run_trial
+from ranger_est.loop.spectra import dominant_frequency_hz
 from ranger_est.model import RobotParameters, state_derivative
 from ranger_est.records import ROBOT_MODES
 from ranger_est.sensors import SensorSuiteParameters
-from ranger_est.sim.actuator import ActuatorParameters
-from ranger_est.sim.closed_loop import (
-    ClosedLoopConfig,
-    HandlingProcedure,
-    TrialSeeds,
-    dominant_frequency_hz,
-    run_trial,
-)
 
 SHORT = ClosedLoopConfig(balance_s=0.6, procedure=HandlingProcedure(calibration_s=0.3))
 
@@ -202,7 +198,7 @@ def test_balance_closed_loop_scenario_replays(tmp_path):
 
 
 def test_model_error_perturbs_the_plant_per_trial_not_the_model():
-    from ranger_est.sim.closed_loop import ModelError
+    from ranger_est.loop.config import ModelError
 
     config = replace(SHORT, model_error=ModelError(mass_fraction=0.1, com_offset_m=0.01))
     plants = [config.trial_plant(TrialSeeds.draw(1, t, config.procedure)) for t in range(40)]
@@ -224,7 +220,7 @@ def test_model_error_perturbs_the_plant_per_trial_not_the_model():
 
 
 def test_scaled_gyros_scale_noise_and_walk_only():
-    from ranger_est.sim.monte_carlo import scaled_gyros
+    from ranger_est.loop.monte_carlo import scaled_gyros
 
     sensors = SensorSuiteParameters()
     scaled = scaled_gyros(sensors, 0.1, 0.0)
@@ -263,7 +259,7 @@ def test_paper_result_legacy_estimate_falls_within_seconds_and_shakes():
     of the release (every one of 8 trials, median under 20 s; docs/closed_loop.md: 0 of 50
     balanced, median 10.4 s), and its torque carries far more high-frequency content than the
     same controller on the true state."""
-    from ranger_est.sim.monte_carlo import run_study, summarize
+    from ranger_est.loop.monte_carlo import run_study, summarize
 
     config = replace(ClosedLoopConfig(), balance_s=30.0)
     results = run_study(config, [("legacy", "lqr"), ("truth", "lqr")], seed=21, trials=8, workers=1)
@@ -275,7 +271,7 @@ def test_paper_result_legacy_estimate_falls_within_seconds_and_shakes():
 
 def test_fused_estimator_balances_where_the_legacy_one_falls():
     """The fix: the complementary filter in the loop keeps the robot up on the same trials."""
-    from ranger_est.sim.monte_carlo import run_study, summarize
+    from ranger_est.loop.monte_carlo import run_study, summarize
 
     if not _registered("complementary"):
         pytest.skip("complementary filter not registered")

@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ranger_est.errors import ParameterError
+from ranger_est.loop import actuator as act
+from ranger_est.loop.actuator import ActuatorParameters
 from ranger_est.model import RobotParameters, mass_matrix, state_derivative, total_energy
-from ranger_est.sim import actuator as act
-from ranger_est.sim.actuator import ActuatorParameters
 
 ROBOT = RobotParameters().with_foot_mass(0.2)
 

@@ -9,14 +9,10 @@ import numpy as np
 import pytest
 
 from ranger_est.cli.main import main
-from ranger_est.sim.closed_loop import ClosedLoopConfig, HandlingProcedure, run_trial
-from ranger_est.sim.monte_carlo import (
-    compare,
-    run_study,
-    summarize,
-    wilson_interval,
-    write_comparison,
-)
+from ranger_est.loop.config import ClosedLoopConfig, HandlingProcedure
+from ranger_est.loop.engines import run_trial
+from ranger_est.loop.monte_carlo import compare, run_study, summarize, wilson_interval
+from ranger_est.reports.closed_loop import write_comparison
 
 CONFIG = ClosedLoopConfig(balance_s=2.5, procedure=HandlingProcedure(calibration_s=0.2))
 PAIRS = [("truth", "lqr"), ("legacy", "lqr"), ("truth", "standby")]

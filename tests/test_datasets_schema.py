@@ -138,3 +138,32 @@ def test_metadata_rejects_foreign_classes_and_unknown_versions():
     with pytest.raises(LogError, match="version 2 is not readable"):
         LogMetadata.from_record(record)
     assert from_jsonable(to_jsonable((1.5, [2, None]))) == (1.5, [2, None])
+
+
+def test_metadata_written_before_the_closed_loop_moved_to_loop_still_reads():
+    """Logs name parameter records by module path; records that moved keep reading (MOVED_CLASSES)."""
+    from ranger_est.datasets.metadata import MOVED_CLASSES
+    from ranger_est.loop import ActuatorParameters, ClosedLoopConfig, HandlingProcedure
+
+    config = ClosedLoopConfig(balance_s=3.0, procedure=HandlingProcedure(calibration_s=0.5),
+                              actuator=ActuatorParameters(saturation_nm=4.0))
+    doc = json.loads(json.dumps(to_jsonable(config)))
+    assert doc["__dataclass__"] == "ranger_est.loop.ClosedLoopConfig"  # the public path
+    old = json.dumps(doc)
+    for before, after in MOVED_CLASSES.items():
+        old = old.replace(f'"{after}"', f'"{before}"')
+    assert '"ranger_est.sim.closed_loop.ClosedLoopConfig"' in old
+    assert '"ranger_est.sim.actuator.ActuatorParameters"' in old
+    assert from_jsonable(json.loads(old), (ClosedLoopConfig,)) == config
+    assert "ranger_est.sim.closed_loop.ClosedLoopConfig" in MOVED_CLASSES
+    for after in MOVED_CLASSES.values():  # every target exists and reads back
+        record = from_jsonable(to_jsonable(_public(after)()), (_public(after),))
+        assert record == _public(after)()
+
+
+def _public(path):
+    """The class named by a public path ``ranger_est.loop.Name``."""
+    import importlib
+
+    module, _, name = path.rpartition(".")
+    return getattr(importlib.import_module(module), name)

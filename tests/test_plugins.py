@@ -188,8 +188,8 @@ def test_an_estimator_registered_interactively_cannot_go_to_a_worker_and_says_wh
     script = textwrap.dedent('''
         from ranger_est.fusion import register
         from ranger_est.fusion.legacy import LegacyEstimator
-        from ranger_est.sim.closed_loop import ClosedLoopConfig
-        from ranger_est.sim.monte_carlo import run_study
+        from ranger_est.loop import ClosedLoopConfig
+        from ranger_est.loop import run_study
 
         register("notebook", LegacyEstimator.from_context, "registered in __main__")
         run_study(ClosedLoopConfig(balance_s=0.1), [("notebook", "lqr")], 0, 2, workers=2)

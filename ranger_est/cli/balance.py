@@ -18,8 +18,8 @@ from dataclasses import replace
 
 from ..control.designs import available as controllers_available
 from ..fusion.registry import available as estimators_available
-from ..sim.closed_loop import RELEASES, ClosedLoopConfig, HandlingProcedure
-from ..sim.monte_carlo import compare, run_study, summarize, write_comparison
+from ..loop.config import RELEASES, ClosedLoopConfig, HandlingProcedure
+from ..loop.monte_carlo import compare, run_study, summarize
 from .common import add_plugin_option, print_json
 
 #: Estimators and controllers ``--compare`` runs when they are registered.
@@ -177,19 +177,21 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     estimators = [e for e in COMPARE_ESTIMATORS if e in registered]
     missing = [e for e in COMPARE_ESTIMATORS if e not in registered]
     controllers = list(COMPARE_CONTROLLERS)
+    from ..reports.closed_loop import comparison_json, comparison_markdown, write_comparison
+
     config = _config(args)
     start = time.perf_counter()
     comparison = compare(config, estimators, controllers, args.seed, trials, executor=executor,
                          workers=args.workers, progress=args.progress)
     written = write_comparison(args.out, comparison, force=args.force)
-    doc = comparison.as_json()
+    doc = comparison_json(comparison)
     doc.pop("config")
     doc["missing_estimators"] = missing
     doc["files"] = written
     if args.json:
         print_json(doc)
         return 0
-    print(comparison.markdown(), end="")
+    print(comparison_markdown(comparison), end="")
     if missing:
         print(f"not registered (left out): {', '.join(missing)}")
     print(f"wrote {', '.join(sorted(written))} to {args.out} in {time.perf_counter() - start:.0f} s")

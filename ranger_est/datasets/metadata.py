@@ -80,10 +80,10 @@ def field_classes() -> dict[str, tuple[type, ...]]:
     ever built from a log.
     """
     from ..control.lqr import BalanceDesign
+    from ..loop.config import ClosedLoopConfig
     from ..model.parameters import RobotParameters
     from ..sensors.parameters import SensorSuiteParameters
     from ..sim.balance_truth import BalanceDisturbance
-    from ..sim.closed_loop import ClosedLoopConfig
     from ..sim.encoder_calibration import EncoderCalibrationParameters
     from ..sim.gait import GaitParameters
 
@@ -160,9 +160,20 @@ def _build_array(data, dtype_text, where: str) -> np.ndarray:
         raise LogError(f"{where}: __ndarray__ data do not fit dtype {dtype_text} ({exc})") from None
 
 
+#: Parameter records that moved since logs first named them: old path -> current path (logs
+#: written before a move still read; new logs name the current path).
+MOVED_CLASSES = {
+    "ranger_est.sim.closed_loop.ClosedLoopConfig": "ranger_est.loop.ClosedLoopConfig",
+    "ranger_est.sim.closed_loop.HandlingProcedure": "ranger_est.loop.HandlingProcedure",
+    "ranger_est.sim.closed_loop.ModelError": "ranger_est.loop.ModelError",
+    "ranger_est.sim.actuator.ActuatorParameters": "ranger_est.loop.ActuatorParameters",
+}
+
+
 def _resolve(path, where: str) -> type:
     if not isinstance(path, str):
         raise LogError(f"{where}: __dataclass__ holds a {_json_type(path)}, not a class name")
+    path = MOVED_CLASSES.get(path, path)
     module_name, _, qualname = path.rpartition(".")
     if not (module_name == "ranger_est" or module_name.startswith("ranger_est.")):
         raise LogError(f"{where}: names the class {path!r}, which is not part of ranger_est")

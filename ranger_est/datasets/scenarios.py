@@ -16,7 +16,7 @@ rest        :func:`ranger_est.sim.rest.rest_truth`                cal_gyros
 encoder-    :func:`ranger_est.sim.encoder_calibration.            standby, cal_encoders
 calibration encoder_calibration_truth` (with its commands)        (per tick)
 walking     :func:`ranger_est.sim.hold.held_then_walking`         cal_gyros, walk
-balance-    :func:`ranger_est.sim.closed_loop.run_trial`: sensors, cal_gyros, balance
+balance-    :func:`ranger_est.loop.run_trial`: sensors, cal_gyros, balance
 closed-loop estimator and controller in the loop (:data:`CLOSED_LOOP_PAIR`)
 =========== ===================================================== ==================
 
@@ -203,14 +203,15 @@ CLOSED_LOOP_PAIR = ("truth", "lqg")
 
 
 def _balance_closed_loop(seed: int, seconds: float, params: ScenarioParameters) -> Dataset:
-    """The closed loop of :mod:`ranger_est.sim.closed_loop`: hold, balance mode, full release.
+    """The closed loop of :mod:`ranger_est.loop`: hold, balance mode, full release.
 
     The frames are what the robot logs with the controller acting on its own sensors, so
     estimators replayed on them see the torques and backlash crossings of a real balance attempt.
     The log ends at the fall, if the robot falls.
     """
-    from ..sim.actuator import ActuatorParameters
-    from ..sim.closed_loop import ClosedLoopConfig, HandlingProcedure, run_trial
+    from ..loop.actuator import ActuatorParameters
+    from ..loop.config import ClosedLoopConfig, HandlingProcedure
+    from ..loop.engines import run_trial
 
     dt = params.sensors.nominal.dt_s
     hold_s, _ = _hold_and_ramp_s(seconds)

@@ -7,6 +7,7 @@ the names ``replay``, ``balance`` and ``bench`` accept.
 from .base import (
     ESTIMATE_DTYPE,
     STATE_NAMES,
+    CompiledStep,
     Estimate,
     Estimates,
     Estimator,
@@ -18,6 +19,7 @@ from .registry import available, create, parse_names, register
 __all__ = [
     "ESTIMATE_DTYPE",
     "STATE_NAMES",
+    "CompiledStep",
     "Estimate",
     "Estimates",
     "Estimator",

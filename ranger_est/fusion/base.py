@@ -10,7 +10,9 @@ may be a vectorized or compiled fast path, and the tests hold it to the plain ``
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -107,11 +109,33 @@ def empty_estimates(n_ticks: int) -> np.ndarray:
     return out
 
 
+class CompiledStep(NamedTuple):
+    """An estimator's per-tick step in the form compiled code calls it (:meth:`Estimator.kernel`).
+
+    Attributes
+    ----------
+    step : function
+        ``step(frames, truth, k, estimates, state) -> bool``, a function numba can compile
+        (registered with :func:`numba.extending.register_jitable`, or a numba dispatcher). It
+        consumes ``frames[k]`` (records of FRAME_DTYPE; ``truth[k]`` too if the estimator
+        ``needs_truth``), writes ``estimates[k]`` (ESTIMATE_DTYPE) as :meth:`Estimator.step`
+        would return it, updates ``state`` in place, and returns False when it cannot take this
+        tick compiled (the caller then runs the trial with :meth:`Estimator.step` instead).
+    state : tuple
+        The estimator's mutable state and constants (arrays and numbers), shared with the object,
+        so that after a compiled run the object is where the ``step`` loop would have left it.
+    """
+
+    step: Callable
+    state: tuple
+
+
 class Estimator(ABC):
     """Base class of every estimator.
 
     Subclasses set :attr:`name`, implement :meth:`reset` and :meth:`step`, and may override
-    :meth:`run` with a fast path that equals the ``step`` loop.
+    :meth:`run` with a fast path that equals the ``step`` loop, and :meth:`kernel` to publish a
+    compiled per-tick step (the closed loop then runs the whole trial compiled).
     """
 
     #: Registry name, e.g. ``"legacy"``.
@@ -138,6 +162,14 @@ class Estimator(ABC):
         """Reset, then consume a whole frame array; equals calling :meth:`step` on each frame."""
         self.reset()
         return Estimates.from_steps([self.step(f) for f in frames])
+
+    def kernel(self) -> CompiledStep | None:
+        """The compiled form of :meth:`step` on this object's current state, or None (default).
+
+        Called after :meth:`reset`; the compiled step must give the records :meth:`step` gives
+        (the closed loop's compiled engine is tested equal to its Python engine).
+        """
+        return None
 
 
 @dataclass(frozen=True)

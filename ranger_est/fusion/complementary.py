@@ -45,7 +45,7 @@ from ..records import ROBOT_MODES
 from ..sensors.filters import DigitalFilter
 from . import complementary_kernel as ck
 from . import frontend as fe
-from .base import ESTIMATE_DTYPE, Estimate, Estimates, Estimator, EstimatorContext
+from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .registry import register
 
 __all__ = ["ComplementaryFilter", "ComplementaryParameters", "ErrorBudget", "error_budget", "pi_gains"]
@@ -445,6 +445,11 @@ class ComplementaryFilter(Estimator):
         ck.step_kernel(self._frame, self._block, slot, self._P, self._C, self._U, self._S, self._F,
                        self._FC, self._G, self._Z)
         return Estimate(self._block[slot])
+
+    def kernel(self) -> CompiledStep:
+        """The per-tick kernel with this object's state (:func:`.complementary_kernel.loop_step`)."""
+        return CompiledStep(ck.loop_step, (self._P, self._C, self._U, self._S, self._F, self._FC, self._G,
+                                           self._Z))
 
     def step_interpreted(self, frame: np.void) -> Estimate:
         """:meth:`step` through the same kernel run as plain Python (the reference; slow)."""

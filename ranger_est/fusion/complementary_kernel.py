@@ -588,3 +588,12 @@ def run_kernel(frames, est, P, C, U, S, F, FC, G, Z):  # pragma: no cover
 def step_kernel(frames, est, ke, P, C, U, S, F, FC, G, Z):  # pragma: no cover
     """Compiled single tick on ``frames[0]`` into ``est[ke]``."""
     tick(frames, 0, est, ke, P, C, U, S, F, FC, G, Z)
+
+
+@register_jitable
+def loop_step(frames, truth, k, estimates, state):
+    """The compiled step the filter publishes (``Estimator.kernel``): :func:`step_kernel` on
+    ``frames[k]`` into ``estimates[k]``; ``state`` is (P, C, U, S, F, FC, G, Z)."""
+    P, C, U, S, F, FC, G, Z = state
+    step_kernel(frames[k:k + 1], estimates, k, P, C, U, S, F, FC, G, Z)
+    return True

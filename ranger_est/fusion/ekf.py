@@ -42,7 +42,15 @@ from ..sensors.parameters import G_STANDARD
 from . import ekf_kernel as kern
 from . import ekf_models as models
 from . import frontend as fe
-from .base import ESTIMATE_DTYPE, ESTIMATE_FIELDS, Estimate, Estimates, Estimator, EstimatorContext
+from .base import (
+    ESTIMATE_DTYPE,
+    ESTIMATE_FIELDS,
+    CompiledStep,
+    Estimate,
+    Estimates,
+    Estimator,
+    EstimatorContext,
+)
 from .registry import register
 
 #: Estimate records and covariances allocated at a time by ``step``.
@@ -491,6 +499,13 @@ class ExtendedKalmanEstimator(Estimator):
         self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
         records[i] = tuple(self._out.tolist())
         return Estimate(records[i], covs[i])
+
+    def kernel(self) -> CompiledStep | None:
+        """The per-tick kernel with this object's state (:func:`.ekf_kernel.loop_step`); None for
+        the filterpy backend."""
+        if self._filterpy is not None:
+            return None
+        return CompiledStep(kern.loop_step, (self.memory, self.consts, self._active, np.empty((1, 4, 4))))
 
     def run(self, frames: np.ndarray) -> Estimates:
         self.reset()

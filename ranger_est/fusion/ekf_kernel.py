@@ -644,6 +644,16 @@ def step_front(frames, mem, consts, bw, covs, records, i):
     return True
 
 
+@register_jitable
+def loop_step(frames, truth, k, estimates, state):
+    """The compiled step the EKF publishes (``Estimator.kernel``): :func:`step_front` on
+    ``frames[k]`` into ``estimates[k]``; False at a double-stance event (its solver runs in
+    Python, :meth:`ExtendedKalmanEstimator.step`). ``state`` is (memory, constants, row flags,
+    covariance scratch (1, 4, 4))."""
+    memory, consts, active, cov = state
+    return step_front(frames[k:k + 1], memory, consts, active, cov, estimates[k:k + 1], 0)
+
+
 @kernel
 def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i):
     """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""

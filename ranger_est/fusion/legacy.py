@@ -41,7 +41,7 @@ from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s
 from ..sensors.gyro import gyro_codes_to_rate_rad_s
 from ..sensors.parameters import NominalConstants
 from . import legacy_kernel as lk
-from .base import ESTIMATE_DTYPE, Estimate, Estimates, Estimator, EstimatorContext
+from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .encoder_calibration import EncoderCalibrationSchedule, initial_counts
 from .legacy_kernel import LEGACY_DTYPE, LEGACY_FIELDS, LEGACY_NAMES, legacy_to_model
 from .registry import register
@@ -337,6 +337,10 @@ class LegacyEstimator(Estimator):
         lk.run_kernel(frames, est, trace, 1, self._P, self._V, self._W, self._I)
         self._trace[0] = self._V
         return LegacyRun(Estimates(est), trace.view(LEGACY_DTYPE).reshape(len(frames)))
+
+    def kernel(self) -> CompiledStep:
+        """The per-tick kernel with this object's state (:func:`.legacy_kernel.loop_step`)."""
+        return CompiledStep(lk.loop_step, (self._trace, self._P, self._V, self._W, self._I))
 
     def step_interpreted(self, frame: np.void) -> Estimate:
         """:meth:`step` through the same kernel run as plain Python (the reference; slow)."""

@@ -626,6 +626,15 @@ def run_kernel(frames, est, trace, write_trace, P, V, W, I):  # pragma: no cover
 tick_compiled = kernel(tick)
 
 
+@register_jitable
+def loop_step(frames, truth, k, estimates, state):
+    """The compiled step the estimator publishes (``Estimator.kernel``): :data:`tick_compiled` on
+    ``frames[k]`` into ``estimates[k]``; ``state`` is (trace, P, V, W, I)."""
+    trace, P, V, W, I = state
+    tick_compiled(frames[k:k + 1], 0, estimates, k, trace, 0, 1, P, V, W, I)
+    return True
+
+
 def initial_state(P: np.ndarray, initial_counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fresh ``V``, ``W``, ``I`` for constants ``P``: nominal offsets and gains, nothing measured.
 

@@ -15,7 +15,7 @@ from numba.extending import register_jitable
 
 from ..jit import kernel
 from ..records import FRAME_DTYPE, TRUTH_DTYPE
-from .base import Estimate, Estimates, Estimator, empty_estimates
+from .base import CompiledStep, Estimate, Estimates, Estimator, empty_estimates
 from .registry import register
 
 #: Truth fields the oracle reads.
@@ -37,6 +37,13 @@ def truth_estimate(frames, truth, k, estimates):
     inner = tr["stance"] == 1
     out["stance_leg_angle"] = tr["theta_inner"] if inner else tr["theta_outer"]
     out["swing_leg_angle"] = tr["theta_outer"] if inner else tr["theta_inner"]
+
+
+@register_jitable
+def loop_step(frames, truth, k, estimates, state):
+    """The compiled step the oracle publishes (``Estimator.kernel``): :func:`truth_estimate`."""
+    truth_estimate(frames, truth, k, estimates)
+    return True
 
 
 @kernel
@@ -83,6 +90,10 @@ class TruthPassthrough(Estimator):
         if truth is None:
             raise ValueError("the 'truth' estimator needs truth records; this log has none")
         return self.run_truth(frames, truth)
+
+    def kernel(self) -> CompiledStep:
+        """:func:`loop_step`, stateless."""
+        return CompiledStep(loop_step, ())
 
     @staticmethod
     def run_truth(frames: np.ndarray, truth: np.ndarray) -> Estimates:

@@ -1,7 +1,7 @@
 """The report's closed-loop section: does the robot balance with each estimator in the loop?
 
 Every estimator x controller pair runs the same seeded trials of the closed loop
-(``ranger_est.sim.monte_carlo``), summarized as ``ranger-est balance`` summarizes them, on a
+(``ranger_est.loop.monte_carlo``), summarized as ``ranger-est balance`` summarizes them, on a
 spawned process pool when :attr:`BenchSettings.workers` > 1; a pair that cannot run in the loop
 is reported, not fatal. The traces figure re-runs trial 0 of each estimator with the first
 controller, recorded.
@@ -21,7 +21,7 @@ from .report import BenchSettings, Progress
 
 
 def closed_loop_section(settings: BenchSettings, names: list[str], progress: Progress | None) -> tuple[dict, dict]:
-    """Closed-loop balance per estimator and controller (``ranger_est.sim.monte_carlo``).
+    """Closed-loop balance per estimator and controller (``ranger_est.loop.monte_carlo``).
 
     Every estimator x controller pair runs the same seeded trials (trial i of seed
     :attr:`BenchSettings.seed`: common hold pose and sensor realization), summarized by
@@ -30,11 +30,9 @@ def closed_loop_section(settings: BenchSettings, names: list[str], progress: Pro
     """
     if not settings.closed_loop_controllers:
         return {"status": "skipped", "reason": "no controller was asked for"}, {}
-    from ..sim.closed_loop import (  # imported when needed: slow to import
-        ClosedLoopConfig,
-        run_trial,
-    )
-    from ..sim.monte_carlo import run_study, summarize
+    from ..loop.config import ClosedLoopConfig  # imported when needed: slow to import
+    from ..loop.engines import run_trial
+    from ..loop.monte_carlo import run_study, summarize
     config = replace(ClosedLoopConfig(), balance_s=settings.closed_loop_seconds)
     pairs = [(e, c) for e in names for c in settings.closed_loop_controllers]
     rows, failures = [], {}

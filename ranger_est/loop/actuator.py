@@ -143,6 +143,10 @@ class ActuatorParameters:
         return cls(saturation_nm=saturation_nm, backlash_rad=0.0, rotor_inertia_kg_m2=0.0)
 
 
+# Log metadata names the record by its public path (see ranger_est.loop.config).
+ActuatorParameters.__module__ = "ranger_est.loop"
+
+
 def pack_parameters(
     robot: RobotParameters,
     actuator: ActuatorParameters,

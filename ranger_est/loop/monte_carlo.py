@@ -27,7 +27,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..fusion import registry
-from .closed_loop import ClosedLoopConfig, TrialResult, TrialSeeds, run_trial
+from .config import ClosedLoopConfig
+from .engines import run_trial
+from .results import TrialResult
 
 Progress = Callable[[Iterable, int, str], Iterator]
 
@@ -169,10 +171,10 @@ def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine:
     """
     tiny = replace(config, balance_s=2 * config.dt_s,
                    procedure=replace(config.procedure, calibration_s=2 * config.dt_s))
-    # One task per compiled loop (truth and legacy share one), the slowest to compile first.
+    # One task per compiled loop (one per estimator), the slowest to compile first.
     loops: dict[str, tuple[str, str]] = {}
     for est, ctrl in sorted(pairs, key=lambda p: _COMPILE_ORDER.get(p[0], len(_COMPILE_ORDER))):
-        loops.setdefault("truth-legacy" if est in ("truth", "legacy") else est, (est, ctrl))
+        loops.setdefault(est, (est, ctrl))
     futures = [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine, plugins) for est, ctrl in loops.values()]
     finished: Iterable = as_completed(futures)
     if progress is not None:
@@ -381,54 +383,9 @@ class Comparison:
 
         return min(candidates, key=key)
 
-    def as_json(self) -> dict:
-        """The comparison as a JSON-ready document (configuration, then one row per pair)."""
-        from ..datasets.metadata import to_jsonable
-
-        best = self.best_pair()
-        return {
-            "seed": self.seed,
-            "trials": self.trials,
-            "balance_s": self.config.balance_s,
-            "estimators": list(self.estimators),
-            "controllers": list(self.controllers),
-            "best_pair": {"estimator": best[0], "controller": best[1]},
-            "config": to_jsonable(self.config),
-            "results": [self.summaries[p].as_json() for p in self._pairs()],
-        }
-
-    def _pairs(self) -> list[tuple[str, str]]:
+    def pairs(self) -> list[tuple[str, str]]:
+        """Every (estimator, controller) pair, estimators outer, in the study's order."""
         return [(e, c) for e in self.estimators for c in self.controllers]
-
-    def markdown(self) -> str:
-        """The comparison table (one row per pair) as Markdown."""
-        lines = [
-            f"Closed-loop balance: {self.trials} seeded trials (seed {self.seed}) of "
-            f"{self.config.balance_s:g} s after the release, per pair.",
-            "",
-            "| estimator | controller | balanced | 95 % CI | median time to fall (s) | torque RMS (N m) "
-            "| torque > 5 Hz RMS (N m) | at (Hz) | theta error RMS (rad) |",
-            "|---|---|---|---|---|---|---|---|---|",
-        ]
-
-        def num(value, fmt):
-            return "-" if value is None or not math.isfinite(value) else format(value, fmt)
-
-        for pair in self._pairs():
-            s = self.summaries[pair]
-            lo, hi = s.balanced_ci95
-            lines.append(
-                f"| {s.estimator} | {s.controller} | {100 * s.balanced_fraction:.0f} % "
-                f"| {100 * lo:.0f}-{100 * hi:.0f} % | {num(s.median_time_to_fall_s, '.2f')} "
-                f"| {num(s.torque_rms_nm, '.3f')} | {num(s.torque_hf_rms_nm, '.3f')} "
-                f"| {num(s.torque_hf_peak_hz, '.1f')} | {num(s.theta_error_rms_rad, '.4f')} |"
-            )
-        best = self.best_pair()
-        s = self.summaries[best]
-        lines += ["", f"Best pair: {best[0]} + {best[1]}, {100 * s.balanced_fraction:.0f} % balanced.",
-                  "The lqg controller runs its own Kalman filter: its rows are the same for every "
-                  "estimator, and its theta error is its filter's."]
-        return "\n".join(lines) + "\n"
 
 
 def compare(
@@ -449,148 +406,3 @@ def compare(
                         plugins=plugins)
     return Comparison(config, seed, trials, tuple(estimators), tuple(controllers),
                       {p: summarize(r) for p, r in results.items()}, results)
-
-
-#: Files :func:`write_comparison` writes into its directory.
-COMPARISON_FILES = ("compare.md", "compare.json", "typical_trial_lqr.png",
-                    "typical_trial_best.png", "time_to_fall.png", "best_trial.mcap")
-
-
-def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) -> dict[str, str]:
-    """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``.
-
-    Each file appears whole or not at all (temporary file and rename); an existing file is
-    replaced only with ``force``. The figures re-run trial 0 recorded: the paper's ``lqr`` with
-    every estimator, and every estimator with the best pair's controller; the MCAP log holds the
-    frames, truth and estimates of trial 0 of the best pair (for Foxglove, or ``ranger-est
-    replay``). Same comparison, same bytes.
-
-    Returns
-    -------
-    dict
-        File name -> path written.
-    """
-    from pathlib import Path
-
-    from .. import strict_json
-    from ..datasets.atomic import atomic_output, check_output
-
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"output {out} is not a directory")
-    for name in COMPARISON_FILES:
-        check_output(out / name, force)
-    out.mkdir(parents=True, exist_ok=True)
-    written = {}
-
-    def put(name: str, data: bytes) -> None:
-        with atomic_output(out / name, force=force) as f:
-            f.write(data)
-        written[name] = str(out / name)
-
-    put("compare.md", comparison.markdown().encode())
-    put("compare.json", (strict_json.dumps(comparison.as_json(), sort_keys=True) + "\n").encode())
-    config, seed = comparison.config, comparison.seed
-    best = comparison.best_pair()
-    recorded = {}
-    for controller in dict.fromkeys(("lqr", best[1])):
-        if controller not in comparison.controllers:
-            continue
-        for estimator in comparison.estimators:
-            recorded[(estimator, controller)] = run_trial(config, estimator, controller, seed, 0, record=True)
-    from ..reports.figures import png_bytes
-
-    for name, controller in (("typical_trial_lqr.png", "lqr"), ("typical_trial_best.png", best[1])):
-        traces = {e: recorded[(e, controller)] for e in comparison.estimators if (e, controller) in recorded}
-        if traces:
-            put(name, png_bytes(trial_figure(traces, config, f"trial 0, controller {controller}")))
-    put("time_to_fall.png", png_bytes(survival_figure(comparison)))
-    best_trial = recorded.get(best) or run_trial(config, best[0], best[1], seed, 0, record=True)
-    _write_trial_log(out / "best_trial.mcap", best_trial, config, seed, force)
-    written["best_trial.mcap"] = str(out / "best_trial.mcap")
-    return written
-
-
-def trial_figure(traces: dict, config: ClosedLoopConfig, title: str):
-    """theta, phi, hip torque and the theta estimate error vs time, one line per estimator.
-
-    ``traces`` maps estimator name -> recorded :class:`TrialResult`; t = 0 at the release.
-    """
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10, 9), layout="constrained")
-    axes = fig.subplots(4, 1, sharex=True)
-    for name, result in traces.items():
-        s = result.series
-        t = (np.arange(len(s.truth)) - s.release_tick) * config.dt_s
-        phi = s.truth["theta_inner"] - s.truth["theta_outer"]
-        label = name + ("" if result.balanced else f" (fell at {result.fall_time_s:.2f} s)")
-        axes[0].plot(t, s.truth["theta_outer"], lw=0.8, label=label)
-        axes[1].plot(t, phi, lw=0.8)
-        axes[2].plot(t, s.applied_nm, lw=0.5)
-        axes[3].plot(t, s.estimates["theta"] - s.truth["theta_outer"], lw=0.8)
-    for sign in (1.0, -1.0):
-        axes[2].axhline(sign * config.actuator.saturation_nm, color="0.5", lw=0.8, ls=":")
-    labels = (r"stance leg $\theta$ (rad)", r"hip angle $\phi$ (rad)", "hip torque (N m)",
-              r"$\hat\theta - \theta$ (rad)")
-    for ax, label in zip(axes, labels, strict=True):
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-        ax.axvline(0.0, color="0.6", lw=0.8)
-    axes[-1].set_xlabel("time since the release (s)")
-    axes[0].legend(loc="upper right", fontsize="small")
-    fig.suptitle(title)
-    return fig
-
-
-def survival_figure(comparison: Comparison):
-    """Fraction of trials still balanced vs time after the release: one panel per controller,
-    one line per estimator (the distribution of the time to fall)."""
-    from matplotlib.figure import Figure
-
-    n_ctrl = len(comparison.controllers)
-    cols = min(3, n_ctrl)
-    rows = -(-n_ctrl // cols)
-    fig = Figure(figsize=(4.2 * cols, 3.2 * rows), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True)).ravel()
-    horizon = comparison.config.balance_s
-    for ax, controller in zip(axes, comparison.controllers, strict=False):
-        for estimator in comparison.estimators:
-            s = comparison.summaries[(estimator, controller)]
-            falls = np.sort(np.array(s.fall_times_s, dtype=float))
-            t = np.concatenate([[0.0], falls, [horizon]])
-            up = 1.0 - np.concatenate([[0.0], np.arange(1, falls.size + 1), [falls.size]]) / s.trials
-            ax.step(t, up, where="post", lw=1.2, label=estimator)
-        ax.set_title(controller)
-        ax.set_ylim(-0.03, 1.03)
-        ax.grid(True, alpha=0.3)
-    for ax in axes[n_ctrl:]:
-        ax.set_visible(False)
-    axes[0].legend(loc="lower left", fontsize="small")
-    fig.supxlabel("time since the release (s)")
-    fig.supylabel("fraction still balanced")
-    fig.suptitle(f"time to fall, {comparison.trials} trials per pair")
-    return fig
-
-
-def _write_trial_log(path, result: TrialResult, config: ClosedLoopConfig, seed: int, force: bool) -> None:
-    """One recorded trial as an MCAP log: frames, truth and the estimates the controller used."""
-    from ..datasets.mcap_log import LogWriter
-    from ..datasets.metadata import LogMetadata
-    from ..fusion.base import Estimate
-
-    s = result.series
-    metadata = LogMetadata(
-        source="scenario", scenario="balance-closed-loop", seed=seed,
-        seconds=len(s.truth) * config.dt_s, mode="balance", tick_period_ms=1000.0 * config.dt_s,
-        robot=config.trial_plant(TrialSeeds.draw(seed, result.trial, config.procedure)),
-        sensors=config.sensors, nominal_robot=config.nominal_plant,
-        scenario_parameters={"estimator": result.estimator, "controller": result.controller,
-                             "trial": result.trial, "config": config},
-    )
-    with LogWriter(path, metadata, truth=True, estimators=[result.estimator], force=force) as log:
-        block = 4096
-        for start in range(0, len(s.frames), block):
-            log.write_ticks(s.frames[start:start + block], s.truth[start:start + block])
-        for record in s.estimates:
-            log.write_estimate(result.estimator, Estimate(record))

@@ -1,0 +1,182 @@
+"""The closed-loop comparison as files: its table (Markdown, JSON), figures and one trial's log.
+
+``ranger-est balance --compare`` runs every (estimator, controller) pair on the same seeded
+trials (:func:`ranger_est.loop.monte_carlo.compare`); this module renders the result.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import strict_json
+from ..datasets.atomic import atomic_output, check_output
+from ..datasets.closed_loop_log import write_trial_log
+from ..datasets.metadata import to_jsonable
+from ..loop.config import ClosedLoopConfig
+from ..loop.engines import run_trial
+from ..loop.monte_carlo import Comparison
+from .figures import png_bytes
+
+
+def comparison_json(comparison: Comparison) -> dict:
+    """The comparison as a JSON-ready document (configuration, then one row per pair)."""
+    best = comparison.best_pair()
+    return {
+        "seed": comparison.seed,
+        "trials": comparison.trials,
+        "balance_s": comparison.config.balance_s,
+        "estimators": list(comparison.estimators),
+        "controllers": list(comparison.controllers),
+        "best_pair": {"estimator": best[0], "controller": best[1]},
+        "config": to_jsonable(comparison.config),
+        "results": [comparison.summaries[p].as_json() for p in comparison.pairs()],
+    }
+
+
+def comparison_markdown(comparison: Comparison) -> str:
+    """The comparison table (one row per pair) as Markdown."""
+    lines = [
+        f"Closed-loop balance: {comparison.trials} seeded trials (seed {comparison.seed}) of "
+        f"{comparison.config.balance_s:g} s after the release, per pair.",
+        "",
+        "| estimator | controller | balanced | 95 % CI | median time to fall (s) | torque RMS (N m) "
+        "| torque > 5 Hz RMS (N m) | at (Hz) | theta error RMS (rad) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def num(value, fmt):
+        return "-" if value is None or not math.isfinite(value) else format(value, fmt)
+
+    for pair in comparison.pairs():
+        s = comparison.summaries[pair]
+        lo, hi = s.balanced_ci95
+        lines.append(
+            f"| {s.estimator} | {s.controller} | {100 * s.balanced_fraction:.0f} % "
+            f"| {100 * lo:.0f}-{100 * hi:.0f} % | {num(s.median_time_to_fall_s, '.2f')} "
+            f"| {num(s.torque_rms_nm, '.3f')} | {num(s.torque_hf_rms_nm, '.3f')} "
+            f"| {num(s.torque_hf_peak_hz, '.1f')} | {num(s.theta_error_rms_rad, '.4f')} |"
+        )
+    best = comparison.best_pair()
+    s = comparison.summaries[best]
+    lines += ["", f"Best pair: {best[0]} + {best[1]}, {100 * s.balanced_fraction:.0f} % balanced.",
+              "The lqg controller runs its own Kalman filter: its rows are the same for every "
+              "estimator, and its theta error is its filter's."]
+    return "\n".join(lines) + "\n"
+
+
+#: Files :func:`write_comparison` writes into its directory.
+COMPARISON_FILES = ("compare.md", "compare.json", "typical_trial_lqr.png",
+                    "typical_trial_best.png", "time_to_fall.png", "best_trial.mcap")
+
+
+def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) -> dict[str, str]:
+    """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``.
+
+    Each file appears whole or not at all (temporary file and rename); an existing file is
+    replaced only with ``force``. The figures re-run trial 0 recorded: the paper's ``lqr`` with
+    every estimator, and every estimator with the best pair's controller; the MCAP log holds the
+    frames, truth and estimates of trial 0 of the best pair (for Foxglove, or ``ranger-est
+    replay``). Same comparison, same bytes.
+
+    Returns
+    -------
+    dict
+        File name -> path written.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output {out} is not a directory")
+    for name in COMPARISON_FILES:
+        check_output(out / name, force)
+    out.mkdir(parents=True, exist_ok=True)
+    written = {}
+
+    def put(name: str, data: bytes) -> None:
+        with atomic_output(out / name, force=force) as f:
+            f.write(data)
+        written[name] = str(out / name)
+
+    put("compare.md", comparison_markdown(comparison).encode())
+    put("compare.json", (strict_json.dumps(comparison_json(comparison), sort_keys=True) + "\n").encode())
+    config, seed = comparison.config, comparison.seed
+    best = comparison.best_pair()
+    recorded = {}
+    for controller in dict.fromkeys(("lqr", best[1])):
+        if controller not in comparison.controllers:
+            continue
+        for estimator in comparison.estimators:
+            recorded[(estimator, controller)] = run_trial(config, estimator, controller, seed, 0, record=True)
+    for name, controller in (("typical_trial_lqr.png", "lqr"), ("typical_trial_best.png", best[1])):
+        traces = {e: recorded[(e, controller)] for e in comparison.estimators if (e, controller) in recorded}
+        if traces:
+            put(name, png_bytes(trial_figure(traces, config, f"trial 0, controller {controller}")))
+    put("time_to_fall.png", png_bytes(survival_figure(comparison)))
+    best_trial = recorded.get(best) or run_trial(config, best[0], best[1], seed, 0, record=True)
+    write_trial_log(out / "best_trial.mcap", best_trial, config, seed, force=force)
+    written["best_trial.mcap"] = str(out / "best_trial.mcap")
+    return written
+
+
+def trial_figure(traces: dict, config: ClosedLoopConfig, title: str):
+    """theta, phi, hip torque and the theta estimate error vs time, one line per estimator.
+
+    ``traces`` maps estimator name -> recorded :class:`TrialResult`; t = 0 at the release.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 9), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True)
+    for name, result in traces.items():
+        s = result.series
+        t = (np.arange(len(s.truth)) - s.release_tick) * config.dt_s
+        phi = s.truth["theta_inner"] - s.truth["theta_outer"]
+        label = name + ("" if result.balanced else f" (fell at {result.fall_time_s:.2f} s)")
+        axes[0].plot(t, s.truth["theta_outer"], lw=0.8, label=label)
+        axes[1].plot(t, phi, lw=0.8)
+        axes[2].plot(t, s.applied_nm, lw=0.5)
+        axes[3].plot(t, s.estimates["theta"] - s.truth["theta_outer"], lw=0.8)
+    for sign in (1.0, -1.0):
+        axes[2].axhline(sign * config.actuator.saturation_nm, color="0.5", lw=0.8, ls=":")
+    labels = (r"stance leg $\theta$ (rad)", r"hip angle $\phi$ (rad)", "hip torque (N m)",
+              r"$\hat\theta - \theta$ (rad)")
+    for ax, label in zip(axes, labels, strict=True):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.axvline(0.0, color="0.6", lw=0.8)
+    axes[-1].set_xlabel("time since the release (s)")
+    axes[0].legend(loc="upper right", fontsize="small")
+    fig.suptitle(title)
+    return fig
+
+
+def survival_figure(comparison: Comparison):
+    """Fraction of trials still balanced vs time after the release: one panel per controller,
+    one line per estimator (the distribution of the time to fall)."""
+    from matplotlib.figure import Figure
+
+    n_ctrl = len(comparison.controllers)
+    cols = min(3, n_ctrl)
+    rows = -(-n_ctrl // cols)
+    fig = Figure(figsize=(4.2 * cols, 3.2 * rows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True)).ravel()
+    horizon = comparison.config.balance_s
+    for ax, controller in zip(axes, comparison.controllers, strict=False):
+        for estimator in comparison.estimators:
+            s = comparison.summaries[(estimator, controller)]
+            falls = np.sort(np.array(s.fall_times_s, dtype=float))
+            t = np.concatenate([[0.0], falls, [horizon]])
+            up = 1.0 - np.concatenate([[0.0], np.arange(1, falls.size + 1), [falls.size]]) / s.trials
+            ax.step(t, up, where="post", lw=1.2, label=estimator)
+        ax.set_title(controller)
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[n_ctrl:]:
+        ax.set_visible(False)
+    axes[0].legend(loc="lower left", fontsize="small")
+    fig.supxlabel("time since the release (s)")
+    fig.supylabel("fraction still balanced")
+    fig.suptitle(f"time to fall, {comparison.trials} trials per pair")
+    return fig
