@@ -179,33 +179,33 @@ def pack_parameters(nominal: NominalConstants, params: LegacyParameters, default
     g = nominal.gyro
     zero = g.zero_code
     P = np.zeros(lk.N_PARAMS)
-    P[lk.P_DT_S] = nominal.dt_s
-    P[lk.P_GYRO_ZERO_CODE] = zero
-    P[lk.P_GYRO_GAIN] = -float(gyro_codes_to_rate_rad_s(zero + 1.0, g, zero_code=zero))
-    P[lk.P_GAIN_SCALE_INNER] = params.gyro_gain_scale_inner
-    P[lk.P_GAIN_SCALE_OUTER] = params.gyro_gain_scale_outer
+    P[lk.PARAMS.DT_S] = nominal.dt_s
+    P[lk.PARAMS.GYRO_ZERO_CODE] = zero
+    P[lk.PARAMS.GYRO_GAIN] = -float(gyro_codes_to_rate_rad_s(zero + 1.0, g, zero_code=zero))
+    P[lk.PARAMS.GAIN_SCALE_INNER] = params.gyro_gain_scale_inner
+    P[lk.PARAMS.GAIN_SCALE_OUTER] = params.gyro_gain_scale_outer
     hip, ankle = nominal.hip_encoder, nominal.ankle_encoder
-    P[lk.P_HIP_INITIAL] = hip.initial_counts
-    P[lk.P_HIP_RAD_PER_COUNT] = float(counts_to_rad(hip.initial_counts + 1, hip))
-    P[lk.P_ANKLE_INITIAL] = ankle.initial_counts
-    P[lk.P_ANKLE_RAD_PER_COUNT] = float(counts_to_rad(ankle.initial_counts + 1, ankle))
-    P[lk.P_HIP_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, hip))
-    P[lk.P_ANKLE_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, ankle))
+    P[lk.PARAMS.HIP_INITIAL] = hip.initial_counts
+    P[lk.PARAMS.HIP_RAD_PER_COUNT] = float(counts_to_rad(hip.initial_counts + 1, hip))
+    P[lk.PARAMS.ANKLE_INITIAL] = ankle.initial_counts
+    P[lk.PARAMS.ANKLE_RAD_PER_COUNT] = float(counts_to_rad(ankle.initial_counts + 1, ankle))
+    P[lk.PARAMS.HIP_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, hip))
+    P[lk.PARAMS.ANKLE_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, ankle))
     if hip.counter_bits != ankle.counter_bits:
         raise ParameterError("the legacy estimator needs hip and ankle counters of the same width")
-    P[lk.P_COUNTER_BITS] = hip.counter_bits
-    P[lk.P_L1] = params.geometry.l1
-    P[lk.P_L2] = params.geometry.l2
-    P[lk.P_RESET_DELAY_MS] = params.reset_gyro_delay_ms
-    P[lk.P_AUTO_CAL] = 1.0 if params.auto_gyro_calibration else 0.0
-    P[lk.P_OFFSET_FRACTION] = params.offset_fraction
-    P[lk.P_GAIN_FRACTION] = params.gain_fraction
-    P[lk.P_MIN_GAIN_ROTATION] = params.min_gain_rotation_rad
-    P[lk.P_HIP_SOURCE] = _HIP_SOURCES[params.hip_angle_source]
-    P[lk.P_CORRECTED_ANKLES] = 1.0 if params.reset_uses_corrected_ankles else 0.0
-    P[lk.P_BALANCE_REF] = -params.balance_reference_theta_rad  # legacy: + from vertical to back
-    P[lk.P_DEFAULT_MODE] = default_mode
-    P[lk.P_SCHED:lk.P_SCHED + len(params.calibration.packed())] = params.calibration.packed()
+    P[lk.PARAMS.COUNTER_BITS] = hip.counter_bits
+    P[lk.PARAMS.L1] = params.geometry.l1
+    P[lk.PARAMS.L2] = params.geometry.l2
+    P[lk.PARAMS.RESET_DELAY_MS] = params.reset_gyro_delay_ms
+    P[lk.PARAMS.AUTO_CAL] = 1.0 if params.auto_gyro_calibration else 0.0
+    P[lk.PARAMS.OFFSET_FRACTION] = params.offset_fraction
+    P[lk.PARAMS.GAIN_FRACTION] = params.gain_fraction
+    P[lk.PARAMS.MIN_GAIN_ROTATION] = params.min_gain_rotation_rad
+    P[lk.PARAMS.HIP_SOURCE] = _HIP_SOURCES[params.hip_angle_source]
+    P[lk.PARAMS.CORRECTED_ANKLES] = 1.0 if params.reset_uses_corrected_ankles else 0.0
+    P[lk.PARAMS.BALANCE_REF] = -params.balance_reference_theta_rad  # legacy: + from vertical to back
+    P[lk.PARAMS.DEFAULT_MODE] = default_mode
+    P[lk.PARAMS.SCHED:lk.PARAMS.SCHED + len(params.calibration.packed())] = params.calibration.packed()
     return P
 
 

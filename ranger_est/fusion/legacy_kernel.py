@@ -29,6 +29,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from ..jit import kernel
+from ..layout import layout
 from ..model.double_stance import distance_to_heel_strike_as_printed, eq_c2
 from ..records import ROBOT_MODES
 from ..sensors.encoder import wrap_counter
@@ -175,57 +176,71 @@ V_RESET_ERR_INNER = _V["ResetErrorGyroInner"]
 V_RESET_ERR_OUTER = _V["ResetErrorGyroOuter"]
 V_MISSING = _V["InputMissing"]
 
-# Constants (slots of P).
-P_DT_S = 0  # loop period, s (NominalConstants.dt_s)
-P_GYRO_ZERO_CODE = 1  # nominal zero-rate code
-P_GYRO_GAIN = 2  # nominal legacy GyroGain, (rad/s)/code
-P_GAIN_SCALE_INNER = 3  # initial GyroGainInner / nominal
-P_GAIN_SCALE_OUTER = 4  # initial GyroGainOuter / nominal
-P_HIP_RAD_PER_COUNT = 5
-P_HIP_INITIAL = 6  # counter value at hip angle 0
-P_ANKLE_RAD_PER_COUNT = 7
-P_ANKLE_INITIAL = 8  # counter value at ankle angle 0 (-25000)
-P_HIP_RATE_PER_COUNT_S = 9  # (rad/s) per (counts/s)
-P_ANKLE_RATE_PER_COUNT_S = 10
-P_COUNTER_BITS = 11
-P_L1 = 12  # ankle to arc centre, m (Eq. C-1)
-P_L2 = 13  # leg, hip to ankle, m
-P_RESET_DELAY_MS = 14  # GBL_Param[ResetGyroDelay]
-P_AUTO_CAL = 15  # 1.0: automatic gyro calibration (C-3.3) on
-P_OFFSET_FRACTION = 16
-P_GAIN_FRACTION = 17
-P_MIN_GAIN_ROTATION = 18  # smallest integrated rotation for a gain update, rad
-P_HIP_SOURCE = 19  # AngleHip from: HIP_FROM_ENCODER, HIP_FROM_CORRECTED or HIP_FROM_GYRO
-P_CORRECTED_ANKLES = 20  # 1.0: Eq. C-2 with the cable-corrected ankle angles
-P_BALANCE_REF = 21  # AngleGyroOuter set on entering balance mode, legacy sign, rad
-P_DEFAULT_MODE = 22  # robot mode used where the frame's robot_mode is NaN or unknown
-P_SCHED = 23  # encoder calibration schedule (N_SCHEDULE slots)
-N_PARAMS = P_SCHED + N_SCHEDULE
+#: Constants ``P`` (:func:`ranger_est.fusion.legacy.pack_parameters`).
+PARAMS = layout("LegacyConstants", (
+    ("DT_S", 1, "loop period, s (NominalConstants.dt_s)"),
+    ("GYRO_ZERO_CODE", 1, "nominal zero-rate code"),
+    ("GYRO_GAIN", 1, "nominal legacy GyroGain, (rad/s)/code"),
+    ("GAIN_SCALE_INNER", 1, "initial GyroGainInner / nominal"),
+    ("GAIN_SCALE_OUTER", 1, "initial GyroGainOuter / nominal"),
+    ("HIP_RAD_PER_COUNT", 1, "hip encoder, rad per count"),
+    ("HIP_INITIAL", 1, "counter value at hip angle 0"),
+    ("ANKLE_RAD_PER_COUNT", 1, "ankle encoders, rad per count"),
+    ("ANKLE_INITIAL", 1, "counter value at ankle angle 0 (-25000)"),
+    ("HIP_RATE_PER_COUNT_S", 1, "(rad/s) per (counts/s), hip"),
+    ("ANKLE_RATE_PER_COUNT_S", 1, "(rad/s) per (counts/s), ankles"),
+    ("COUNTER_BITS", 1, "encoder counter width, bits"),
+    ("L1", 1, "ankle to arc centre, m (Eq. C-1)"),
+    ("L2", 1, "leg, hip to ankle, m"),
+    ("RESET_DELAY_MS", 1, "GBL_Param[ResetGyroDelay], ms"),
+    ("AUTO_CAL", 1, "1.0: automatic gyro calibration (C-3.3) on"),
+    ("OFFSET_FRACTION", 1, "fraction of the offset error added per cycle (C-3.3)"),
+    ("GAIN_FRACTION", 1, "fraction of the gain error factored in per half cycle (C-3.3)"),
+    ("MIN_GAIN_ROTATION", 1, "smallest integrated rotation for a gain update, rad"),
+    ("HIP_SOURCE", 1, "AngleHip from: HIP_FROM_ENCODER, HIP_FROM_CORRECTED or HIP_FROM_GYRO"),
+    ("CORRECTED_ANKLES", 1, "1.0: Eq. C-2 with the cable-corrected ankle angles"),
+    ("BALANCE_REF", 1, "AngleGyroOuter set on entering balance mode, legacy sign, rad"),
+    ("DEFAULT_MODE", 1, "robot mode used where the frame's robot_mode is NaN or unknown"),
+    ("SCHED", N_SCHEDULE, "encoder calibration schedule (EncoderCalibrationSchedule.packed)"),
+))
 
-# Private floats (slots of W).
-W_GZ_SUM_INNER, W_GZ_SUM_OUTER = 0, 1  # GyroZero sums of filtered codes
-W_LAST_GYRO_INNER, W_LAST_GYRO_OUTER = 2, 3  # last valid readings (held over NaN)
-W_LAST_CONTACT_INNER, W_LAST_CONTACT_OUTER = 4, 5
-W_LAST_PWM, W_LAST_TORQUE_INNER, W_LAST_TORQUE_OUTER = 6, 7, 8
-W_LAST_RATE_HIP, W_LAST_RATE_INNER, W_LAST_RATE_OUTER = 9, 10, 11
-W_KIN_INNER, W_KIN_OUTER = 12, 13  # kinematic angle at the last reset of each gyro angle
-W_CAL = 14  # encoder calibration floats (N_CAL_FLOAT slots)
-N_WORK = W_CAL + N_CAL_FLOAT
+#: Private floats ``W``.
+WORK = layout("LegacyWork", (
+    ("GZ_SUM_INNER", 1, "GyroZero sum of filtered inner codes"),
+    ("GZ_SUM_OUTER", 1, "GyroZero sum of filtered outer codes"),
+    ("LAST_GYRO_INNER", 1, "last valid inner gyro reading (held over NaN)"),
+    ("LAST_GYRO_OUTER", 1, "last valid outer gyro reading"),
+    ("LAST_CONTACT_INNER", 1, "last valid inner contact bit"),
+    ("LAST_CONTACT_OUTER", 1, "last valid outer contact bit"),
+    ("LAST_PWM", 1, "last valid hip PWM"),
+    ("LAST_TORQUE_INNER", 1, "last valid inner ankle torque command"),
+    ("LAST_TORQUE_OUTER", 1, "last valid outer ankle torque command"),
+    ("LAST_RATE_HIP", 1, "last valid hip encoder rate"),
+    ("LAST_RATE_INNER", 1, "last valid inner ankle encoder rate"),
+    ("LAST_RATE_OUTER", 1, "last valid outer ankle encoder rate"),
+    ("KIN_INNER", 1, "kinematic angle at the last reset of the inner gyro angle"),
+    ("KIN_OUTER", 1, "kinematic angle at the last reset of the outer gyro angle"),
+    ("CAL", N_CAL_FLOAT, "encoder calibration floats (encoder_calibration CF_*)"),
+))
 
-# Private integers (slots of I).
-I_PREV_MODE = 0
-I_OFFSETS = 1  # firmware counter offsets: hip, inner, outer (3 slots)
-I_RAW = 4  # hardware counters of this tick, last valid held (3 slots)
-I_INITIAL = 7  # EncoderZero() values (3 slots)
-I_PENDING = 10  # a kinematic reset is due
-I_RESET_AT_MS = 11
-I_STRIKE_LEG = 12  # leg whose heel struck (0 outer, 1 inner)
-I_HAVE_INNER, I_HAVE_OUTER = 13, 14  # a reset of that leg's gyro angle has happened
-I_LAST_STRIKE = 15  # leg of the last reset (-1 none)
-I_T_INNER_MS, I_T_OUTER_MS = 16, 17  # time of the last reset of each gyro angle
-I_GZ_COUNT = 18  # GyroZero samples
-I_CAL = 19  # encoder calibration integers (N_CAL_INT slots)
-N_INT = I_CAL + N_CAL_INT
+#: Private integers ``I``.
+INTS = layout("LegacyInts", (
+    ("PREV_MODE", 1, "robot mode of the previous tick"),
+    ("OFFSETS", 3, "firmware counter offsets: hip, inner, outer"),
+    ("RAW", 3, "hardware counters of this tick, last valid held"),
+    ("INITIAL", 3, "EncoderZero() values"),
+    ("PENDING", 1, "a kinematic reset is due"),
+    ("RESET_AT_MS", 1, "time the reset is due, ms"),
+    ("STRIKE_LEG", 1, "leg whose heel struck (0 outer, 1 inner)"),
+    ("HAVE_INNER", 1, "a reset of the inner gyro angle has happened"),
+    ("HAVE_OUTER", 1, "a reset of the outer gyro angle has happened"),
+    ("LAST_STRIKE", 1, "leg of the last reset (-1 none)"),
+    ("T_INNER_MS", 1, "time of the last reset of the inner gyro angle, ms"),
+    ("T_OUTER_MS", 1, "time of the last reset of the outer gyro angle, ms"),
+    ("GZ_COUNT", 1, "GyroZero samples"),
+    ("CAL", N_CAL_INT, "encoder calibration integers (encoder_calibration C_*)"),
+))
+N_PARAMS, N_WORK, N_INT = PARAMS.SIZE, WORK.SIZE, INTS.SIZE
 
 
 @register_jitable
@@ -321,10 +336,10 @@ def _assign_by_stance(V):
 @register_jitable
 def _forget_steps(I):
     """No reset pending and no heel-strike history (after a calibration or a mode change)."""
-    I[I_PENDING] = 0
-    I[I_HAVE_INNER] = 0
-    I[I_HAVE_OUTER] = 0
-    I[I_LAST_STRIKE] = -1
+    I[INTS.PENDING] = 0
+    I[INTS.HAVE_INNER] = 0
+    I[INTS.HAVE_OUTER] = 0
+    I[INTS.LAST_STRIKE] = -1
 
 
 @register_jitable
@@ -347,19 +362,19 @@ def _heel_strike(V, I, t_ms, P):
     old_stance = V[V_STANCE]
     V[V_STANCE] = V[V_SWING]
     V[V_SWING] = old_stance
-    I[I_PENDING] = 1
-    I[I_RESET_AT_MS] = t_ms + np.int64(P[P_RESET_DELAY_MS])
-    I[I_STRIKE_LEG] = strike
+    I[INTS.PENDING] = 1
+    I[INTS.RESET_AT_MS] = t_ms + np.int64(P[PARAMS.RESET_DELAY_MS])
+    I[INTS.STRIKE_LEG] = strike
     return 1
 
 
 @register_jitable
 def _gain_update(gain, kinematic_change, integrated_change, P):
     """C-3.3 gain step: factor a fraction of the ratio's error into the gain."""
-    if abs(integrated_change) < P[P_MIN_GAIN_ROTATION]:
+    if abs(integrated_change) < P[PARAMS.MIN_GAIN_ROTATION]:
         return gain
     ratio = kinematic_change / integrated_change
-    return gain * (1.0 + P[P_GAIN_FRACTION] * (ratio - 1.0))
+    return gain * (1.0 + P[PARAMS.GAIN_FRACTION] * (ratio - 1.0))
 
 
 @register_jitable
@@ -375,48 +390,48 @@ def _kinematic_reset(V, W, I, t_ms, P):
     its own reset, kinematic against integrated, corrects its gain.
     """
     hip = abs(V[V_CORR_HIP])
-    if P[P_CORRECTED_ANKLES] == 1.0:
+    if P[PARAMS.CORRECTED_ANKLES] == 1.0:
         inner_stance = V[V_STANCE_LEG] == STANCE_INNER
         swing_foot = V[V_CORR_OUTER] if inner_stance else V[V_CORR_INNER]
         stance_foot = V[V_CORR_INNER] if inner_stance else V[V_CORR_OUTER]
     else:
         swing_foot = V[V_SWING_FOOT]
         stance_foot = V[V_STANCE_FOOT]
-    V[V_SWING] = eq_c2(abs(swing_foot), hip, abs(stance_foot), P[P_L1], P[P_L2])
+    V[V_SWING] = eq_c2(abs(swing_foot), hip, abs(stance_foot), P[PARAMS.L1], P[PARAMS.L2])
     V[V_STANCE] = V[V_SWING] - hip
     kin_stance = V[V_STANCE]
     kin_swing = V[V_SWING]
-    auto = P[P_AUTO_CAL] == 1.0
-    if I[I_STRIKE_LEG] == STANCE_INNER:
+    auto = P[PARAMS.AUTO_CAL] == 1.0
+    if I[INTS.STRIKE_LEG] == STANCE_INNER:
         err = kin_stance - V[V_GYRO_INNER]
         V[V_RESET_ERR_INNER] = err
-        if auto and I[I_HAVE_INNER] == 1:
-            elapsed_s = (t_ms - I[I_T_INNER_MS]) / 1000.0
+        if auto and I[INTS.HAVE_INNER] == 1:
+            elapsed_s = (t_ms - I[INTS.T_INNER_MS]) / 1000.0
             if elapsed_s > 0.0:
-                V[V_OFFSET_INNER] -= P[P_OFFSET_FRACTION] * err / (V[V_GAIN_INNER] * elapsed_s)
-        if auto and I[I_HAVE_OUTER] == 1 and I[I_LAST_STRIKE] == STANCE_OUTER:
-            V[V_GAIN_OUTER] = _gain_update(V[V_GAIN_OUTER], kin_swing - W[W_KIN_OUTER],
-                                           V[V_GYRO_OUTER] - W[W_KIN_OUTER], P)
+                V[V_OFFSET_INNER] -= P[PARAMS.OFFSET_FRACTION] * err / (V[V_GAIN_INNER] * elapsed_s)
+        if auto and I[INTS.HAVE_OUTER] == 1 and I[INTS.LAST_STRIKE] == STANCE_OUTER:
+            V[V_GAIN_OUTER] = _gain_update(V[V_GAIN_OUTER], kin_swing - W[WORK.KIN_OUTER],
+                                           V[V_GYRO_OUTER] - W[WORK.KIN_OUTER], P)
         V[V_GYRO_INNER] = kin_stance
-        W[W_KIN_INNER] = kin_stance
-        I[I_T_INNER_MS] = t_ms
-        I[I_HAVE_INNER] = 1
+        W[WORK.KIN_INNER] = kin_stance
+        I[INTS.T_INNER_MS] = t_ms
+        I[INTS.HAVE_INNER] = 1
     else:
         err = kin_stance - V[V_GYRO_OUTER]
         V[V_RESET_ERR_OUTER] = err
-        if auto and I[I_HAVE_OUTER] == 1:
-            elapsed_s = (t_ms - I[I_T_OUTER_MS]) / 1000.0
+        if auto and I[INTS.HAVE_OUTER] == 1:
+            elapsed_s = (t_ms - I[INTS.T_OUTER_MS]) / 1000.0
             if elapsed_s > 0.0:
-                V[V_OFFSET_OUTER] -= P[P_OFFSET_FRACTION] * err / (V[V_GAIN_OUTER] * elapsed_s)
-        if auto and I[I_HAVE_INNER] == 1 and I[I_LAST_STRIKE] == STANCE_INNER:
-            V[V_GAIN_INNER] = _gain_update(V[V_GAIN_INNER], kin_swing - W[W_KIN_INNER],
-                                           V[V_GYRO_INNER] - W[W_KIN_INNER], P)
+                V[V_OFFSET_OUTER] -= P[PARAMS.OFFSET_FRACTION] * err / (V[V_GAIN_OUTER] * elapsed_s)
+        if auto and I[INTS.HAVE_INNER] == 1 and I[INTS.LAST_STRIKE] == STANCE_INNER:
+            V[V_GAIN_INNER] = _gain_update(V[V_GAIN_INNER], kin_swing - W[WORK.KIN_INNER],
+                                           V[V_GYRO_INNER] - W[WORK.KIN_INNER], P)
         V[V_GYRO_OUTER] = kin_stance
-        W[W_KIN_OUTER] = kin_stance
-        I[I_T_OUTER_MS] = t_ms
-        I[I_HAVE_OUTER] = 1
-    I[I_LAST_STRIKE] = I[I_STRIKE_LEG]
-    I[I_PENDING] = 0
+        W[WORK.KIN_OUTER] = kin_stance
+        I[INTS.T_OUTER_MS] = t_ms
+        I[INTS.HAVE_OUTER] = 1
+    I[INTS.LAST_STRIKE] = I[INTS.STRIKE_LEG]
+    I[INTS.PENDING] = 0
 
 
 @register_jitable
@@ -439,63 +454,63 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     missing = 0
 
     # Readings (a NaN holds the last valid value, as a register would).
-    g_inner, m = _held(fr["gyro_inner_filtered"], W, W_LAST_GYRO_INNER)
+    g_inner, m = _held(fr["gyro_inner_filtered"], W, WORK.LAST_GYRO_INNER)
     missing |= m
-    g_outer, m = _held(fr["gyro_outer_filtered"], W, W_LAST_GYRO_OUTER)
+    g_outer, m = _held(fr["gyro_outer_filtered"], W, WORK.LAST_GYRO_OUTER)
     missing |= m
-    contact_inner, m = _held(fr["contact_inner"], W, W_LAST_CONTACT_INNER)
+    contact_inner, m = _held(fr["contact_inner"], W, WORK.LAST_CONTACT_INNER)
     missing |= m
-    contact_outer, m = _held(fr["contact_outer"], W, W_LAST_CONTACT_OUTER)
+    contact_outer, m = _held(fr["contact_outer"], W, WORK.LAST_CONTACT_OUTER)
     missing |= m
-    pwm, m = _held(fr["hip_pwm"], W, W_LAST_PWM)
+    pwm, m = _held(fr["hip_pwm"], W, WORK.LAST_PWM)
     missing |= m
-    torque_inner, m = _held(fr["ankle_inner_torque_cmd_nm"], W, W_LAST_TORQUE_INNER)
+    torque_inner, m = _held(fr["ankle_inner_torque_cmd_nm"], W, WORK.LAST_TORQUE_INNER)
     missing |= m
-    torque_outer, m = _held(fr["ankle_outer_torque_cmd_nm"], W, W_LAST_TORQUE_OUTER)
+    torque_outer, m = _held(fr["ankle_outer_torque_cmd_nm"], W, WORK.LAST_TORQUE_OUTER)
     missing |= m
-    rate_hip, m = _held(fr["hip_rate_counts_s"], W, W_LAST_RATE_HIP)
+    rate_hip, m = _held(fr["hip_rate_counts_s"], W, WORK.LAST_RATE_HIP)
     missing |= m
-    rate_inner, m = _held(fr["ankle_inner_rate_counts_s"], W, W_LAST_RATE_INNER)
+    rate_inner, m = _held(fr["ankle_inner_rate_counts_s"], W, WORK.LAST_RATE_INNER)
     missing |= m
-    rate_outer, m = _held(fr["ankle_outer_rate_counts_s"], W, W_LAST_RATE_OUTER)
+    rate_outer, m = _held(fr["ankle_outer_rate_counts_s"], W, WORK.LAST_RATE_OUTER)
     missing |= m
-    missing |= _held_count(fr["hip_counts"], I, I_RAW)
-    missing |= _held_count(fr["ankle_inner_counts"], I, I_RAW + 1)
-    missing |= _held_count(fr["ankle_outer_counts"], I, I_RAW + 2)
+    missing |= _held_count(fr["hip_counts"], I, INTS.RAW)
+    missing |= _held_count(fr["ankle_inner_counts"], I, INTS.RAW + 1)
+    missing |= _held_count(fr["ankle_outer_counts"], I, INTS.RAW + 2)
 
     mode_f = fr["robot_mode"]
-    mode = np.int64(P[P_DEFAULT_MODE])
+    mode = np.int64(P[PARAMS.DEFAULT_MODE])
     if not math.isnan(mode_f):
         candidate = np.int64(mode_f)
         if 0 <= candidate < N_MODES and float(candidate) == mode_f:
             mode = candidate
-    entry = mode != I[I_PREV_MODE]
+    entry = mode != I[INTS.PREV_MODE]
 
     # ReadSensors(): counters, encoder angles (backlash and cable corrections), contacts.
-    bits = np.int64(P[P_COUNTER_BITS])
-    hip_counter = wrap_counter(I[I_RAW] + I[I_OFFSETS], bits)
-    inner_counter = wrap_counter(I[I_RAW + 1] + I[I_OFFSETS + 1], bits)
-    outer_counter = wrap_counter(I[I_RAW + 2] + I[I_OFFSETS + 2], bits)
+    bits = np.int64(P[PARAMS.COUNTER_BITS])
+    hip_counter = wrap_counter(I[INTS.RAW] + I[INTS.OFFSETS], bits)
+    inner_counter = wrap_counter(I[INTS.RAW + 1] + I[INTS.OFFSETS + 1], bits)
+    outer_counter = wrap_counter(I[INTS.RAW + 2] + I[INTS.OFFSETS + 2], bits)
     V[V_CNT_HIP] = hip_counter
     V[V_CNT_INNER] = inner_counter
     V[V_CNT_OUTER] = outer_counter
-    hip_gain = P[P_HIP_RAD_PER_COUNT]
-    V[V_ENC_HIP] = (hip_counter - P[P_HIP_INITIAL]) * hip_gain
-    backlash = I[I_CAL + C_HIP_BACKLASH]
+    hip_gain = P[PARAMS.HIP_RAD_PER_COUNT]
+    V[V_ENC_HIP] = (hip_counter - P[PARAMS.HIP_INITIAL]) * hip_gain
+    backlash = I[INTS.CAL + C_HIP_BACKLASH]
     corrected = hip_counter
     if pwm > 0.0:
         corrected = hip_counter - backlash
     elif pwm < 0.0:
         corrected = hip_counter + backlash
-    V[V_CORR_HIP] = (corrected - P[P_HIP_INITIAL]) * hip_gain
-    V[V_RATE_ENC_HIP] = rate_hip * P[P_HIP_RATE_PER_COUNT_S]
-    ankle_gain = P[P_ANKLE_RAD_PER_COUNT]
-    V[V_ENC_INNER] = (inner_counter - P[P_ANKLE_INITIAL]) * ankle_gain
-    V[V_ENC_OUTER] = (outer_counter - P[P_ANKLE_INITIAL]) * ankle_gain
-    V[V_CORR_INNER] = V[V_ENC_INNER] - W[W_CAL + CF_STIFFNESS_INNER] * torque_inner
-    V[V_CORR_OUTER] = V[V_ENC_OUTER] - W[W_CAL + CF_STIFFNESS_OUTER] * torque_outer
-    V[V_RATE_ENC_INNER] = rate_inner * P[P_ANKLE_RATE_PER_COUNT_S]
-    V[V_RATE_ENC_OUTER] = rate_outer * P[P_ANKLE_RATE_PER_COUNT_S]
+    V[V_CORR_HIP] = (corrected - P[PARAMS.HIP_INITIAL]) * hip_gain
+    V[V_RATE_ENC_HIP] = rate_hip * P[PARAMS.HIP_RATE_PER_COUNT_S]
+    ankle_gain = P[PARAMS.ANKLE_RAD_PER_COUNT]
+    V[V_ENC_INNER] = (inner_counter - P[PARAMS.ANKLE_INITIAL]) * ankle_gain
+    V[V_ENC_OUTER] = (outer_counter - P[PARAMS.ANKLE_INITIAL]) * ankle_gain
+    V[V_CORR_INNER] = V[V_ENC_INNER] - W[WORK.CAL + CF_STIFFNESS_INNER] * torque_inner
+    V[V_CORR_OUTER] = V[V_ENC_OUTER] - W[WORK.CAL + CF_STIFFNESS_OUTER] * torque_outer
+    V[V_RATE_ENC_INNER] = rate_inner * P[PARAMS.ANKLE_RATE_PER_COUNT_S]
+    V[V_RATE_ENC_OUTER] = rate_outer * P[PARAMS.ANKLE_RATE_PER_COUNT_S]
     V[V_CONTACT_INNER] = contact_inner
     V[V_CONTACT_OUTER] = contact_outer
     V[V_PWM] = pwm
@@ -510,14 +525,14 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     heel = 0
     reset = 0
     if mode == MODE_CAL_ENCODERS:
-        ci = I[I_CAL:I_CAL + N_CAL_INT]
-        cf = W[W_CAL:W_CAL + N_CAL_FLOAT]
+        ci = I[INTS.CAL:INTS.CAL + N_CAL_INT]
+        cf = W[WORK.CAL:WORK.CAL + N_CAL_FLOAT]
         if entry:
             calibration_restart(ci, cf)
             _forget_steps(I)
-        V[V_CAL_PHASE] = calibration_tick(t_ms, I[I_RAW:I_RAW + 3], I[I_OFFSETS:I_OFFSETS + 3],
-                                          I[I_INITIAL:I_INITIAL + 3], bits, V[V_ENC_INNER],
-                                          V[V_ENC_OUTER], ci, cf, P[P_SCHED:P_SCHED + N_SCHEDULE])
+        V[V_CAL_PHASE] = calibration_tick(t_ms, I[INTS.RAW:INTS.RAW + 3], I[INTS.OFFSETS:INTS.OFFSETS + 3],
+                                          I[INTS.INITIAL:INTS.INITIAL + 3], bits, V[V_ENC_INNER],
+                                          V[V_ENC_OUTER], ci, cf, P[PARAMS.SCHED:PARAMS.SCHED + N_SCHEDULE])
         V[V_PWM] = cf[CF_PWM_HIP]
         V[V_TORQUE_INNER] = cf[CF_TORQUE_INNER]
         V[V_TORQUE_OUTER] = cf[CF_TORQUE_OUTER]
@@ -526,15 +541,15 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
         # GyroZero(): average of the filtered codes since the mode was entered; the isosceles
         # triangle of C-2.2.2 (inner stance leg in front, feet retracted) sets every angle.
         if entry:
-            W[W_GZ_SUM_INNER] = 0.0
-            W[W_GZ_SUM_OUTER] = 0.0
-            I[I_GZ_COUNT] = 0
+            W[WORK.GZ_SUM_INNER] = 0.0
+            W[WORK.GZ_SUM_OUTER] = 0.0
+            I[INTS.GZ_COUNT] = 0
             _forget_steps(I)
-        W[W_GZ_SUM_INNER] += g_inner
-        W[W_GZ_SUM_OUTER] += g_outer
-        I[I_GZ_COUNT] += 1
-        V[V_OFFSET_INNER] = W[W_GZ_SUM_INNER] / I[I_GZ_COUNT]
-        V[V_OFFSET_OUTER] = W[W_GZ_SUM_OUTER] / I[I_GZ_COUNT]
+        W[WORK.GZ_SUM_INNER] += g_inner
+        W[WORK.GZ_SUM_OUTER] += g_outer
+        I[INTS.GZ_COUNT] += 1
+        V[V_OFFSET_INNER] = W[WORK.GZ_SUM_INNER] / I[INTS.GZ_COUNT]
+        V[V_OFFSET_OUTER] = W[WORK.GZ_SUM_OUTER] / I[INTS.GZ_COUNT]
         half = 0.5 * V[V_CORR_HIP]
         V[V_STANCE] = -half
         V[V_SWING] = half
@@ -549,18 +564,18 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
             _forget_steps(I)
         _assign_by_stance(V)
         # Integration of the rates (rectangle rule at the nominal loop period).
-        dt = P[P_DT_S]
+        dt = P[PARAMS.DT_S]
         V[V_STANCE] += dt * V[V_RATE_STANCE]
         V[V_SWING] += dt * V[V_RATE_SWING]
         V[V_GYRO_INNER] += dt * V[V_RATE_GYRO_INNER]
         V[V_GYRO_OUTER] += dt * V[V_RATE_GYRO_OUTER]
-        if mode == MODE_WALK and I[I_PENDING] == 1 and t_ms >= I[I_RESET_AT_MS]:
+        if mode == MODE_WALK and I[INTS.PENDING] == 1 and t_ms >= I[INTS.RESET_AT_MS]:
             _kinematic_reset(V, W, I, t_ms, P)
             reset = 1
         if mode == MODE_BALANCE and entry:
             # Section 5: entering balance mode sets the references of the integrated angles:
             # the outer legs at the balanced pose, the hip as the encoder reads it.
-            V[V_GYRO_OUTER] = P[P_BALANCE_REF]
+            V[V_GYRO_OUTER] = P[PARAMS.BALANCE_REF]
             V[V_GYRO_INNER] = V[V_GYRO_OUTER] - V[V_CORR_HIP]
             V[V_STANCE_LEG] = STANCE_OUTER
             V[V_STANCE] = V[V_GYRO_OUTER]
@@ -569,7 +584,7 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
 
     # Derived variables.
     V[V_GYRO_HIP] = V[V_GYRO_OUTER] - V[V_GYRO_INNER]
-    source = P[P_HIP_SOURCE]
+    source = P[PARAMS.HIP_SOURCE]
     if source == HIP_FROM_GYRO:
         hip_source = V[V_GYRO_HIP]
     elif source == HIP_FROM_CORRECTED:
@@ -579,16 +594,16 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     V[V_HIP] = hip_source if V[V_STANCE_LEG] == STANCE_INNER else -hip_source
     V[V_RATE_HIP] = V[V_RATE_SWING] - V[V_RATE_STANCE]
     V[V_DISTANCE] = distance_to_heel_strike_as_printed(V[V_STANCE], V[V_SWING])
-    V[V_BACKLASH] = I[I_CAL + C_HIP_BACKLASH]
-    V[V_STIFF_INNER] = W[W_CAL + CF_STIFFNESS_INNER]
-    V[V_STIFF_OUTER] = W[W_CAL + CF_STIFFNESS_OUTER]
-    V[V_CALIBRATED] = I[I_CAL + C_CALIBRATED]
+    V[V_BACKLASH] = I[INTS.CAL + C_HIP_BACKLASH]
+    V[V_STIFF_INNER] = W[WORK.CAL + CF_STIFFNESS_INNER]
+    V[V_STIFF_OUTER] = W[WORK.CAL + CF_STIFFNESS_OUTER]
+    V[V_CALIBRATED] = I[INTS.CAL + C_CALIBRATED]
     V[V_HEEL_STRIKE] = heel
     V[V_GYRO_RESET] = reset
     V[V_MISSING] = missing
     V[V_T_MS] = t_ms
     V[V_MODE] = mode
-    I[I_PREV_MODE] = mode
+    I[INTS.PREV_MODE] = mode
 
     theta, theta_dot, phi, phi_dot, stance_angle, swing_angle = legacy_to_model(
         mode != MODE_WALK, V[V_STANCE_LEG], V[V_STANCE], V[V_RATE_STANCE], V[V_SWING],
@@ -604,7 +619,7 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     out["swing_leg_angle"] = swing_angle
     out["stance"] = np.uint8(V[V_STANCE_LEG])
     # Estimated bias: the model-convention rate the gyro reads at zero true rate.
-    zero = P[P_GYRO_ZERO_CODE]
+    zero = P[PARAMS.GYRO_ZERO_CODE]
     out["gyro_bias_outer_rad_s"] = -(V[V_OFFSET_OUTER] - zero) * V[V_GAIN_OUTER]
     out["gyro_bias_inner_rad_s"] = -(V[V_OFFSET_INNER] - zero) * V[V_GAIN_INNER]
     out["gated"] = 0
@@ -644,22 +659,22 @@ def initial_state(P: np.ndarray, initial_counts: np.ndarray) -> tuple[np.ndarray
     Readings held over NaN start at their zero values.
     """
     V = np.zeros(N_VARS)
-    V[V_OFFSET_INNER] = P[P_GYRO_ZERO_CODE]
-    V[V_OFFSET_OUTER] = P[P_GYRO_ZERO_CODE]
-    V[V_GAIN_INNER] = P[P_GYRO_GAIN] * P[P_GAIN_SCALE_INNER]
-    V[V_GAIN_OUTER] = P[P_GYRO_GAIN] * P[P_GAIN_SCALE_OUTER]
+    V[V_OFFSET_INNER] = P[PARAMS.GYRO_ZERO_CODE]
+    V[V_OFFSET_OUTER] = P[PARAMS.GYRO_ZERO_CODE]
+    V[V_GAIN_INNER] = P[PARAMS.GYRO_GAIN] * P[PARAMS.GAIN_SCALE_INNER]
+    V[V_GAIN_OUTER] = P[PARAMS.GYRO_GAIN] * P[PARAMS.GAIN_SCALE_OUTER]
     V[V_STANCE_LEG] = STANCE_INNER
     V[V_RESET_ERR_INNER] = np.nan
     V[V_RESET_ERR_OUTER] = np.nan
     W = np.zeros(N_WORK)
-    W[W_LAST_GYRO_INNER] = P[P_GYRO_ZERO_CODE]
-    W[W_LAST_GYRO_OUTER] = P[P_GYRO_ZERO_CODE]
+    W[WORK.LAST_GYRO_INNER] = P[PARAMS.GYRO_ZERO_CODE]
+    W[WORK.LAST_GYRO_OUTER] = P[PARAMS.GYRO_ZERO_CODE]
     I = np.zeros(N_INT, dtype=np.int64)
-    I[I_PREV_MODE] = -1
-    I[I_RAW:I_RAW + 3] = initial_counts
-    I[I_INITIAL:I_INITIAL + 3] = initial_counts
-    I[I_LAST_STRIKE] = -1
-    calibration_restart(I[I_CAL:I_CAL + N_CAL_INT], W[W_CAL:W_CAL + N_CAL_FLOAT])
+    I[INTS.PREV_MODE] = -1
+    I[INTS.RAW:INTS.RAW + 3] = initial_counts
+    I[INTS.INITIAL:INTS.INITIAL + 3] = initial_counts
+    I[INTS.LAST_STRIKE] = -1
+    calibration_restart(I[INTS.CAL:INTS.CAL + N_CAL_INT], W[WORK.CAL:WORK.CAL + N_CAL_FLOAT])
     return V, W, I
 
 

@@ -24,6 +24,7 @@ from numba import types
 from numba.extending import overload, register_jitable
 
 from ..jit import kernel
+from ..layout import layout
 from .accelerometer import accel_code, misaligned, specific_force
 from .adc import clip, round_half_up
 from .contact import contact_bit, contact_raw
@@ -40,56 +41,82 @@ from .filters import DigitalFilter, df2t_channels, pack_filters
 from .gyro import gyro_code
 from .random_stream import CHANNEL
 
-# Layout of the packed float constants ``kf`` (offsets of blocks + columns within a block).
-# Gyro blocks (outer at GYRO_OUTER, inner at GYRO_INNER) and accelerometer-axis blocks (Z at
-# ACCEL_Z, X at ACCEL_X) share the columns below; EXTRA is the cross-axis sensitivity of a gyro
-# and the enabled flag (1.0 / 0.0) of an accelerometer axis.
+# Layout of the packed float constants ``kf``: blocks (offsets from the table) and columns within
+# a block. Gyro blocks and accelerometer-axis blocks share the sensor columns below; EXTRA is the
+# cross-axis sensitivity of a gyro and the enabled flag (1.0 / 0.0) of an accelerometer axis.
 ZERO_V, VOLTS_PER_UNIT, RANGE, LSB_V, MAX_CODE, WHITE_STD, BIAS_STEP, GAIN_ERROR, EXTRA = range(9)
-GYRO_OUTER, GYRO_INNER, ACCEL_Z, ACCEL_X = 0, 9, 18, 27
-GEOMETRY = 36  # + BELOW_HIP, GRAVITY, COS_MIS, SIN_MIS
 BELOW_HIP, GRAVITY, COS_MIS, SIN_MIS = range(4)
-MISC = 40  # + OOP_ALPHA, OOP_DRIVE, PWM_PER_NM, PWM_LIMIT, CONTACT_THRESHOLD
 OOP_ALPHA, OOP_DRIVE, PWM_PER_NM, PWM_LIMIT, CONTACT_THRESHOLD = range(5)
-CONTACT_OUTER, CONTACT_INNER = 45, 50  # + UNLOADED .. RAW_MAX
 UNLOADED, PER_NEWTON, HEEL_GAIN, CONTACT_NOISE, RAW_MAX = range(5)
-JOINT = 55  # + 8 j + COMPLIANCE .. TIMEOUT_S, for joint j = 0 hip, 1 outer ankle, 2 inner ankle
 COMPLIANCE, ENGAGE, HALF_BACKLASH, BACKLASH_START, COUNTS_PER_RAD, PHASE, TIMER_S, TIMEOUT_S = range(8)
 JOINT_STRIDE = 8
-EDGES = 79  # + 4 j + edge index: edge-position errors, counts
-N_FLOAT_CONSTANTS = 91
+N_JOINTS = 3  # 0 hip, 1 outer ankle, 2 inner ankle
+N_EDGES = 4  # edge-position errors per joint
+FLOAT_CONSTANTS = layout("SensorFloatConstants", (
+    ("GYRO_OUTER", 9, "outer gyro (ZERO_V .. EXTRA)"),
+    ("GYRO_INNER", 9, "inner gyro"),
+    ("ACCEL_Z", 9, "accelerometer Z axis"),
+    ("ACCEL_X", 9, "accelerometer X axis"),
+    ("GEOMETRY", 4, "accelerometer mounting: BELOW_HIP, GRAVITY, COS_MIS, SIN_MIS"),
+    ("MISC", 5, "OOP_ALPHA, OOP_DRIVE, PWM_PER_NM, PWM_LIMIT, CONTACT_THRESHOLD"),
+    ("CONTACT_OUTER", 5, "outer contact sensor (UNLOADED .. RAW_MAX)"),
+    ("CONTACT_INNER", 5, "inner contact sensor"),
+    ("JOINT", N_JOINTS * JOINT_STRIDE, "per joint j at JOINT + 8 j: COMPLIANCE .. TIMEOUT_S"),
+    ("EDGES", N_JOINTS * N_EDGES, "per joint j at EDGES + 4 j: edge-position errors, counts"),
+))
+GYRO_OUTER, GYRO_INNER = FLOAT_CONSTANTS.GYRO_OUTER, FLOAT_CONSTANTS.GYRO_INNER
+ACCEL_Z, ACCEL_X = FLOAT_CONSTANTS.ACCEL_Z, FLOAT_CONSTANTS.ACCEL_X
+GEOMETRY, MISC = FLOAT_CONSTANTS.GEOMETRY, FLOAT_CONSTANTS.MISC
+CONTACT_OUTER, CONTACT_INNER = FLOAT_CONSTANTS.CONTACT_OUTER, FLOAT_CONSTANTS.CONTACT_INNER
+JOINT, EDGES = FLOAT_CONSTANTS.JOINT, FLOAT_CONSTANTS.EDGES
+N_FLOAT_CONSTANTS = FLOAT_CONSTANTS.SIZE
 # Packed int constants ``ki``: 4 per joint, then the filter kind and the active flag per channel.
 INITIAL_COUNTS, COUNTER_BITS, COUNT_AT_ZERO, TICKS_PER_LOOP = range(4)
 JOINT_INT_STRIDE = 4
-CHANNEL_KIND = 12  # + channel
-CHANNEL_ACTIVE = 18  # + channel
-N_INT_CONSTANTS = 24
 # Filter kinds (first index of the packed coefficients) and channels (rows of the filter state)
 F_GYRO, F_ACCEL, F_CONTACT = range(3)
 CH_GYRO_OUTER, CH_GYRO_INNER, CH_ACCEL_Z, CH_ACCEL_X, CH_CONTACT_OUTER, CH_CONTACT_INNER = range(6)
 N_FILTER_CHANNELS = 6
+INT_CONSTANTS = layout("SensorIntConstants", (
+    ("JOINTS", N_JOINTS * JOINT_INT_STRIDE, "per joint j at 4 j: INITIAL_COUNTS .. TICKS_PER_LOOP"),
+    ("CHANNEL_KIND", N_FILTER_CHANNELS, "filter kind of each channel (F_*)"),
+    ("CHANNEL_ACTIVE", N_FILTER_CHANNELS, "1 where the channel is present"),
+))
+CHANNEL_KIND, CHANNEL_ACTIVE = INT_CONSTANTS.CHANNEL_KIND, INT_CONSTANTS.CHANNEL_ACTIVE
+N_INT_CONSTANTS = INT_CONSTANTS.SIZE
 CHANNEL_KINDS = (F_GYRO, F_GYRO, F_ACCEL, F_ACCEL, F_CONTACT, F_CONTACT)
 # Real state ``sf``: sensor state, then per-tick scratch (filter inputs/outputs, joint inputs and
 # outputs) through which the tick hands values to the per-channel and per-joint loops.
-S_BIAS_GYRO_OUTER, S_BIAS_GYRO_INNER, S_BIAS_ACCEL_Z, S_BIAS_ACCEL_X, S_OOP = range(5)
-S_MOTOR = 5  # + joint
-S_C_PREV = 8  # + joint
-S_RATE = 11  # + joint
-S_FILTER_IN = 14  # + channel
-S_FILTER_OUT = 20  # + channel
-S_JOINT_ANGLE = 26  # + joint
-S_JOINT_TORQUE = 29  # + joint
-S_JOINT_COMMAND = 32  # + joint
-S_COUNTER = 35  # + joint
-S_COUNTER_RATE = 38  # + joint
-S_JOINT_GAP = 41  # + joint: motor-side offset imposed by an external actuator model, NaN if none
-N_REAL_STATE = 44
+REAL_STATE = layout("SensorRealState", (
+    ("BIAS_GYRO_OUTER", 1, "outer gyro bias, rad/s"),
+    ("BIAS_GYRO_INNER", 1, "inner gyro bias, rad/s"),
+    ("BIAS_ACCEL_Z", 1, "Z accelerometer bias, m/s^2"),
+    ("BIAS_ACCEL_X", 1, "X accelerometer bias, m/s^2"),
+    ("OOP", 1, "out-of-plane rate, rad/s"),
+    ("MOTOR", N_JOINTS, "motor-side angle per joint, rad"),
+    ("C_PREV", N_JOINTS, "previous continuous count per joint"),
+    ("RATE", N_JOINTS, "encoder rate per joint, counts/s"),
+    ("FILTER_IN", N_FILTER_CHANNELS, "filter input per channel (scratch)"),
+    ("FILTER_OUT", N_FILTER_CHANNELS, "filter output per channel (scratch)"),
+    ("JOINT_ANGLE", N_JOINTS, "joint angle input per joint (scratch)"),
+    ("JOINT_TORQUE", N_JOINTS, "joint torque input per joint (scratch)"),
+    ("JOINT_COMMAND", N_JOINTS, "joint command input per joint (scratch)"),
+    ("COUNTER", N_JOINTS, "counter output per joint (scratch)"),
+    ("COUNTER_RATE", N_JOINTS, "counter rate output per joint (scratch)"),
+    ("JOINT_GAP", N_JOINTS, "motor-side offset imposed by an external actuator model, NaN if none"),
+))
+(S_BIAS_GYRO_OUTER, S_BIAS_GYRO_INNER, S_BIAS_ACCEL_Z, S_BIAS_ACCEL_X, S_OOP, S_MOTOR, S_C_PREV,
+ S_RATE, S_FILTER_IN, S_FILTER_OUT, S_JOINT_ANGLE, S_JOINT_TORQUE, S_JOINT_COMMAND, S_COUNTER,
+ S_COUNTER_RATE, S_JOINT_GAP, N_REAL_STATE) = REAL_STATE
 # Integer state ``si``
-I_TICK = 0
-I_CNT_PREV = 1  # + joint
-I_STAMP = 4  # + joint
-I_HAS_STAMP = 7  # + joint
-I_CNT_AT = 10  # + joint
-N_INT_STATE = 13
+INT_STATE = layout("SensorIntState", (
+    ("TICK", 1, "ticks done"),
+    ("CNT_PREV", N_JOINTS, "previous counter value per joint"),
+    ("STAMP", N_JOINTS, "time stamp of the last edge per joint"),
+    ("HAS_STAMP", N_JOINTS, "an edge has been seen, per joint"),
+    ("CNT_AT", N_JOINTS, "count at the last edge per joint"),
+))
+I_TICK, I_CNT_PREV, I_STAMP, I_HAS_STAMP, I_CNT_AT, N_INT_STATE = INT_STATE
 # Columns of the hidden-truth rows written each tick
 HIDDEN_NAMES = (
     "gyro_outer_bias_rad_s",
