@@ -35,7 +35,7 @@ def test_bad_tables_are_refused(table):
 
 def test_the_legacy_kernel_layouts_keep_their_blocks_apart():
     from ranger_est.fusion import encoder_calibration as ec
-    from ranger_est.fusion import legacy_kernel as lk
+    from ranger_est.fusion import legacy_variables as lk
 
     assert lk.N_PARAMS == lk.PARAMS.SCHED + ec.N_SCHEDULE
     assert lk.N_WORK == lk.WORK.CAL + ec.N_CAL_FLOAT

@@ -41,9 +41,10 @@ from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s
 from ..sensors.gyro import gyro_codes_to_rate_rad_s
 from ..sensors.parameters import NominalConstants
 from . import legacy_kernel as lk
+from . import legacy_variables as lv
 from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .encoder_calibration import EncoderCalibrationSchedule, initial_counts
-from .legacy_kernel import LEGACY_DTYPE, LEGACY_FIELDS, LEGACY_NAMES, legacy_to_model
+from .legacy_variables import LEGACY_DTYPE, LEGACY_FIELDS, LEGACY_NAMES, legacy_to_model
 from .registry import register
 
 __all__ = [
@@ -57,9 +58,9 @@ __all__ = [
     "model_from_variables",
 ]
 
-_CONTEXT_MODES = {"walking": lk.MODE_WALK, "balance": lk.MODE_BALANCE}
+_CONTEXT_MODES = {"walking": lv.MODE_WALK, "balance": lv.MODE_BALANCE}
 _OUTPUT_BLOCK = 4096  # estimate records allocated at a time by step()
-_HIP_SOURCES = {"encoder": lk.HIP_FROM_ENCODER, "corrected": lk.HIP_FROM_CORRECTED, "gyro": lk.HIP_FROM_GYRO}
+_HIP_SOURCES = {"encoder": lv.HIP_FROM_ENCODER, "corrected": lv.HIP_FROM_CORRECTED, "gyro": lv.HIP_FROM_GYRO}
 
 
 @dataclass(frozen=True)
@@ -178,34 +179,34 @@ def pack_parameters(nominal: NominalConstants, params: LegacyParameters, default
     """
     g = nominal.gyro
     zero = g.zero_code
-    P = np.zeros(lk.N_PARAMS)
-    P[lk.PARAMS.DT_S] = nominal.dt_s
-    P[lk.PARAMS.GYRO_ZERO_CODE] = zero
-    P[lk.PARAMS.GYRO_GAIN] = -float(gyro_codes_to_rate_rad_s(zero + 1.0, g, zero_code=zero))
-    P[lk.PARAMS.GAIN_SCALE_INNER] = params.gyro_gain_scale_inner
-    P[lk.PARAMS.GAIN_SCALE_OUTER] = params.gyro_gain_scale_outer
+    P = np.zeros(lv.N_PARAMS)
+    P[lv.PARAMS.DT_S] = nominal.dt_s
+    P[lv.PARAMS.GYRO_ZERO_CODE] = zero
+    P[lv.PARAMS.GYRO_GAIN] = -float(gyro_codes_to_rate_rad_s(zero + 1.0, g, zero_code=zero))
+    P[lv.PARAMS.GAIN_SCALE_INNER] = params.gyro_gain_scale_inner
+    P[lv.PARAMS.GAIN_SCALE_OUTER] = params.gyro_gain_scale_outer
     hip, ankle = nominal.hip_encoder, nominal.ankle_encoder
-    P[lk.PARAMS.HIP_INITIAL] = hip.initial_counts
-    P[lk.PARAMS.HIP_RAD_PER_COUNT] = float(counts_to_rad(hip.initial_counts + 1, hip))
-    P[lk.PARAMS.ANKLE_INITIAL] = ankle.initial_counts
-    P[lk.PARAMS.ANKLE_RAD_PER_COUNT] = float(counts_to_rad(ankle.initial_counts + 1, ankle))
-    P[lk.PARAMS.HIP_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, hip))
-    P[lk.PARAMS.ANKLE_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, ankle))
+    P[lv.PARAMS.HIP_INITIAL] = hip.initial_counts
+    P[lv.PARAMS.HIP_RAD_PER_COUNT] = float(counts_to_rad(hip.initial_counts + 1, hip))
+    P[lv.PARAMS.ANKLE_INITIAL] = ankle.initial_counts
+    P[lv.PARAMS.ANKLE_RAD_PER_COUNT] = float(counts_to_rad(ankle.initial_counts + 1, ankle))
+    P[lv.PARAMS.HIP_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, hip))
+    P[lv.PARAMS.ANKLE_RATE_PER_COUNT_S] = float(rate_counts_to_rad_s(1.0, ankle))
     if hip.counter_bits != ankle.counter_bits:
         raise ParameterError("the legacy estimator needs hip and ankle counters of the same width")
-    P[lk.PARAMS.COUNTER_BITS] = hip.counter_bits
-    P[lk.PARAMS.L1] = params.geometry.l1
-    P[lk.PARAMS.L2] = params.geometry.l2
-    P[lk.PARAMS.RESET_DELAY_MS] = params.reset_gyro_delay_ms
-    P[lk.PARAMS.AUTO_CAL] = 1.0 if params.auto_gyro_calibration else 0.0
-    P[lk.PARAMS.OFFSET_FRACTION] = params.offset_fraction
-    P[lk.PARAMS.GAIN_FRACTION] = params.gain_fraction
-    P[lk.PARAMS.MIN_GAIN_ROTATION] = params.min_gain_rotation_rad
-    P[lk.PARAMS.HIP_SOURCE] = _HIP_SOURCES[params.hip_angle_source]
-    P[lk.PARAMS.CORRECTED_ANKLES] = 1.0 if params.reset_uses_corrected_ankles else 0.0
-    P[lk.PARAMS.BALANCE_REF] = -params.balance_reference_theta_rad  # legacy: + from vertical to back
-    P[lk.PARAMS.DEFAULT_MODE] = default_mode
-    P[lk.PARAMS.SCHED:lk.PARAMS.SCHED + len(params.calibration.packed())] = params.calibration.packed()
+    P[lv.PARAMS.COUNTER_BITS] = hip.counter_bits
+    P[lv.PARAMS.L1] = params.geometry.l1
+    P[lv.PARAMS.L2] = params.geometry.l2
+    P[lv.PARAMS.RESET_DELAY_MS] = params.reset_gyro_delay_ms
+    P[lv.PARAMS.AUTO_CAL] = 1.0 if params.auto_gyro_calibration else 0.0
+    P[lv.PARAMS.OFFSET_FRACTION] = params.offset_fraction
+    P[lv.PARAMS.GAIN_FRACTION] = params.gain_fraction
+    P[lv.PARAMS.MIN_GAIN_ROTATION] = params.min_gain_rotation_rad
+    P[lv.PARAMS.HIP_SOURCE] = _HIP_SOURCES[params.hip_angle_source]
+    P[lv.PARAMS.CORRECTED_ANKLES] = 1.0 if params.reset_uses_corrected_ankles else 0.0
+    P[lv.PARAMS.BALANCE_REF] = -params.balance_reference_theta_rad  # legacy: + from vertical to back
+    P[lv.PARAMS.DEFAULT_MODE] = default_mode
+    P[lv.PARAMS.SCHED:lv.PARAMS.SCHED + len(params.calibration.packed())] = params.calibration.packed()
     return P
 
 
@@ -272,7 +273,7 @@ class LegacyEstimator(Estimator):
         self._P = pack_parameters(self.nominal, self.params, _CONTEXT_MODES[mode])
         self._initial = initial_counts(self.nominal)
         self._frame = np.zeros(1, dtype=FRAME_DTYPE)
-        self._trace = np.zeros((1, lk.N_VARS))
+        self._trace = np.zeros((1, lv.N_VARS))
         self._block = np.empty(0, dtype=ESTIMATE_DTYPE)
         self._slot = 0
         self.reset()
@@ -333,7 +334,7 @@ class LegacyEstimator(Estimator):
         frames = _as_frames(frames)
         self.reset()
         est = np.empty(len(frames), dtype=ESTIMATE_DTYPE)
-        trace = np.empty((len(frames), lk.N_VARS))
+        trace = np.empty((len(frames), lv.N_VARS))
         lk.run_kernel(frames, est, trace, 1, self._P, self._V, self._W, self._I)
         self._trace[0] = self._V
         return LegacyRun(Estimates(est), trace.view(LEGACY_DTYPE).reshape(len(frames)))
@@ -366,7 +367,7 @@ def model_from_variables(variables: np.ndarray) -> dict[str, np.ndarray]:
     variables = np.asarray(variables)
     if variables.dtype != LEGACY_DTYPE:
         raise ValueError("variables must be an array of legacy.LEGACY_DTYPE")
-    flat = np.ascontiguousarray(variables).view(np.float64).reshape(len(variables), lk.N_VARS)
+    flat = np.ascontiguousarray(variables).view(np.float64).reshape(len(variables), lv.N_VARS)
     out = np.empty((len(variables), 6))
     lk.boundary_batch(flat, out)
     names = ("theta", "theta_dot", "phi", "phi_dot", "stance_leg_angle", "swing_leg_angle")
