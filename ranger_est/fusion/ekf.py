@@ -28,18 +28,16 @@ reference). They agree to 1e-9 (tested).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from ..jit import kernel
 from ..model.double_stance import solve_double_stance_resting
-from ..model.feet import WalkerGeometry
 from ..model.parameters import RobotParameters
 from ..records import FRAME_DTYPE
-from ..sensors.parameters import G_STANDARD
 from . import ekf_kernel as kern
+from . import ekf_memory as mem
 from . import ekf_models as models
 from . import frontend as fe
 from .base import (
@@ -51,241 +49,16 @@ from .base import (
     Estimator,
     EstimatorContext,
 )
+from .ekf_parameters import (
+    PROCESS_MODELS,
+    EKFParameters,
+    pack_process_noise,
+    pack_settings,
+)
 from .registry import register
 
 #: Estimate records and covariances allocated at a time by ``step``.
 _OUTPUT_BLOCK = 4096
-
-#: Process models by name.
-PROCESS_MODELS = {"dynamic": models.DYNAMIC, "kinematic": models.KINEMATIC}
-BACKENDS = ("compiled", "filterpy")
-
-
-@dataclass(frozen=True)
-class EKFParameters:
-    """Tuning of the EKF; every default says where it comes from. Densities are one-sided.
-
-    Attributes
-    ----------
-    process_model : str
-        ``"dynamic"`` (pendulum dynamics with the commanded hip torque, for balance),
-        ``"kinematic"`` (rates as random walks, for walking) or ``"auto"``: dynamic when the
-        context's mode is ``"balance"``, kinematic otherwise.
-    backend : str
-        ``"compiled"`` (numba) or ``"filterpy"`` (the reference path).
-    disturbance_torque_std_nm : float
-        Stationary spread of the unknown generalized force on theta (a first-order Gauss-Markov
-        state), N m (assumption: the balance scenario's disturbance torque,
-        ``sim.BalanceDisturbance``: 0.03 N m).
-    disturbance_torque_bandwidth_hz : float
-        Its corner frequency, Hz; correlation time 1 / (2 pi f) (assumption: the same, 1 Hz).
-    accel_model_density : float
-        White acceleration on both angles for unmodelled dynamics (hip friction, parameter
-        error), (rad/s^2)^2 s (assumption: 1e-5, a 3 mrad/s^2 rms error over a 1 Hz band; with
-        it the balance NEES sits in its 95 % band, docs/fusion.md).
-    walk_theta_density, walk_phi_density : float
-        Kinematic model: densities of theta_ddot and phi_ddot while walking, (rad/s^2)^2 s
-        (assumption: 20 and 60; a 0.6 s step swings the legs by about 0.4 rad with accelerations
-        of 2-5 rad/s^2 on theta and twice that between the legs, over a few hertz).
-    gyro_noise_outer_rad_s_rthz, gyro_noise_inner_rad_s_rthz : float
-        White rate noise of each gyro, (rad/s)/sqrt(Hz) (the figures derived from the paper's
-        Table 4, docs/sensors.md: 7.12e-4 outer, 2.27e-3 inner). A raw sample has variance
-        density^2 f_s / 2, plus the ADC's quantization LSB^2 / 12.
-    gyro_bias_walk_outer_rad_s_rts, gyro_bias_walk_inner_rad_s_rts : float
-        Bias random walks, (rad/s)/sqrt(s) (derived from Table 3, docs/sensors.md: 1.28e-3 and
-        1.66e-3).
-    gyro_scale_std : float
-        Prior spread of each gyro's relative scale error (assumption: 3 %, the sensitivity
-        tolerance of a MEMS rate gyro of the ADXRS150 class; C-3.3 calibrates it on the robot).
-    gyro_scale_walk_rts : float
-        Random walk of the scale errors, 1/sqrt(s) (assumption: 1e-5; thermal).
-    gyro_bias_std_rad_s : float
-        Prior spread of a gyro's bias without an at-rest calibration, rad/s (hardware facts:
-        hand-measured biases of -0.0086 and -0.021 rad/s; 0.02).
-    accel_noise_m_s2_rthz : float
-        Accelerometer white noise, (m/s^2)/sqrt(Hz) (datasheet of the ADXL203 class,
-        110 ug/sqrt(Hz)).
-    accel_offset_walk_m_s2_rts : float
-        Random walk of the accelerometer offsets, (m/s^2)/sqrt(s) (assumption: 1e-4, thermal).
-    accel_offset_std_m_s2 : float
-        Prior spread of each axis's offset, m/s^2 (assumption: 10 mg turn-on offset plus 1 % gain
-        error on g for Z and 0.01 rad misalignment times g for X, combined: 0.15).
-    accel_walk_std_m_s2 : float
-        Extra accelerometer noise while walking (kinematic model), m/s^2: the pinned-foot model
-        against the rolling foot (measured on the gait truth: 0.26 m/s^2 rms in outer single
-        stance, docs/fusion.md).
-    use_accel_z, use_accel_x : bool
-        Whether to use each axis (X only where the hardware has it).
-    accel_in_walking : bool
-        Whether the kinematic model uses the accelerometer at all (assumption: no. In single
-        stance the pinned-foot model is off by 0.26 m/s^2 rms, more than the tilt signal
-        g (1 - cos theta) <= 0.22 m/s^2 along Z, and X carries the unmodelled d theta_ddot of
-        several m/s^2; with it the walking error grows, docs/fusion.md).
-    hip_encoder_noise_counts : float
-        Hip encoder noise, counts (assumption: 1 count. Quantization alone is 1/sqrt(12); the
-        counter's unknown phase within a count at zeroing and the quadrature edge errors,
-        about 0.1 count, add errors that are constant over a power-on, which white noise of a
-        full count covers; with less the NEES of phi is too large, docs/fusion.md).
-    half_backlash_rad, half_backlash_std_rad : float
-        Prior of half the hip gearbox backlash, rad (assumption: 1 deg full backlash of a small
-        planetary gearhead, 0.5 deg +- 0.5 deg).
-    backlash_walk_rad_rts : float
-        Random walk of the half backlash, rad/sqrt(s) (assumption: 1e-6; wear is slow).
-    ankle_compliance_rad_per_nm : float
-        Ankle cable stretch removed from the ankle angles before the double-stance solve, as
-        C-2.2.3 does (``Corrected = Encoder - stiffness * torque``, commanded ankle torque),
-        rad/(N m) (assumption: 0.03, the value the encoder calibration of C-3.1 measures).
-    ankle_half_backlash_rad : float
-        Half the ankle gearbox backlash, removed by the sign of the commanded ankle torque, rad
-        (assumption: 0.5 deg, as the hip).
-    double_stance_std_rad : float
-        Noise of the double-stance outer leg angle, rad (assumption: 0.002. Residual ankle-angle
-        errors after the corrections of about 0.2 deg, scaled by d theta / d psi ~ 0.5, and a
-        millimetre of sole or ground height over the 0.35 m step; the simulated hardware's are
-        smaller, docs/fusion.md gives the sensitivity).
-    double_stance_settle_s : float
-        Both contacts must be set this long before the double-stance measurement is taken, s
-        (assumption: 10 ms, past the contact filter's chatter at touchdown).
-    double_stance_repeat_s : float
-        While both contacts stay set, the double-stance measurement is taken again every this
-        long, s; 0 takes it once per double stance (assumption: 0.2 s. Longer than the 60 ms
-        double stance of a walking step, so walking keeps one measurement per step; a robot
-        standing on both feet in standby or cal_gyros has no other absolute reference in the
-        kinematic model, and 5 solves a second, about 1 ms each in numpy, cost the streaming
-        loop under 1 %, docs/fusion.md).
-    gate_threshold : float
-        Innovation gate on nu^2 / S per row (assumption: 25, i.e. 5 sigma; a chi-square(1) tail
-        of 6e-7, about one false rejection per gyro in 10 minutes at 1 kHz).
-    theta0_rad : float
-        Prior mean of theta at a start, rad (assumption: 0, upright).
-    theta_std_rad : float or None
-        Prior spread of theta at a start, rad. None: 0.03 with the dynamic model (assumption: an
-        operator holds the robot upright within about 2 deg; a wider prior lets the first
-        encoder and gyro readings swing the estimate by several centiradians for some tens of
-        milliseconds) and 0.3 with the kinematic one (the legs may be anywhere in a stride;
-        the first double stance must pass the gate).
-    rate_std_rad_s : float
-        Prior spread of the rates at a start, rad/s (assumption: 0.05, robot nearly at rest).
-    phi_std_rad : float
-        Prior spread of phi about the encoder reading, rad (assumption: 0.02, the backlash).
-    geometry : WalkerGeometry
-        Feet and legs for the double-stance solver (hardware facts).
-    """
-
-    process_model: str = "auto"
-    backend: str = "compiled"
-    disturbance_torque_std_nm: float = 0.03
-    disturbance_torque_bandwidth_hz: float = 1.0
-    accel_model_density: float = 1e-5
-    walk_theta_density: float = 20.0
-    walk_phi_density: float = 60.0
-    gyro_noise_outer_rad_s_rthz: float = 7.12e-4
-    gyro_noise_inner_rad_s_rthz: float = 2.27e-3
-    gyro_bias_walk_outer_rad_s_rts: float = 1.28e-3
-    gyro_bias_walk_inner_rad_s_rts: float = 1.66e-3
-    gyro_scale_std: float = 0.03
-    gyro_scale_walk_rts: float = 1e-5
-    gyro_bias_std_rad_s: float = 0.02
-    accel_noise_m_s2_rthz: float = 110e-6 * G_STANDARD
-    accel_offset_walk_m_s2_rts: float = 1e-4
-    accel_offset_std_m_s2: float = 0.15
-    accel_walk_std_m_s2: float = 0.26
-    use_accel_z: bool = True
-    use_accel_x: bool = True
-    accel_in_walking: bool = False
-    hip_encoder_noise_counts: float = 1.0
-    half_backlash_rad: float = math.radians(0.5)
-    half_backlash_std_rad: float = math.radians(0.5)
-    backlash_walk_rad_rts: float = 1e-6
-    ankle_compliance_rad_per_nm: float = 0.03
-    ankle_half_backlash_rad: float = math.radians(0.5)
-    double_stance_std_rad: float = 0.002
-    double_stance_settle_s: float = 0.01
-    double_stance_repeat_s: float = 0.2
-    gate_threshold: float = 25.0
-    theta0_rad: float = 0.0
-    theta_std_rad: float | None = None
-    rate_std_rad_s: float = 0.05
-    phi_std_rad: float = 0.02
-    geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
-
-    def __post_init__(self) -> None:
-        if self.process_model not in (*PROCESS_MODELS, "auto"):
-            raise ValueError(f"EKFParameters.process_model must be dynamic, kinematic or auto, got {self.process_model!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"EKFParameters.backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
-        for name in ("gate_threshold", "disturbance_torque_bandwidth_hz"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
-
-    @classmethod
-    def from_options(cls, options: dict) -> EKFParameters:
-        """Parameters from ``EstimatorContext.options``; unknown names are refused."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise ValueError(f"unknown EKF option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-        return replace(cls(), **options)
-
-
-def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
-    """The kernel's settings vector (``ekf_kernel.K_*``) from the parameters and nominal sensors."""
-    fs = nominal.loop_rate_hz
-    gyro_lsb = 1.0 / nominal.gyro.codes_per_rad_s
-    accel_lsb = 1.0 / nominal.accelerometer.codes_per_m_s2
-    K = np.zeros(kern.N_SETTINGS)
-    K[kern.K_KIND] = kind
-    K[kern.K_GATE] = params.gate_threshold
-    K[kern.K_R_GYRO_OUTER] = params.gyro_noise_outer_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
-    K[kern.K_R_GYRO_INNER] = params.gyro_noise_inner_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
-    K[kern.K_R_HIP] = (params.hip_encoder_noise_counts / nominal.hip_encoder.counts_per_rad) ** 2
-    # Gears free (no torque): the play is uniform over +-half backlash, variance (2 beta)^2 / 12.
-    K[kern.K_R_HIP_PLAY] = params.half_backlash_rad**2 / 3.0
-    K[kern.K_R_ACCEL] = params.accel_noise_m_s2_rthz**2 * fs / 2.0 + accel_lsb**2 / 12.0
-    K[kern.K_R_ACCEL_WALK] = params.accel_walk_std_m_s2**2
-    K[kern.K_R_DOUBLE_STANCE] = params.double_stance_std_rad**2
-    accel = kind == models.DYNAMIC or params.accel_in_walking
-    K[kern.K_USE_ACCEL_Z] = 1.0 if (accel and params.use_accel_z) else 0.0
-    K[kern.K_USE_ACCEL_X] = 1.0 if (accel and params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
-    K[kern.K_DT_S] = nominal.dt_s
-    K[kern.K_THETA0] = params.theta0_rad
-    if params.theta_std_rad is not None:
-        K[kern.K_SD_THETA] = params.theta_std_rad
-    else:
-        K[kern.K_SD_THETA] = 0.03 if kind == models.DYNAMIC else 0.3
-    K[kern.K_SD_RATE] = params.rate_std_rad_s
-    K[kern.K_SD_PHI] = params.phi_std_rad
-    K[kern.K_SD_BIAS] = params.gyro_bias_std_rad_s
-    K[kern.K_Q_BIAS_OUTER] = params.gyro_bias_walk_outer_rad_s_rts**2
-    K[kern.K_Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
-    K[kern.K_SD_ACCEL_OFFSET] = params.accel_offset_std_m_s2
-    K[kern.K_BACKLASH0] = params.half_backlash_rad
-    K[kern.K_SD_BACKLASH] = params.half_backlash_std_rad
-    K[kern.K_SD_SCALE] = params.gyro_scale_std
-    K[kern.K_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
-    K[kern.K_REPEAT_TICKS] = int(round(params.double_stance_repeat_s * fs))
-    return K
-
-
-def pack_process_noise(params: EKFParameters) -> np.ndarray:
-    """The process-noise densities vector (``ekf_models.Q_*``)."""
-    N = np.zeros(models.N_PROCESS)
-    N[models.Q_TORQUE_VAR] = params.disturbance_torque_std_nm**2
-    N[models.Q_TORQUE_TIME] = 1.0 / (2.0 * math.pi * params.disturbance_torque_bandwidth_hz)
-    N[models.Q_ACCEL] = params.accel_model_density
-    N[models.Q_WALK_THETA] = params.walk_theta_density
-    N[models.Q_WALK_PHI] = params.walk_phi_density
-    N[models.Q_BIAS_OUTER] = params.gyro_bias_walk_outer_rad_s_rts**2
-    N[models.Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
-    N[models.Q_ACCEL_OFFSET] = params.accel_offset_walk_m_s2_rts**2
-    N[models.Q_BACKLASH] = params.backlash_walk_rad_rts**2
-    N[models.Q_SCALE] = params.gyro_scale_walk_rts**2
-    return N
-
 
 # The tick pieces compiled one by one for the filterpy path (same code as the fused kernel).
 _update_stance = kernel(kern.update_stance)
@@ -343,9 +116,9 @@ class ExtendedKalmanEstimator(Estimator):
         self.robot = context.robot or RobotParameters()
         # One buffer for the mutable filter memory (one argument for the compiled calls); the
         # names below are views of it.
-        self.memory = np.zeros(kern.MEMORY_SIZE)
+        self.memory = np.zeros(mem.MEMORY_SIZE)
         (self.x, self.P, self.scalars, cal_state, self._out, self._z, self.ds_ticks, unwrap_state,
-         _) = kern.memory_views(self.memory)
+         _) = mem.memory_views(self.memory)
         self.frontend = fe.FrontEnd(context.sensors, unwrap_state)
         self.calibration = fe.GyroCalibration(cal_state)
         nominal = self.frontend.nominal
@@ -357,8 +130,8 @@ class ExtendedKalmanEstimator(Estimator):
         self.settings = pack_settings(self.params, nominal, self.kind)
         self.robot_constants = models.pack_robot(self.robot, nominal.accelerometer)
         self.noise = pack_process_noise(self.params)
-        self.settle_ticks = int(self.settings[kern.K_SETTLE_TICKS])
-        self.repeat_ticks = int(self.settings[kern.K_REPEAT_TICKS])
+        self.settle_ticks = int(self.settings[mem.K_SETTLE_TICKS])
+        self.repeat_ticks = int(self.settings[mem.K_REPEAT_TICKS])
         self.consts = np.concatenate([self.settings, self.robot_constants, self.noise, self.frontend.constants])
         self._active = np.zeros(models.N_ROWS, dtype=np.bool_)
         self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
@@ -385,10 +158,10 @@ class ExtendedKalmanEstimator(Estimator):
     def reset(self) -> None:
         self.frontend.reset()
         self.memory[:] = 0.0
-        self.scalars[kern.S_T_PREV] = math.nan
-        self.scalars[kern.S_TORQUE_PREV] = math.nan
-        self.scalars[kern.S_DS_Z] = math.nan
-        self.scalars[kern.S_DS_SLOPE] = math.nan
+        self.scalars[mem.S_T_PREV] = math.nan
+        self.scalars[mem.S_TORQUE_PREV] = math.nan
+        self.scalars[mem.S_DS_Z] = math.nan
+        self.scalars[mem.S_DS_SLOPE] = math.nan
         if self.params.backend == "filterpy":
             self._filterpy = ModelEKF(self.kind, self.robot_constants, self.noise)
 
@@ -443,7 +216,7 @@ class ExtendedKalmanEstimator(Estimator):
                 _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
                               self._work_A)
                 _hold_rows(active)
-                n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
+                n_gated = _gate(kf.P, H, r, y, h, active, K[mem.K_GATE])
                 self._filterpy_update(y, h, H, r, active)
             self.x[:] = kf.x
             self.P[:] = kf.P
@@ -456,7 +229,7 @@ class ExtendedKalmanEstimator(Estimator):
             kf.predict(u=(torque_prev, dt))
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
                                 self._work_A)
-        n_gated = _gate(kf.P, H, r, y, h, active, K[kern.K_GATE])
+        n_gated = _gate(kf.P, H, r, y, h, active, K[mem.K_GATE])
         self._filterpy_update(y, h, H, r, active)
         self.x[:] = kf.x
         self.P[:] = kf.P
@@ -519,7 +292,7 @@ class ExtendedKalmanEstimator(Estimator):
         for k in np.flatnonzero(events):
             ds_z[k], ds_slope[k] = self._double_stance_at(frames, k, Z[k])
         t_ms = frames["t_ms"].astype(float)
-        out = np.empty((n, kern.N_OUT))
+        out = np.empty((n, mem.N_OUT))
         cov = np.empty((n, 4, 4))
         if self._filterpy is None:
             kern.run_batch(Z, t_ms, ds_z, ds_slope, self.memory, self.consts, self._active, cov, out)

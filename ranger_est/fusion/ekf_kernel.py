@@ -23,19 +23,56 @@ frame (streaming), with the same code, so ``step`` and ``run`` agree bit for bit
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
-import numpy as np
 from numba.extending import register_jitable
 
 from ..jit import kernel
 from . import frontend as fe
+from .ekf_memory import (
+    K_BACKLASH0,
+    K_DT_S,
+    K_GATE,
+    K_KIND,
+    K_Q_BIAS_INNER,
+    K_Q_BIAS_OUTER,
+    K_REPEAT_TICKS,
+    K_SD_ACCEL_OFFSET,
+    K_SD_BACKLASH,
+    K_SD_BIAS,
+    K_SD_PHI,
+    K_SD_RATE,
+    K_SD_SCALE,
+    K_SD_THETA,
+    K_SETTLE_TICKS,
+    K_THETA0,
+    O_BIAS_INNER,
+    O_BIAS_OUTER,
+    O_GATED,
+    O_MISSING,
+    O_PHI,
+    O_PHI_DOT,
+    O_RESET,
+    O_STANCE,
+    O_STANCE_ANGLE,
+    O_SWING_ANGLE,
+    O_T_MS,
+    O_THETA,
+    O_THETA_DOT,
+    S_CONTACT_INNER_PREV,
+    S_CONTACT_OUTER_PREV,
+    S_DS_SLOPE,
+    S_DS_Z,
+    S_INITIALIZED,
+    S_STANCE,
+    S_T_PREV,
+    S_TORQUE_PREV,
+    constant_views,
+    memory_views,
+    workspace_views,
+    write_record,
+)
 from .ekf_models import (
-    KINEMATIC,
     N_DYNAMIC,
-    N_PROCESS,
-    N_ROBOT,
-    N_ROWS,
     N_STATE,
     Q_TORQUE_VAR,
     X_ACCEL_X,
@@ -50,47 +87,13 @@ from .ekf_models import (
     X_THETA,
     X_THETA_DOT,
     X_TORQUE,
-    Y_ACCEL_X,
-    Y_ACCEL_Z,
-    Y_DOUBLE_STANCE,
-    Y_GYRO_INNER,
-    Y_GYRO_OUTER,
-    Y_HIP,
-    measure,
     process_noise,
     transition,
 )
-
-# Packed filter settings (:func:`ranger_est.fusion.ekf.pack_settings`).
-(K_KIND, K_GATE, K_R_GYRO_OUTER, K_R_GYRO_INNER, K_R_HIP, K_R_HIP_PLAY, K_R_ACCEL, K_R_ACCEL_WALK,
- K_R_DOUBLE_STANCE, K_USE_ACCEL_Z, K_USE_ACCEL_X, K_DT_S, K_THETA0, K_SD_THETA, K_SD_RATE,
- K_SD_PHI, K_SD_BIAS, K_Q_BIAS_OUTER, K_Q_BIAS_INNER, K_SD_ACCEL_OFFSET, K_BACKLASH0,
- K_SD_BACKLASH, K_SETTLE_TICKS, K_SD_SCALE, K_REPEAT_TICKS) = range(25)
-N_SETTINGS = 25
-
-# Scalar filter state.
-(S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
- S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE) = range(8)
-N_SCALARS = 8
+from .ekf_update import gate, hold_rows, measurements, torque_sign, update
 
 #: Actions of :func:`tick_begin`.
 HOLD, INITIALIZE, RUN = 0, 1, 2
-
-# Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
-(O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,
- O_BIAS_OUTER, O_BIAS_INNER, O_GATED, O_MISSING, O_RESET) = range(13)
-N_OUT = 13
-
-
-@register_jitable
-def torque_sign(torque):
-    """sign(T_cmd) as the backlash side: +1, -1, or 0 (no torque, or unknown)."""
-    if torque > 0.0:
-        return 1.0
-    if torque < 0.0:
-        return -1.0
-    return 0.0
-
 
 @register_jitable
 def update_stance(S, contact_outer, contact_inner, phi_enc):
@@ -267,215 +270,6 @@ def predict(P, F, Q, T):
 
 
 @register_jitable
-def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
-    """Measurement vector ``y``, prediction ``h``, Jacobian ``H``, noise variances ``r`` and the
-    rows present (``active``) this tick, in place. Returns True when a used reading is NaN.
-    ``work_A`` (4, N_DYNAMIC) is scratch.
-
-    Gyro readings are corrected by the calibration offsets (rad/s). The hip row uses the
-    commanded torque's sign as the backlash side; with no torque the play adds its variance.
-    The accelerometer rows use the dynamic model's theta_ddot; with the kinematic model they are
-    used only in single stance on the outer legs (where the pinned-foot model applies), with the
-    walking model-error variance added.
-    """
-    torque = z[fe.M_TORQUE]
-    s = torque_sign(torque)
-    if math.isnan(torque):
-        torque = 0.0
-    kind = int(K[K_KIND])
-    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, K[K_USE_ACCEL_X] > 0.0,
-            Rb, h, H, work_A)
-    for i in range(N_ROWS):
-        active[i] = False
-    missing = False
-    off_o = G[fe.G_MEAN_OUTER] if G[fe.G_COUNT] > 0.0 else 0.0
-    off_i = G[fe.G_MEAN_INNER] if G[fe.G_COUNT] > 0.0 else 0.0
-    y[Y_GYRO_OUTER] = z[fe.M_GYRO_OUTER] - off_o
-    y[Y_GYRO_INNER] = z[fe.M_GYRO_INNER] - off_i
-    y[Y_HIP] = z[fe.M_HIP]
-    y[Y_ACCEL_Z] = z[fe.M_ACCEL_Z]
-    y[Y_ACCEL_X] = z[fe.M_ACCEL_X]
-    y[Y_DOUBLE_STANCE] = ds_z
-    r[Y_GYRO_OUTER] = K[K_R_GYRO_OUTER]
-    r[Y_GYRO_INNER] = K[K_R_GYRO_INNER]
-    r[Y_HIP] = K[K_R_HIP] + (K[K_R_HIP_PLAY] if s == 0.0 else 0.0)
-    r[Y_ACCEL_Z] = K[K_R_ACCEL]
-    r[Y_ACCEL_X] = K[K_R_ACCEL]
-    r[Y_DOUBLE_STANCE] = K[K_R_DOUBLE_STANCE]
-    use_accel_z = K[K_USE_ACCEL_Z] > 0.0
-    use_accel_x = K[K_USE_ACCEL_X] > 0.0
-    if kind == KINEMATIC:
-        if z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5:
-            # Standing on both feet the rates are nearly zero and their estimates are gyro
-            # noise: the scale columns (the rate estimates) would correlate the scale errors
-            # with that noise and walk them away (measured: -0.94 after 60 s standing), which
-            # takes the gyros' hold on the rates with them. The scales are learnt while the
-            # legs swing, and held here.
-            H[Y_GYRO_OUTER, X_SCALE_OUTER] = 0.0
-            H[Y_GYRO_INNER, X_SCALE_INNER] = 0.0
-        single_outer = z[fe.M_CONTACT_OUTER] > 0.5 and not z[fe.M_CONTACT_INNER] > 0.5
-        if not single_outer:
-            use_accel_z = False
-            use_accel_x = False
-        r[Y_ACCEL_Z] += K[K_R_ACCEL_WALK]
-        r[Y_ACCEL_X] += K[K_R_ACCEL_WALK]
-    for i in range(Y_DOUBLE_STANCE):
-        used = True
-        if i == Y_ACCEL_Z:
-            used = use_accel_z
-        elif i == Y_ACCEL_X:
-            used = use_accel_x
-        if used:
-            if math.isnan(y[i]):
-                missing = True
-            else:
-                active[i] = True
-    active[Y_DOUBLE_STANCE] = not math.isnan(ds_z)
-    if kind != KINEMATIC and math.isnan(z[fe.M_TORQUE]):
-        missing = True
-    return missing
-
-
-@register_jitable
-def hold_rows(active):
-    """Keep only the double-stance row (a HOLD tick: the prior plus the standing geometry)."""
-    for i in range(N_ROWS):
-        if i != Y_DOUBLE_STANCE:
-            active[i] = False
-
-
-@register_jitable
-def gate(P, H, r, y, h, active, threshold):
-    """Reject active rows whose innovation fails ``nu^2 / S_ii <= threshold``; returns the count.
-
-    ``S_ii = H_i P H_i^T + r_i`` on the prior: each row is tested on its own marginal, so one bad
-    reading cannot hide behind the others.
-    """
-    n_gated = 0
-    for i in range(N_ROWS):
-        if not active[i]:
-            continue
-        hi = H[i]
-        s_ii = r[i]
-        for a in range(N_STATE):
-            acc = 0.0
-            for b in range(N_STATE):
-                acc += P[a, b] * hi[b]
-            s_ii += hi[a] * acc
-        nu = y[i] - h[i]
-        if nu * nu > threshold * s_ii:
-            active[i] = False
-            n_gated += 1
-    return n_gated
-
-
-@register_jitable
-def update(x, P, y, h, H, r, active, W):
-    """Joint update with the accepted rows, in place, processed one row at a time.
-
-    All rows are linearized at the prior ``x0`` (``h`` and ``H``), so the update is that of a
-    linear model, and with independent rows (diagonal R) processing them in turn, each with the
-    innovation ``y_i - h_i - H_i (x - x0)``, gives exactly the joint update
-    ``K = P H^T (H P H^T + R)^-1`` (filterpy's) up to rounding.
-
-    Each row uses the Joseph form ``P = (I - k h^T) P (I - k h^T)^T + r k k^T`` as a product:
-    ``T = (I - k h^T) P = P - k v^T`` with ``v = P h``, then ``T (I - h k^T) + r k k^T =
-    T - (T h) k^T + r k k^T``, which keeps P symmetric positive semi-definite for any gain. The
-    result is symmetric, so only its lower triangle is computed (T's entries on the fly) and
-    mirrored before the next row. ``W`` is the tuple of :func:`workspace_views`.
-    """
-    vec = W.vectors
-    x0, v, w, k = vec[0], vec[1], vec[2], vec[3]
-    n = N_STATE
-    for j in range(n):
-        x0[j] = x[j]
-    for i in range(N_ROWS):
-        if not active[i]:
-            continue
-        hi = H[i]
-        nu = y[i] - h[i]
-        for j in range(n):
-            nu -= hi[j] * (x[j] - x0[j])
-        s = r[i]
-        for a in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += P[a, j] * hi[j]
-            v[a] = acc
-            s += hi[a] * acc
-        for a in range(n):
-            k[a] = v[a] / s
-            x[a] += k[a] * nu
-        # w = T h with T[a, j] = P[a, j] - k[a] v[j].
-        for a in range(n):
-            ka = k[a]
-            acc = 0.0
-            for j in range(n):
-                acc += (P[a, j] - ka * v[j]) * hi[j]
-            w[a] = acc
-        ri = r[i]
-        for a in range(n):
-            ka = k[a]
-            wa = w[a]
-            rka = ri * ka
-            for b in range(a + 1):
-                P[a, b] = (P[a, b] - ka * v[b]) - wa * k[b] + rka * k[b]
-        for a in range(n):
-            for b in range(a + 1, n):
-                P[a, b] = P[b, a]
-
-
-#: Layout of the float scratch buffer: (name, shape) in order (:func:`workspace_views`).
-_FLOAT_WORK = (
-    ("F", (N_STATE, N_STATE)),
-    ("Q", (N_STATE, N_STATE)),
-    ("prior", (N_STATE,)),
-    ("y", (N_ROWS,)),
-    ("h", (N_ROWS,)),
-    ("H", (N_ROWS, N_STATE)),
-    ("r", (N_ROWS,)),
-    ("A", (4, N_DYNAMIC)),
-    ("matrix", (N_STATE, N_STATE)),
-    ("vectors", (4, N_STATE)),
-)
-FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
-#: The scratch arrays by name (:func:`workspace_views`); ``active`` holds the row flags.
-Workspace = namedtuple("Workspace", ("F", "Q", "prior", "y", "h", "H", "r", "active", "A", "matrix",
-                                     "vectors"))
-
-
-@register_jitable
-def workspace_views(fw, bw):
-    """The scratch arrays as views of the float scratch ``fw`` (FLOAT_WORK_SIZE, the tail of the
-    filter memory, :func:`memory_views`) and the row flags ``bw`` (N_ROWS bools).
-
-    Returns a :data:`Workspace` (fields named as in :data:`_FLOAT_WORK`, plus ``active``).
-    """
-    n, m, nd = N_STATE, N_ROWS, N_DYNAMIC
-    o = 0
-    F = fw[o:o + n * n].reshape((n, n))
-    o += n * n
-    Q = fw[o:o + n * n].reshape((n, n))
-    o += n * n
-    prior = fw[o:o + n]
-    o += n
-    y = fw[o:o + m]
-    o += m
-    h = fw[o:o + m]
-    o += m
-    H = fw[o:o + m * n].reshape((m, n))
-    o += m * n
-    r = fw[o:o + m]
-    o += m
-    A = fw[o:o + 4 * nd].reshape((4, nd))
-    o += 4 * nd
-    matrix = fw[o:o + n * n].reshape((n, n))
-    o += n * n
-    vectors = fw[o:o + 4 * n].reshape((4, n))
-    return Workspace(F, Q, prior, y, h, H, r, bw, A, matrix, vectors)
-
-
-@register_jitable
 def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
     """One output row (ESTIMATE_FIELDS order) and the 4 x 4 covariance of [theta, theta_dot,
     phi, phi_dot]. Gyro biases reported in full: calibration offset plus residual state."""
@@ -538,72 +332,6 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
     n_gated = gate(P, H, r, y, h, active, K[K_GATE])
     update(x, P, y, h, H, r, active, W)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
-
-
-# Layout of a filter's mutable memory (:func:`memory_views`) and constants (:func:`constant_views`).
-MEMORY_SIZE = (N_STATE + N_STATE * N_STATE + N_SCALARS + fe.N_CALIBRATION + N_OUT + fe.N_MEASUREMENTS + 1
-               + 9 + FLOAT_WORK_SIZE)
-CONSTANTS_SIZE = N_SETTINGS + N_ROBOT + N_PROCESS + fe.N_CONSTANTS
-
-
-@register_jitable
-def memory_views(mem):
-    """(x, P, scalars, calibration, out row, measurement vector, double-stance counter, counter
-    unwrapping state, float scratch) as views of one float buffer of MEMORY_SIZE."""
-    n = N_STATE
-    o = 0
-    x = mem[o:o + n]
-    o += n
-    P = mem[o:o + n * n].reshape((n, n))
-    o += n * n
-    S = mem[o:o + N_SCALARS]
-    o += N_SCALARS
-    G = mem[o:o + fe.N_CALIBRATION]
-    o += fe.N_CALIBRATION
-    out = mem[o:o + N_OUT]
-    o += N_OUT
-    z = mem[o:o + fe.N_MEASUREMENTS]
-    o += fe.N_MEASUREMENTS
-    D = mem[o:o + 1]
-    o += 1
-    U = mem[o:o + 9].reshape((3, 3))
-    o += 9
-    fw = mem[o:o + FLOAT_WORK_SIZE]
-    return x, P, S, G, out, z, D, U, fw
-
-
-@register_jitable
-def constant_views(consts):
-    """(settings K, robot constants, process-noise parameters, front-end conversion constants)
-    as views of one buffer of CONSTANTS_SIZE."""
-    o = 0
-    K = consts[o:o + N_SETTINGS]
-    o += N_SETTINGS
-    Rb = consts[o:o + N_ROBOT]
-    o += N_ROBOT
-    N = consts[o:o + N_PROCESS]
-    o += N_PROCESS
-    C = consts[o:o + fe.N_CONSTANTS]
-    return K, Rb, N, C
-
-
-@register_jitable
-def write_record(out, records, i):
-    """Copy an output row into record ``i`` of an array of ESTIMATE_DTYPE."""
-    rec = records[i]
-    rec.t_ms = np.int64(out[O_T_MS])
-    rec.theta = out[O_THETA]
-    rec.theta_dot = out[O_THETA_DOT]
-    rec.phi = out[O_PHI]
-    rec.phi_dot = out[O_PHI_DOT]
-    rec.stance_leg_angle = out[O_STANCE_ANGLE]
-    rec.swing_leg_angle = out[O_SWING_ANGLE]
-    rec.stance = np.uint8(out[O_STANCE])
-    rec.gyro_bias_outer_rad_s = out[O_BIAS_OUTER]
-    rec.gyro_bias_inner_rad_s = out[O_BIAS_INNER]
-    rec.gated = np.uint8(out[O_GATED])
-    rec.input_missing = np.uint8(out[O_MISSING])
-    rec.reset_applied = np.uint8(out[O_RESET])
 
 
 @kernel

@@ -45,7 +45,7 @@ import scipy.linalg
 
 from ..model.double_stance import solve_double_stance_resting
 from ..model.parameters import RobotParameters
-from . import ekf_kernel as kern
+from . import ekf_memory
 from . import ekf_models as models
 from .ekf import PROCESS_MODELS, EKFParameters, pack_process_noise, pack_settings
 from .frontend import nominal_constants
@@ -173,19 +173,19 @@ def linearization(case: SensorCase, robot: RobotParameters | None = None, sensor
     Hall = np.zeros((models.N_ROWS, models.N_STATE))
     models.measure(x, 0.0, 1.0, slope, kind, True, Rb, h, Hall, np.zeros((4, models.N_DYNAMIC)))
     rows = [models.Y_GYRO_OUTER, models.Y_GYRO_INNER, models.Y_HIP]
-    r = [K[kern.K_R_GYRO_OUTER], K[kern.K_R_GYRO_INNER], K[kern.K_R_HIP]]
-    walking_extra = K[kern.K_R_ACCEL_WALK] if kind == models.KINEMATIC else 0.0
+    r = [K[ekf_memory.K_R_GYRO_OUTER], K[ekf_memory.K_R_GYRO_INNER], K[ekf_memory.K_R_HIP]]
+    walking_extra = K[ekf_memory.K_R_ACCEL_WALK] if kind == models.KINEMATIC else 0.0
     if case.accel_axes in ("Z", "ZX"):
         rows.append(models.Y_ACCEL_Z)
-        r.append(K[kern.K_R_ACCEL] + walking_extra)
+        r.append(K[ekf_memory.K_R_ACCEL] + walking_extra)
     if case.accel_axes == "ZX":
         rows.append(models.Y_ACCEL_X)
-        r.append(K[kern.K_R_ACCEL] + walking_extra)
+        r.append(K[ekf_memory.K_R_ACCEL] + walking_extra)
     if case.double_stance:
         rows.append(models.Y_DOUBLE_STANCE)
-        r.append(K[kern.K_R_DOUBLE_STANCE] * step_period_s / dt)
+        r.append(K[ekf_memory.K_R_DOUBLE_STANCE] * step_period_s / dt)
     prior = np.zeros(models.N_STATE)
-    prior[models.X_THETA] = K[kern.K_SD_THETA]
+    prior[models.X_THETA] = K[ekf_memory.K_SD_THETA]
     prior[models.X_THETA_DOT] = prior[models.X_PHI_DOT] = params.rate_std_rad_s
     prior[models.X_PHI] = params.phi_std_rad
     prior[models.X_BIAS_OUTER] = prior[models.X_BIAS_INNER] = params.gyro_bias_std_rad_s

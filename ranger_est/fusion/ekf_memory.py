@@ -1,0 +1,151 @@
+"""The EKF's memory: settings, scalar state, output row and scratch as views of two flat buffers.
+
+A filter keeps all its mutable state in one float buffer (:func:`memory_views`: the state, its
+covariance, the scalar state, the gyro calibration, the output row, the measurement vector, the
+counter unwrapping, and the float scratch of :func:`workspace_views`) and its constants in
+another (:func:`constant_views`), so that the compiled kernel takes two arrays and the Python
+object shares them. The per-tick logic is :mod:`.ekf_kernel`.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+from numba.extending import register_jitable
+
+from . import frontend as fe
+from .ekf_models import N_DYNAMIC, N_PROCESS, N_ROBOT, N_ROWS, N_STATE
+
+# Packed filter settings (:func:`ranger_est.fusion.ekf.pack_settings`).
+(K_KIND, K_GATE, K_R_GYRO_OUTER, K_R_GYRO_INNER, K_R_HIP, K_R_HIP_PLAY, K_R_ACCEL, K_R_ACCEL_WALK,
+ K_R_DOUBLE_STANCE, K_USE_ACCEL_Z, K_USE_ACCEL_X, K_DT_S, K_THETA0, K_SD_THETA, K_SD_RATE,
+ K_SD_PHI, K_SD_BIAS, K_Q_BIAS_OUTER, K_Q_BIAS_INNER, K_SD_ACCEL_OFFSET, K_BACKLASH0,
+ K_SD_BACKLASH, K_SETTLE_TICKS, K_SD_SCALE, K_REPEAT_TICKS) = range(25)
+N_SETTINGS = 25
+
+# Scalar filter state.
+(S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
+ S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE) = range(8)
+N_SCALARS = 8
+
+# Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
+(O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,
+ O_BIAS_OUTER, O_BIAS_INNER, O_GATED, O_MISSING, O_RESET) = range(13)
+N_OUT = 13
+
+
+#: Layout of the float scratch buffer: (name, shape) in order (:func:`workspace_views`).
+_FLOAT_WORK = (
+    ("F", (N_STATE, N_STATE)),
+    ("Q", (N_STATE, N_STATE)),
+    ("prior", (N_STATE,)),
+    ("y", (N_ROWS,)),
+    ("h", (N_ROWS,)),
+    ("H", (N_ROWS, N_STATE)),
+    ("r", (N_ROWS,)),
+    ("A", (4, N_DYNAMIC)),
+    ("matrix", (N_STATE, N_STATE)),
+    ("vectors", (4, N_STATE)),
+)
+FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
+#: The scratch arrays by name (:func:`workspace_views`); ``active`` holds the row flags.
+Workspace = namedtuple("Workspace", ("F", "Q", "prior", "y", "h", "H", "r", "active", "A", "matrix",
+                                     "vectors"))
+
+
+@register_jitable
+def workspace_views(fw, bw):
+    """The scratch arrays as views of the float scratch ``fw`` (FLOAT_WORK_SIZE, the tail of the
+    filter memory, :func:`memory_views`) and the row flags ``bw`` (N_ROWS bools).
+
+    Returns a :data:`Workspace` (fields named as in :data:`_FLOAT_WORK`, plus ``active``).
+    """
+    n, m, nd = N_STATE, N_ROWS, N_DYNAMIC
+    o = 0
+    F = fw[o:o + n * n].reshape((n, n))
+    o += n * n
+    Q = fw[o:o + n * n].reshape((n, n))
+    o += n * n
+    prior = fw[o:o + n]
+    o += n
+    y = fw[o:o + m]
+    o += m
+    h = fw[o:o + m]
+    o += m
+    H = fw[o:o + m * n].reshape((m, n))
+    o += m * n
+    r = fw[o:o + m]
+    o += m
+    A = fw[o:o + 4 * nd].reshape((4, nd))
+    o += 4 * nd
+    matrix = fw[o:o + n * n].reshape((n, n))
+    o += n * n
+    vectors = fw[o:o + 4 * n].reshape((4, n))
+    return Workspace(F, Q, prior, y, h, H, r, bw, A, matrix, vectors)
+
+
+# Layout of a filter's mutable memory (:func:`memory_views`) and constants (:func:`constant_views`).
+MEMORY_SIZE = (N_STATE + N_STATE * N_STATE + N_SCALARS + fe.N_CALIBRATION + N_OUT + fe.N_MEASUREMENTS + 1
+               + 9 + FLOAT_WORK_SIZE)
+CONSTANTS_SIZE = N_SETTINGS + N_ROBOT + N_PROCESS + fe.N_CONSTANTS
+
+
+@register_jitable
+def memory_views(mem):
+    """(x, P, scalars, calibration, out row, measurement vector, double-stance counter, counter
+    unwrapping state, float scratch) as views of one float buffer of MEMORY_SIZE."""
+    n = N_STATE
+    o = 0
+    x = mem[o:o + n]
+    o += n
+    P = mem[o:o + n * n].reshape((n, n))
+    o += n * n
+    S = mem[o:o + N_SCALARS]
+    o += N_SCALARS
+    G = mem[o:o + fe.N_CALIBRATION]
+    o += fe.N_CALIBRATION
+    out = mem[o:o + N_OUT]
+    o += N_OUT
+    z = mem[o:o + fe.N_MEASUREMENTS]
+    o += fe.N_MEASUREMENTS
+    D = mem[o:o + 1]
+    o += 1
+    U = mem[o:o + 9].reshape((3, 3))
+    o += 9
+    fw = mem[o:o + FLOAT_WORK_SIZE]
+    return x, P, S, G, out, z, D, U, fw
+
+
+@register_jitable
+def constant_views(consts):
+    """(settings K, robot constants, process-noise parameters, front-end conversion constants)
+    as views of one buffer of CONSTANTS_SIZE."""
+    o = 0
+    K = consts[o:o + N_SETTINGS]
+    o += N_SETTINGS
+    Rb = consts[o:o + N_ROBOT]
+    o += N_ROBOT
+    N = consts[o:o + N_PROCESS]
+    o += N_PROCESS
+    C = consts[o:o + fe.N_CONSTANTS]
+    return K, Rb, N, C
+
+
+@register_jitable
+def write_record(out, records, i):
+    """Copy an output row into record ``i`` of an array of ESTIMATE_DTYPE."""
+    rec = records[i]
+    rec.t_ms = np.int64(out[O_T_MS])
+    rec.theta = out[O_THETA]
+    rec.theta_dot = out[O_THETA_DOT]
+    rec.phi = out[O_PHI]
+    rec.phi_dot = out[O_PHI_DOT]
+    rec.stance_leg_angle = out[O_STANCE_ANGLE]
+    rec.swing_leg_angle = out[O_SWING_ANGLE]
+    rec.stance = np.uint8(out[O_STANCE])
+    rec.gyro_bias_outer_rad_s = out[O_BIAS_OUTER]
+    rec.gyro_bias_inner_rad_s = out[O_BIAS_INNER]
+    rec.gated = np.uint8(out[O_GATED])
+    rec.input_missing = np.uint8(out[O_MISSING])
+    rec.reset_applied = np.uint8(out[O_RESET])
