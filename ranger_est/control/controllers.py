@@ -138,14 +138,9 @@ class Standby(Controller):
         return ControllerKernel(LAW_STANDBY, np.zeros(5), idle_state(self.saturation_nm))
 
 
-class DelayedFeedback(Controller):
-    """c_k = clip(-K [x_hat_k, a_k]): a discrete law that knows the torque already in flight."""
-
-    def __init__(self, name: str, gain: np.ndarray, saturation_nm: float) -> None:
-        self.name = name
-        self.gain = np.asarray(gain, dtype=float).copy()
-        self.saturation_nm = saturation_nm
-        self._k = tuple(float(v) for v in self.gain)
+class DelayedFeedback(StateFeedback):
+    """c_k = clip(-K [x_hat_k, a_k]): a discrete law that knows the torque already in flight
+    (the gain has five entries, the last for the applied torque)."""
 
     def step(self, x_hat, applied_nm, measurement=None, balancing=True) -> float:
         return self._limit(_delayed_state_feedback(*self._k, x_hat[0], x_hat[1], x_hat[2], x_hat[3],
