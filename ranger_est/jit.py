@@ -87,7 +87,14 @@ _NEIGHBOURS: dict[tuple[str, int], tuple[types.ModuleType, ...]] = {}
 
 def _neighbours(module: types.ModuleType) -> tuple[types.ModuleType, ...]:
     """The modules ``module``'s globals are or come from (memoized while its namespace is
-    unchanged in size: a module being executed gains names as it goes)."""
+    unchanged in size: a module being executed gains names as it goes).
+
+    A package's ``__init__`` is stamped but not followed: it re-exports its submodules' names (and
+    public records name it as their module), so following it would stamp every kernel with the
+    whole package; the submodules a kernel uses are reached through the functions it calls.
+    """
+    if hasattr(module, "__path__"):
+        return ()
     key = (module.__name__, len(vars(module)))
     found = _NEIGHBOURS.get(key)
     if found is None:
