@@ -196,7 +196,7 @@ def _closed_loop_blocks(closed: dict | None) -> list:
         f"and full release (paper, Section 5). Balanced: still up {closed['balance_s']:g} s after the "
         "release; Wilson 95 % interval. Times to fall are over the trials that fell; torque and θ "
         "error RMS pooled over the balance-mode ticks of all trials, torque peak the median "
-        "dominant frequency (ranger_est.sim.monte_carlo.summarize, as ranger-est balance)."
+        "dominant frequency (ranger_est.loop.monte_carlo.summarize, as ranger-est balance)."
     )))
     rows, failed = [], []
     for r in closed["results"]:
