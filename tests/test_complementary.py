@@ -264,7 +264,7 @@ def test_walking_biases_converge_to_the_simulated_ones(walk, walk_estimates):
     _, run, n0 = walk
     late = slice(n0 + 60000, None)
     for leg in ("outer", "inner"):
-        err = walk_estimates[f"gyro_bias_{leg}_rad_s"][late] - run.hidden[f"gyro_{leg}_bias_rad_s"][late]
+        err = walk_estimates[f"gyro_bias_{leg}_rad_s"][late] - run.hidden[f"gyro_bias_{leg}_rad_s"][late]
         # The bias walks by 1.3-1.7e-3 rad/s per sqrt(s) (about 0.015 over the minute); the
         # estimate follows it within a few 1e-3.
         assert _rms(err) < 0.004, leg
@@ -376,7 +376,7 @@ def test_balance_x_axis_holds_theta_and_the_outer_bias():
     est = ComplementaryFilter(sensors, robot=BALANCE_ROBOT, mode="balance").run(run.frames)
     err = np.abs(est["theta"] - truth["theta_outer"])[n0:]
     assert np.mean(err[10000:]) < 0.0015
-    bias_err = (est["gyro_bias_outer_rad_s"] - run.hidden["gyro_outer_bias_rad_s"])[n0 + 10000:]
+    bias_err = (est["gyro_bias_outer_rad_s"] - run.hidden["gyro_bias_outer_rad_s"])[n0 + 10000:]
     assert _rms(bias_err) < 0.003
 
 
@@ -401,7 +401,7 @@ def test_balance_without_calibration_finds_the_turn_on_offsets():
     run.frames["robot_mode"] = ROBOT_MODES["balance"]
     est = ComplementaryFilter(SensorSuiteParameters(), robot=BALANCE_ROBOT, mode="balance").run(run.frames)
     assert abs(run.realization.gyro_outer_offset_rad_s) > 0.005
-    bias_err = (est["gyro_bias_outer_rad_s"] - run.hidden["gyro_outer_bias_rad_s"])[20000:]
+    bias_err = (est["gyro_bias_outer_rad_s"] - run.hidden["gyro_bias_outer_rad_s"])[20000:]
     assert _rms(bias_err) < 0.003
     assert np.mean(np.abs(est["theta"] - truth["theta_outer"])[20000:]) < 0.002
 
@@ -484,7 +484,7 @@ def test_calibration_pose_and_gyro_offsets_in_rad_s(walk, walk_estimates):
     assert est["theta"][n0 - 1] == pytest.approx(truth["theta_outer"][n0 - 1], abs=0.006)
     assert est["stance"][n0 - 1] == 1
     for leg in ("outer", "inner"):
-        true_bias = np.mean(run.hidden[f"gyro_{leg}_bias_rad_s"][:n0])
+        true_bias = np.mean(run.hidden[f"gyro_bias_{leg}_rad_s"][:n0])
         noise = SensorSuiteParameters().hardware.gyro_inner.noise_density_rad_s_rthz * math.sqrt(500.0)
         assert est[f"gyro_bias_{leg}_rad_s"][n0 - 1] == pytest.approx(true_bias, abs=6 * noise / math.sqrt(n0))
 

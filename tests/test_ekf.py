@@ -97,8 +97,8 @@ def test_linear_case_equals_the_linear_kalman_filter(case):
     ekf_kernel.initialize(Z[0], np.zeros(fe.N_CALIBRATION), est.settings, est.noise, x0, P0)
     kf = KalmanFilter(dim_x=n_x, dim_z=3)
     kf.x, kf.P = x0.copy(), P0.copy()
-    r = np.diag([est.settings[ekf_memory.K_R_GYRO_OUTER], est.settings[ekf_memory.K_R_GYRO_INNER],
-                 est.settings[ekf_memory.K_R_HIP]])
+    r = np.diag([est.settings[ekf_memory.CFG_R_GYRO_OUTER], est.settings[ekf_memory.CFG_R_GYRO_INNER],
+                 est.settings[ekf_memory.CFG_R_HIP]])
     dt = SENSORS.nominal.dt_s
     a = np.exp(-dt * 2 * np.pi * params.disturbance_torque_bandwidth_hz)
     F = np.eye(n_x)
@@ -117,7 +117,7 @@ def test_linear_case_equals_the_linear_kalman_filter(case):
         H[2, 2], H[2, 9] = 1.0, s
         rk = r.copy()
         if s == 0.0:  # no torque: the gears float in their play
-            rk[2, 2] += est.settings[ekf_memory.K_R_HIP_PLAY]
+            rk[2, 2] += est.settings[ekf_memory.CFG_R_HIP_PLAY]
         kf.update(np.array([z[fe.M_GYRO_OUTER], z[fe.M_GYRO_INNER], z[fe.M_HIP]]), R=rk, H=H)
         states.append(kf.x[:4].copy())
     np.testing.assert_allclose(out.states, np.array(states), rtol=0, atol=1e-10)
@@ -153,9 +153,9 @@ def test_balance_ten_minutes_no_growth():
 def test_gyro_biases_converge_to_the_simulated_ones(case):
     _, run, est_obj, est = case
     P = est_obj.state_covariance
-    for name, hidden, idx in (("gyro_bias_outer_rad_s", "gyro_outer_bias_rad_s", ekf_models.X_BIAS_OUTER),
-                              ("gyro_bias_inner_rad_s", "gyro_inner_bias_rad_s", ekf_models.X_BIAS_INNER)):
-        err = est[name][-1] - run.hidden[hidden][-1]
+    for name, idx in (("gyro_bias_outer_rad_s", ekf_models.X_BIAS_OUTER),
+                      ("gyro_bias_inner_rad_s", ekf_models.X_BIAS_INNER)):
+        err = est[name][-1] - run.hidden[name][-1]  # estimate and truth share the name
         sd = np.sqrt(P[idx, idx])
         assert abs(err) <= 4.0 * sd
         # ... and far inside the turn-on spread the calibration started from.
@@ -165,7 +165,7 @@ def test_gyro_biases_converge_to_the_simulated_ones(case):
     frames["robot_mode"] = ROBOT_MODES["balance"]
     e = ExtendedKalmanEstimator(CONTEXT)
     out = e.run(frames)
-    err = out["gyro_bias_outer_rad_s"][-1] - run.hidden["gyro_outer_bias_rad_s"][-1]
+    err = out["gyro_bias_outer_rad_s"][-1] - run.hidden["gyro_bias_outer_rad_s"][-1]
     assert abs(err) <= 4.0 * np.sqrt(e.state_covariance[ekf_models.X_BIAS_OUTER, ekf_models.X_BIAS_OUTER])
 
 
@@ -193,7 +193,7 @@ def test_spike_below_the_gate_moves_the_estimate_at_most_as_the_gate_allows(case
     _, run, est_obj, base = case
     k = N_CAL + 8000
     gate = est_obj.params.gate_threshold
-    r_gyro = est_obj.settings[ekf_memory.K_R_GYRO_OUTER]
+    r_gyro = est_obj.settings[ekf_memory.CFG_R_GYRO_OUTER]
     codes_per_rad_s = SENSORS.nominal.gyro.codes_per_rad_s
     # Largest spike that passes: innovation sqrt(gate S) with S about r + P_theta_dot.
     s = r_gyro + base.covariance[k - 1, 1, 1]

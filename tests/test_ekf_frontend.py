@@ -127,7 +127,7 @@ def test_gyro_calibration_recovers_the_simulated_offsets():
     assert cal.samples == n_cal
     hw = params.hardware
     fs = params.nominal.loop_rate_hz
-    for which, name, imp in ((0, "gyro_outer_bias_rad_s", hw.gyro_outer), (1, "gyro_inner_bias_rad_s", hw.gyro_inner)):
+    for which, name, imp in ((0, "gyro_bias_outer_rad_s", hw.gyro_outer), (1, "gyro_bias_inner_rad_s", hw.gyro_inner)):
         # Independent answer: the mean of the hidden bias over the same frames. The white noise
         # of a raw sample (density sqrt(fs/2)) averages down to sigma/sqrt(N); 6 standard errors
         # plus the ADC's half-code quantization bias bound.

@@ -113,7 +113,7 @@ def test_bias_random_walk_and_turn_on_offset():
     suite = SensorSuite(replace(params, hardware=hw))
     n = 20000
     run = suite.simulate(constant_rate_truth(0.0, n=n), np.random.default_rng(3))
-    bias = run.hidden["gyro_inner_bias_rad_s"]
+    bias = run.hidden["gyro_bias_inner_rad_s"]
     steps = np.diff(np.concatenate([[run.realization.gyro_inner_offset_rad_s], bias]))
     assert abs(steps.std() / (walk * math.sqrt(1e-3)) - 1.0) < 6.0 / math.sqrt(2.0 * n)
     measured = gyro_codes_to_rate_rad_s(run.frames["gyro_inner_adc"], NOMINAL)

@@ -156,5 +156,5 @@ def test_simulate_returns_hidden_truth_and_frames_equal_to_frames():
     stream = suite.stream(8)
     for record in truth[:50]:
         stream.step(record)
-    assert stream.hidden["gyro_outer_bias_rad_s"] == run.hidden["gyro_outer_bias_rad_s"][49]
+    assert stream.hidden["gyro_bias_outer_rad_s"] == run.hidden["gyro_bias_outer_rad_s"][49]
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba.extending import register_jitable
 
+from ..errors import ParameterError
 from ..jit import kernel
 from ..model.linear import linearize, linearized_mass_matrix
 from ..model.parameters import RobotParameters
@@ -57,14 +58,14 @@ class MeasurementNoise:
 
     def __post_init__(self) -> None:
         if len(self.gyro_std_rad_s) != 2 or len(self.gyro_bias_walk_rad_s_rts) != 2:
-            raise ValueError("MeasurementNoise gyro figures are pairs (outer, inner)")
+            raise ParameterError("MeasurementNoise gyro figures are pairs (outer, inner)")
         positive = (*self.gyro_std_rad_s, self.encoder_std_rad, self.torque_disturbance_density_nm2_s)
         if not all(np.isfinite(v) and v > 0.0 for v in positive):
-            raise ValueError(f"MeasurementNoise noise levels must be positive numbers, got {self!r}")
+            raise ParameterError(f"MeasurementNoise noise levels must be positive numbers, got {self!r}")
         if not (np.isfinite(self.half_backlash_rad) and self.half_backlash_rad >= 0.0):
-            raise ValueError(f"MeasurementNoise.half_backlash_rad must be >= 0, got {self.half_backlash_rad!r}")
+            raise ParameterError(f"MeasurementNoise.half_backlash_rad must be >= 0, got {self.half_backlash_rad!r}")
         if not all(np.isfinite(v) and v >= 0.0 for v in self.gyro_bias_walk_rad_s_rts):
-            raise ValueError(f"MeasurementNoise bias walks must be numbers >= 0, got {self!r}")
+            raise ParameterError(f"MeasurementNoise bias walks must be numbers >= 0, got {self!r}")
 
 
 class LQGController(Controller):

@@ -36,7 +36,7 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float) -> tuple[np.
     P : (n, n) array, the stabilizing Riccati solution
     """
     if not (R > 0.0) or not np.isfinite(R):
-        raise ValueError(f"the control weight R must be a positive finite number, got {R!r}")
+        raise ParameterError(f"the control weight R must be a positive finite number, got {R!r}")
     b = np.asarray(B, dtype=float).reshape(-1, 1)
     P = scipy.linalg.solve_continuous_are(A, b, Q, np.array([[R]]))
     K = (b.T @ P).ravel() / R

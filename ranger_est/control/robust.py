@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..model.linear import linearize
 from ..model.parameters import RobotParameters
 from .discrete import delayed_lqr_gain, zero_order_hold
@@ -61,7 +62,7 @@ class RobustDesign:
         for name in ("torque_rate_weight", "swing_rate_weight"):
             value = getattr(self, name)
             if not (value >= 0.0) or not np.isfinite(value):
-                raise ValueError(f"RobustDesign.{name} must be >= 0, got {value!r}")
+                raise ParameterError(f"RobustDesign.{name} must be >= 0, got {value!r}")
 
     def state_weight(self, robot: RobotParameters) -> np.ndarray:
         """Q of the continuous cost: the base output's C^T C plus the swing-rate weight on phi_dot."""

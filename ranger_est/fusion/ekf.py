@@ -130,8 +130,8 @@ class ExtendedKalmanEstimator(Estimator):
         self.settings = pack_settings(self.params, nominal, self.kind)
         self.robot_constants = models.pack_robot(self.robot, nominal.accelerometer)
         self.noise = pack_process_noise(self.params)
-        self.settle_ticks = int(self.settings[mem.K_SETTLE_TICKS])
-        self.repeat_ticks = int(self.settings[mem.K_REPEAT_TICKS])
+        self.settle_ticks = int(self.settings[mem.CFG_SETTLE_TICKS])
+        self.repeat_ticks = int(self.settings[mem.CFG_REPEAT_TICKS])
         self.consts = np.concatenate([self.settings, self.robot_constants, self.noise, self.frontend.constants])
         self._active = np.zeros(models.N_ROWS, dtype=np.bool_)
         self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
@@ -200,9 +200,9 @@ class ExtendedKalmanEstimator(Estimator):
     def _filterpy_tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
         """The reference tick: our pieces around filterpy's predict and update."""
         kf = self._filterpy
-        S, G, K = self.scalars, self.calibration.state, self.settings
+        S, G, cfg = self.scalars, self.calibration.state, self.settings
         _update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
-        action, dt, torque_prev = _tick_begin(z, G, S, K)
+        action, dt, torque_prev = _tick_begin(z, G, S, cfg)
         ds_z, ds_slope = _double_stance_input(z, ds_z, ds_slope, S, action)
         y = np.empty(models.N_ROWS)
         h = np.empty(models.N_ROWS)
@@ -210,26 +210,26 @@ class ExtendedKalmanEstimator(Estimator):
         r = np.empty(models.N_ROWS)
         active = np.zeros(models.N_ROWS, dtype=np.bool_)
         if action == kern.HOLD:
-            _initialize(z, G, K, self.noise, kf.x, kf.P)
+            _initialize(z, G, cfg, self.noise, kf.x, kf.P)
             n_gated = 0
             if not math.isnan(ds_z):
-                _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
+                _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                               self._work_A)
                 _hold_rows(active)
-                n_gated = _gate(kf.P, H, r, y, h, active, K[mem.K_GATE])
+                n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
                 self._filterpy_update(y, h, H, r, active)
             self.x[:] = kf.x
             self.P[:] = kf.P
             _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, False, False)
             return
         if action == kern.INITIALIZE:
-            _initialize(z, G, K, self.noise, kf.x, kf.P)
+            _initialize(z, G, cfg, self.noise, kf.x, kf.P)
         else:
             _process_noise(dt, self.kind, self.noise, kf.Q)
             kf.predict(u=(torque_prev, dt))
-        missing = _measurements(z, ds_z, ds_slope, kf.x, G, K, self.robot_constants, y, h, H, r, active,
+        missing = _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                                 self._work_A)
-        n_gated = _gate(kf.P, H, r, y, h, active, K[mem.K_GATE])
+        n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
         self._filterpy_update(y, h, H, r, active)
         self.x[:] = kf.x
         self.P[:] = kf.P

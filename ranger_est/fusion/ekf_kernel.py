@@ -29,22 +29,22 @@ from numba.extending import register_jitable
 from ..jit import kernel
 from . import frontend as fe
 from .ekf_memory import (
-    K_BACKLASH0,
-    K_DT_S,
-    K_GATE,
-    K_KIND,
-    K_Q_BIAS_INNER,
-    K_Q_BIAS_OUTER,
-    K_REPEAT_TICKS,
-    K_SD_ACCEL_OFFSET,
-    K_SD_BACKLASH,
-    K_SD_BIAS,
-    K_SD_PHI,
-    K_SD_RATE,
-    K_SD_SCALE,
-    K_SD_THETA,
-    K_SETTLE_TICKS,
-    K_THETA0,
+    CFG_BACKLASH0,
+    CFG_DT_S,
+    CFG_GATE,
+    CFG_KIND,
+    CFG_Q_BIAS_INNER,
+    CFG_Q_BIAS_OUTER,
+    CFG_REPEAT_TICKS,
+    CFG_SD_ACCEL_OFFSET,
+    CFG_SD_BACKLASH,
+    CFG_SD_BIAS,
+    CFG_SD_PHI,
+    CFG_SD_RATE,
+    CFG_SD_SCALE,
+    CFG_SD_THETA,
+    CFG_SETTLE_TICKS,
+    CFG_THETA0,
     O_BIAS_INNER,
     O_BIAS_OUTER,
     O_GATED,
@@ -173,7 +173,7 @@ def double_stance_input(z, ds_z, ds_slope, S, action):
 
 
 @register_jitable
-def tick_begin(z, G, S, K):
+def tick_begin(z, G, S, cfg):
     """Calibration, tick length and action of one tick.
 
     Returns
@@ -187,7 +187,7 @@ def tick_begin(z, G, S, K):
         The hip torque commanded on the previous frame and held over this tick (0 if unknown).
     """
     t = z[fe.M_T]
-    dt = K[K_DT_S]
+    dt = cfg[CFG_DT_S]
     if not math.isnan(S[S_T_PREV]) and t > S[S_T_PREV]:
         dt = t - S[S_T_PREV]
     if not math.isnan(t):
@@ -206,7 +206,7 @@ def tick_begin(z, G, S, K):
 
 
 @register_jitable
-def initialize(z, G, K, N, x, P):
+def initialize(z, G, cfg, N, x, P):
     """Prior of a fresh start (after calibration or at the first frame), in place.
 
     theta at ``theta0`` (upright); rates zero (the robot starts at rest); phi from the encoder
@@ -219,29 +219,29 @@ def initialize(z, G, K, N, x, P):
         for j in range(N_STATE):
             P[i, j] = 0.0
     s = torque_sign(z[fe.M_TORQUE])
-    x[X_THETA] = K[K_THETA0]
-    x[X_BACKLASH] = K[K_BACKLASH0]
+    x[X_THETA] = cfg[CFG_THETA0]
+    x[X_BACKLASH] = cfg[CFG_BACKLASH0]
     phi = z[fe.M_HIP]
-    x[X_PHI] = 0.0 if math.isnan(phi) else phi - s * K[K_BACKLASH0]
-    P[X_THETA, X_THETA] = K[K_SD_THETA] ** 2
-    P[X_THETA_DOT, X_THETA_DOT] = K[K_SD_RATE] ** 2
-    P[X_PHI_DOT, X_PHI_DOT] = K[K_SD_RATE] ** 2
-    P[X_PHI, X_PHI] = K[K_SD_PHI] ** 2 if not math.isnan(phi) else 1.0
+    x[X_PHI] = 0.0 if math.isnan(phi) else phi - s * cfg[CFG_BACKLASH0]
+    P[X_THETA, X_THETA] = cfg[CFG_SD_THETA] ** 2
+    P[X_THETA_DOT, X_THETA_DOT] = cfg[CFG_SD_RATE] ** 2
+    P[X_PHI_DOT, X_PHI_DOT] = cfg[CFG_SD_RATE] ** 2
+    P[X_PHI, X_PHI] = cfg[CFG_SD_PHI] ** 2 if not math.isnan(phi) else 1.0
     n_cal = G[fe.G_COUNT]
     if n_cal >= 2.0:
-        window = n_cal * K[K_DT_S]
+        window = n_cal * cfg[CFG_DT_S]
         # The mean over a window of a random walk differs from its end value by var q T / 3.
-        P[X_BIAS_OUTER, X_BIAS_OUTER] = fe.calibration_standard_error(G, 0) ** 2 + K[K_Q_BIAS_OUTER] * window / 3.0
-        P[X_BIAS_INNER, X_BIAS_INNER] = fe.calibration_standard_error(G, 1) ** 2 + K[K_Q_BIAS_INNER] * window / 3.0
+        P[X_BIAS_OUTER, X_BIAS_OUTER] = fe.calibration_standard_error(G, 0) ** 2 + cfg[CFG_Q_BIAS_OUTER] * window / 3.0
+        P[X_BIAS_INNER, X_BIAS_INNER] = fe.calibration_standard_error(G, 1) ** 2 + cfg[CFG_Q_BIAS_INNER] * window / 3.0
     else:
-        P[X_BIAS_OUTER, X_BIAS_OUTER] = K[K_SD_BIAS] ** 2
-        P[X_BIAS_INNER, X_BIAS_INNER] = K[K_SD_BIAS] ** 2
-    P[X_ACCEL_Z, X_ACCEL_Z] = K[K_SD_ACCEL_OFFSET] ** 2
-    P[X_ACCEL_X, X_ACCEL_X] = K[K_SD_ACCEL_OFFSET] ** 2
-    P[X_BACKLASH, X_BACKLASH] = K[K_SD_BACKLASH] ** 2
+        P[X_BIAS_OUTER, X_BIAS_OUTER] = cfg[CFG_SD_BIAS] ** 2
+        P[X_BIAS_INNER, X_BIAS_INNER] = cfg[CFG_SD_BIAS] ** 2
+    P[X_ACCEL_Z, X_ACCEL_Z] = cfg[CFG_SD_ACCEL_OFFSET] ** 2
+    P[X_ACCEL_X, X_ACCEL_X] = cfg[CFG_SD_ACCEL_OFFSET] ** 2
+    P[X_BACKLASH, X_BACKLASH] = cfg[CFG_SD_BACKLASH] ** 2
     P[X_TORQUE, X_TORQUE] = N[Q_TORQUE_VAR]
-    P[X_SCALE_OUTER, X_SCALE_OUTER] = K[K_SD_SCALE] ** 2
-    P[X_SCALE_INNER, X_SCALE_INNER] = K[K_SD_SCALE] ** 2
+    P[X_SCALE_OUTER, X_SCALE_OUTER] = cfg[CFG_SD_SCALE] ** 2
+    P[X_SCALE_INNER, X_SCALE_INNER] = cfg[CFG_SD_SCALE] ** 2
 
 
 @register_jitable
@@ -296,40 +296,40 @@ def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
 
 
 @register_jitable
-def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw):
+def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, bw):
     """One EKF tick on a measurement vector ``z`` (module docstring), compiled path.
 
     ``fw, bw``: the float scratch and row flags of :func:`workspace_views`.
     """
     W = workspace_views(fw, bw)
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
-    action, dt, torque_prev = tick_begin(z, G, S, K)
+    action, dt, torque_prev = tick_begin(z, G, S, cfg)
     ds_z, ds_slope = double_stance_input(z, ds_z, ds_slope, S, action)
     y, h, H, r, active = W.y, W.h, W.H, W.r, W.active
     if action == HOLD:
         # Held in cal_gyros: report the prior a fresh start would have, set by the double
         # stance when the robot stands on both feet.
-        initialize(z, G, K, N, x, P)
+        initialize(z, G, cfg, N, x, P)
         n_gated = 0
         if not math.isnan(ds_z):
-            measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W.A)
+            measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A)
             hold_rows(active)
-            n_gated = gate(P, H, r, y, h, active, K[K_GATE])
+            n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
             update(x, P, y, h, H, r, active, W)
         write_estimate(out, t_ms, x, P, cov, S, G, n_gated, False, False)
         return
     F, Q, xn = W.F, W.Q, W.prior
     if action == INITIALIZE:
-        initialize(z, G, K, N, x, P)
+        initialize(z, G, cfg, N, x, P)
     else:
-        kind = int(K[K_KIND])
+        kind = int(cfg[CFG_KIND])
         process_noise(dt, kind, N, Q)
         transition(x, torque_prev, dt, kind, Rb, N, xn, F, W.A)
         for i in range(N_STATE):
             x[i] = xn[i]
         predict(P, F, Q, W.matrix)
-    missing = measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, W.A)
-    n_gated = gate(P, H, r, y, h, active, K[K_GATE])
+    missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A)
+    n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
     update(x, P, y, h, H, r, active, W)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
 
@@ -337,10 +337,10 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, cov, fw, bw)
 @kernel
 def front_batch(frames, mem, consts, Z, events):
     """Convert a frame array and mark the double-stance events (one pass, compiled)."""
-    K, _, _, C = constant_views(consts)
+    cfg, _, _, C = constant_views(consts)
     _, _, _, _, _, _, D, U, _ = memory_views(mem)
-    settle = K[K_SETTLE_TICKS]
-    repeat = K[K_REPEAT_TICKS]
+    settle = cfg[CFG_SETTLE_TICKS]
+    repeat = cfg[CFG_REPEAT_TICKS]
     for k in range(frames.shape[0]):
         fe.convert_tick(frames[k], C, U, Z[k])
         events[k] = double_stance_event(D, Z[k], settle, repeat) if settle > 0 else False
@@ -351,9 +351,9 @@ def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out):
     """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS); output rows
     ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4)."""
     x, P, S, G, _, _, _, _, fw = memory_views(mem)
-    K, Rb, N, _ = constant_views(consts)
+    cfg, Rb, N, _ = constant_views(consts)
     for k in range(Z.shape[0]):
-        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, K, Rb, N, out[k], cov[k], fw, bw)
+        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, cfg, Rb, N, out[k], cov[k], fw, bw)
 
 
 @kernel
@@ -362,12 +362,12 @@ def step_front(frames, mem, consts, bw, covs, records, i):
     solver, filter it and fill ``records[i]`` and ``covs[i]``. Returns True when the tick is
     done; False leaves the measurement vector in memory for :func:`step_finish`."""
     x, P, S, G, out, z, D, U, fw = memory_views(mem)
-    K, Rb, N, C = constant_views(consts)
+    cfg, Rb, N, C = constant_views(consts)
     fe.convert_tick(frames[0], C, U, z)
-    settle = K[K_SETTLE_TICKS]
-    if settle > 0 and double_stance_event(D, z, settle, K[K_REPEAT_TICKS]):
+    settle = cfg[CFG_SETTLE_TICKS]
+    if settle > 0 and double_stance_event(D, z, settle, cfg[CFG_REPEAT_TICKS]):
         return False
-    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, K, Rb, N, out, covs[i], fw, bw)
+    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw)
     write_record(out, records, i)
     return True
 
@@ -386,6 +386,6 @@ def loop_step(frames, truth, k, estimates, state):
 def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i):
     """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
     x, P, S, G, out, z, _, _, fw = memory_views(mem)
-    K, Rb, N, _ = constant_views(consts)
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, K, Rb, N, out, covs[i], fw, bw)
+    cfg, Rb, N, _ = constant_views(consts)
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw)
     write_record(out, records, i)

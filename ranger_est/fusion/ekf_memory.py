@@ -17,11 +17,12 @@ from numba.extending import register_jitable
 from . import frontend as fe
 from .ekf_models import N_DYNAMIC, N_PROCESS, N_ROBOT, N_ROWS, N_STATE
 
-# Packed filter settings (:func:`ranger_est.fusion.ekf.pack_settings`).
-(K_KIND, K_GATE, K_R_GYRO_OUTER, K_R_GYRO_INNER, K_R_HIP, K_R_HIP_PLAY, K_R_ACCEL, K_R_ACCEL_WALK,
- K_R_DOUBLE_STANCE, K_USE_ACCEL_Z, K_USE_ACCEL_X, K_DT_S, K_THETA0, K_SD_THETA, K_SD_RATE,
- K_SD_PHI, K_SD_BIAS, K_Q_BIAS_OUTER, K_Q_BIAS_INNER, K_SD_ACCEL_OFFSET, K_BACKLASH0,
- K_SD_BACKLASH, K_SETTLE_TICKS, K_SD_SCALE, K_REPEAT_TICKS) = range(25)
+# Packed filter settings ``cfg`` (:func:`ranger_est.fusion.ekf_parameters.pack_settings`), named CFG_ so that
+# no setting reads like the Kalman gain K.
+(CFG_KIND, CFG_GATE, CFG_R_GYRO_OUTER, CFG_R_GYRO_INNER, CFG_R_HIP, CFG_R_HIP_PLAY, CFG_R_ACCEL, CFG_R_ACCEL_WALK,
+ CFG_R_DOUBLE_STANCE, CFG_USE_ACCEL_Z, CFG_USE_ACCEL_X, CFG_DT_S, CFG_THETA0, CFG_SD_THETA, CFG_SD_RATE,
+ CFG_SD_PHI, CFG_SD_BIAS, CFG_Q_BIAS_OUTER, CFG_Q_BIAS_INNER, CFG_SD_ACCEL_OFFSET, CFG_BACKLASH0,
+ CFG_SD_BACKLASH, CFG_SETTLE_TICKS, CFG_SD_SCALE, CFG_REPEAT_TICKS) = range(25)
 N_SETTINGS = 25
 
 # Scalar filter state.
@@ -119,17 +120,17 @@ def memory_views(mem):
 
 @register_jitable
 def constant_views(consts):
-    """(settings K, robot constants, process-noise parameters, front-end conversion constants)
+    """(settings cfg, robot constants, process-noise parameters, front-end conversion constants)
     as views of one buffer of CONSTANTS_SIZE."""
     o = 0
-    K = consts[o:o + N_SETTINGS]
+    cfg = consts[o:o + N_SETTINGS]
     o += N_SETTINGS
     Rb = consts[o:o + N_ROBOT]
     o += N_ROBOT
     N = consts[o:o + N_PROCESS]
     o += N_PROCESS
     C = consts[o:o + fe.N_CONSTANTS]
-    return K, Rb, N, C
+    return cfg, Rb, N, C
 
 
 @register_jitable

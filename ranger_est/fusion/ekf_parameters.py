@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..model.feet import WalkerGeometry
 from ..sensors.parameters import G_STANDARD
 from . import ekf_memory as mem
@@ -169,16 +170,16 @@ class EKFParameters:
 
     def __post_init__(self) -> None:
         if self.process_model not in (*PROCESS_MODELS, "auto"):
-            raise ValueError(f"EKFParameters.process_model must be dynamic, kinematic or auto, got {self.process_model!r}")
+            raise ParameterError(f"EKFParameters.process_model must be dynamic, kinematic or auto, got {self.process_model!r}")
         if self.backend not in BACKENDS:
-            raise ValueError(f"EKFParameters.backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+            raise ParameterError(f"EKFParameters.backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
+                raise ParameterError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
         for name in ("gate_threshold", "disturbance_torque_bandwidth_hz"):
             if not getattr(self, name) > 0.0:
-                raise ValueError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
+                raise ParameterError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
 
     @classmethod
     def from_options(cls, options: dict) -> EKFParameters:
@@ -186,47 +187,48 @@ class EKFParameters:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(options) - known)
         if unknown:
-            raise ValueError(f"unknown EKF option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+            raise ParameterError(f"unknown EKF option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
         return replace(cls(), **options)
 
 
 def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
-    """The kernel's settings vector (``ekf_kernel.K_*``) from the parameters and nominal sensors."""
+    """The kernel's settings vector ``cfg`` (slots ``ekf_memory.CFG_*``) from the parameters and
+    the nominal sensors (the Kalman gain is the update's own ``k``, not a setting)."""
     fs = nominal.loop_rate_hz
     gyro_lsb = 1.0 / nominal.gyro.codes_per_rad_s
     accel_lsb = 1.0 / nominal.accelerometer.codes_per_m_s2
-    K = np.zeros(mem.N_SETTINGS)
-    K[mem.K_KIND] = kind
-    K[mem.K_GATE] = params.gate_threshold
-    K[mem.K_R_GYRO_OUTER] = params.gyro_noise_outer_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
-    K[mem.K_R_GYRO_INNER] = params.gyro_noise_inner_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
-    K[mem.K_R_HIP] = (params.hip_encoder_noise_counts / nominal.hip_encoder.counts_per_rad) ** 2
+    cfg = np.zeros(mem.N_SETTINGS)
+    cfg[mem.CFG_KIND] = kind
+    cfg[mem.CFG_GATE] = params.gate_threshold
+    cfg[mem.CFG_R_GYRO_OUTER] = params.gyro_noise_outer_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
+    cfg[mem.CFG_R_GYRO_INNER] = params.gyro_noise_inner_rad_s_rthz**2 * fs / 2.0 + gyro_lsb**2 / 12.0
+    cfg[mem.CFG_R_HIP] = (params.hip_encoder_noise_counts / nominal.hip_encoder.counts_per_rad) ** 2
     # Gears free (no torque): the play is uniform over +-half backlash, variance (2 beta)^2 / 12.
-    K[mem.K_R_HIP_PLAY] = params.half_backlash_rad**2 / 3.0
-    K[mem.K_R_ACCEL] = params.accel_noise_m_s2_rthz**2 * fs / 2.0 + accel_lsb**2 / 12.0
-    K[mem.K_R_ACCEL_WALK] = params.accel_walk_std_m_s2**2
-    K[mem.K_R_DOUBLE_STANCE] = params.double_stance_std_rad**2
+    cfg[mem.CFG_R_HIP_PLAY] = params.half_backlash_rad**2 / 3.0
+    cfg[mem.CFG_R_ACCEL] = params.accel_noise_m_s2_rthz**2 * fs / 2.0 + accel_lsb**2 / 12.0
+    cfg[mem.CFG_R_ACCEL_WALK] = params.accel_walk_std_m_s2**2
+    cfg[mem.CFG_R_DOUBLE_STANCE] = params.double_stance_std_rad**2
     accel = kind == models.DYNAMIC or params.accel_in_walking
-    K[mem.K_USE_ACCEL_Z] = 1.0 if (accel and params.use_accel_z) else 0.0
-    K[mem.K_USE_ACCEL_X] = 1.0 if (accel and params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
-    K[mem.K_DT_S] = nominal.dt_s
-    K[mem.K_THETA0] = params.theta0_rad
+    cfg[mem.CFG_USE_ACCEL_Z] = 1.0 if (accel and params.use_accel_z) else 0.0
+    cfg[mem.CFG_USE_ACCEL_X] = 1.0 if (accel and params.use_accel_x and nominal.accelerometer.x_axis_enabled) else 0.0
+    cfg[mem.CFG_DT_S] = nominal.dt_s
+    cfg[mem.CFG_THETA0] = params.theta0_rad
     if params.theta_std_rad is not None:
-        K[mem.K_SD_THETA] = params.theta_std_rad
+        cfg[mem.CFG_SD_THETA] = params.theta_std_rad
     else:
-        K[mem.K_SD_THETA] = 0.03 if kind == models.DYNAMIC else 0.3
-    K[mem.K_SD_RATE] = params.rate_std_rad_s
-    K[mem.K_SD_PHI] = params.phi_std_rad
-    K[mem.K_SD_BIAS] = params.gyro_bias_std_rad_s
-    K[mem.K_Q_BIAS_OUTER] = params.gyro_bias_walk_outer_rad_s_rts**2
-    K[mem.K_Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
-    K[mem.K_SD_ACCEL_OFFSET] = params.accel_offset_std_m_s2
-    K[mem.K_BACKLASH0] = params.half_backlash_rad
-    K[mem.K_SD_BACKLASH] = params.half_backlash_std_rad
-    K[mem.K_SD_SCALE] = params.gyro_scale_std
-    K[mem.K_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
-    K[mem.K_REPEAT_TICKS] = int(round(params.double_stance_repeat_s * fs))
-    return K
+        cfg[mem.CFG_SD_THETA] = 0.03 if kind == models.DYNAMIC else 0.3
+    cfg[mem.CFG_SD_RATE] = params.rate_std_rad_s
+    cfg[mem.CFG_SD_PHI] = params.phi_std_rad
+    cfg[mem.CFG_SD_BIAS] = params.gyro_bias_std_rad_s
+    cfg[mem.CFG_Q_BIAS_OUTER] = params.gyro_bias_walk_outer_rad_s_rts**2
+    cfg[mem.CFG_Q_BIAS_INNER] = params.gyro_bias_walk_inner_rad_s_rts**2
+    cfg[mem.CFG_SD_ACCEL_OFFSET] = params.accel_offset_std_m_s2
+    cfg[mem.CFG_BACKLASH0] = params.half_backlash_rad
+    cfg[mem.CFG_SD_BACKLASH] = params.half_backlash_std_rad
+    cfg[mem.CFG_SD_SCALE] = params.gyro_scale_std
+    cfg[mem.CFG_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
+    cfg[mem.CFG_REPEAT_TICKS] = int(round(params.double_stance_repeat_s * fs))
+    return cfg
 
 
 def pack_process_noise(params: EKFParameters) -> np.ndarray:

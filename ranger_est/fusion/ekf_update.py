@@ -17,16 +17,16 @@ from numba.extending import register_jitable
 
 from . import frontend as fe
 from .ekf_memory import (
-    K_KIND,
-    K_R_ACCEL,
-    K_R_ACCEL_WALK,
-    K_R_DOUBLE_STANCE,
-    K_R_GYRO_INNER,
-    K_R_GYRO_OUTER,
-    K_R_HIP,
-    K_R_HIP_PLAY,
-    K_USE_ACCEL_X,
-    K_USE_ACCEL_Z,
+    CFG_KIND,
+    CFG_R_ACCEL,
+    CFG_R_ACCEL_WALK,
+    CFG_R_DOUBLE_STANCE,
+    CFG_R_GYRO_INNER,
+    CFG_R_GYRO_OUTER,
+    CFG_R_HIP,
+    CFG_R_HIP_PLAY,
+    CFG_USE_ACCEL_X,
+    CFG_USE_ACCEL_Z,
 )
 from .ekf_models import (
     KINEMATIC,
@@ -55,7 +55,7 @@ def torque_sign(torque):
 
 
 @register_jitable
-def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
+def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A):
     """Measurement vector ``y``, prediction ``h``, Jacobian ``H``, noise variances ``r`` and the
     rows present (``active``) this tick, in place. Returns True when a used reading is NaN.
     ``work_A`` (4, N_DYNAMIC) is scratch.
@@ -70,8 +70,8 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
     s = torque_sign(torque)
     if math.isnan(torque):
         torque = 0.0
-    kind = int(K[K_KIND])
-    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, K[K_USE_ACCEL_X] > 0.0,
+    kind = int(cfg[CFG_KIND])
+    measure(x, torque, s, ds_slope if not math.isnan(ds_slope) else 0.0, kind, cfg[CFG_USE_ACCEL_X] > 0.0,
             Rb, h, H, work_A)
     for i in range(N_ROWS):
         active[i] = False
@@ -84,14 +84,14 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
     y[Y_ACCEL_Z] = z[fe.M_ACCEL_Z]
     y[Y_ACCEL_X] = z[fe.M_ACCEL_X]
     y[Y_DOUBLE_STANCE] = ds_z
-    r[Y_GYRO_OUTER] = K[K_R_GYRO_OUTER]
-    r[Y_GYRO_INNER] = K[K_R_GYRO_INNER]
-    r[Y_HIP] = K[K_R_HIP] + (K[K_R_HIP_PLAY] if s == 0.0 else 0.0)
-    r[Y_ACCEL_Z] = K[K_R_ACCEL]
-    r[Y_ACCEL_X] = K[K_R_ACCEL]
-    r[Y_DOUBLE_STANCE] = K[K_R_DOUBLE_STANCE]
-    use_accel_z = K[K_USE_ACCEL_Z] > 0.0
-    use_accel_x = K[K_USE_ACCEL_X] > 0.0
+    r[Y_GYRO_OUTER] = cfg[CFG_R_GYRO_OUTER]
+    r[Y_GYRO_INNER] = cfg[CFG_R_GYRO_INNER]
+    r[Y_HIP] = cfg[CFG_R_HIP] + (cfg[CFG_R_HIP_PLAY] if s == 0.0 else 0.0)
+    r[Y_ACCEL_Z] = cfg[CFG_R_ACCEL]
+    r[Y_ACCEL_X] = cfg[CFG_R_ACCEL]
+    r[Y_DOUBLE_STANCE] = cfg[CFG_R_DOUBLE_STANCE]
+    use_accel_z = cfg[CFG_USE_ACCEL_Z] > 0.0
+    use_accel_x = cfg[CFG_USE_ACCEL_X] > 0.0
     if kind == KINEMATIC:
         if z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5:
             # Standing on both feet the rates are nearly zero and their estimates are gyro
@@ -105,8 +105,8 @@ def measurements(z, ds_z, ds_slope, x, G, K, Rb, y, h, H, r, active, work_A):
         if not single_outer:
             use_accel_z = False
             use_accel_x = False
-        r[Y_ACCEL_Z] += K[K_R_ACCEL_WALK]
-        r[Y_ACCEL_X] += K[K_R_ACCEL_WALK]
+        r[Y_ACCEL_Z] += cfg[CFG_R_ACCEL_WALK]
+        r[Y_ACCEL_X] += cfg[CFG_R_ACCEL_WALK]
     for i in range(Y_DOUBLE_STANCE):
         used = True
         if i == Y_ACCEL_Z:

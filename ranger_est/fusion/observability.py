@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..errors import ParameterError
 from ..model.double_stance import solve_double_stance_resting
 from ..model.parameters import RobotParameters
 from . import ekf_memory
@@ -74,9 +75,9 @@ class SensorCase:
 
     def __post_init__(self) -> None:
         if self.accel_axes not in ("none", "Z", "ZX"):
-            raise ValueError(f"accel_axes must be none, Z or ZX, got {self.accel_axes!r}")
+            raise ParameterError(f"accel_axes must be none, Z or ZX, got {self.accel_axes!r}")
         if self.process_model not in ("kinematic", "dynamic"):
-            raise ValueError(f"process_model must be kinematic or dynamic, got {self.process_model!r}")
+            raise ParameterError(f"process_model must be kinematic or dynamic, got {self.process_model!r}")
 
     @property
     def label(self) -> str:
@@ -159,7 +160,7 @@ def linearization(case: SensorCase, robot: RobotParameters | None = None, sensor
     robot = robot or RobotParameters()
     nominal = nominal_constants(sensors)
     kind = PROCESS_MODELS[case.process_model]
-    K = pack_settings(params, nominal, kind)
+    cfg = pack_settings(params, nominal, kind)
     Rb = models.pack_robot(robot, nominal.accelerometer)
     N = pack_process_noise(params)
     dt = nominal.dt_s
@@ -173,19 +174,19 @@ def linearization(case: SensorCase, robot: RobotParameters | None = None, sensor
     Hall = np.zeros((models.N_ROWS, models.N_STATE))
     models.measure(x, 0.0, 1.0, slope, kind, True, Rb, h, Hall, np.zeros((4, models.N_DYNAMIC)))
     rows = [models.Y_GYRO_OUTER, models.Y_GYRO_INNER, models.Y_HIP]
-    r = [K[ekf_memory.K_R_GYRO_OUTER], K[ekf_memory.K_R_GYRO_INNER], K[ekf_memory.K_R_HIP]]
-    walking_extra = K[ekf_memory.K_R_ACCEL_WALK] if kind == models.KINEMATIC else 0.0
+    r = [cfg[ekf_memory.CFG_R_GYRO_OUTER], cfg[ekf_memory.CFG_R_GYRO_INNER], cfg[ekf_memory.CFG_R_HIP]]
+    walking_extra = cfg[ekf_memory.CFG_R_ACCEL_WALK] if kind == models.KINEMATIC else 0.0
     if case.accel_axes in ("Z", "ZX"):
         rows.append(models.Y_ACCEL_Z)
-        r.append(K[ekf_memory.K_R_ACCEL] + walking_extra)
+        r.append(cfg[ekf_memory.CFG_R_ACCEL] + walking_extra)
     if case.accel_axes == "ZX":
         rows.append(models.Y_ACCEL_X)
-        r.append(K[ekf_memory.K_R_ACCEL] + walking_extra)
+        r.append(cfg[ekf_memory.CFG_R_ACCEL] + walking_extra)
     if case.double_stance:
         rows.append(models.Y_DOUBLE_STANCE)
-        r.append(K[ekf_memory.K_R_DOUBLE_STANCE] * step_period_s / dt)
+        r.append(cfg[ekf_memory.CFG_R_DOUBLE_STANCE] * step_period_s / dt)
     prior = np.zeros(models.N_STATE)
-    prior[models.X_THETA] = K[ekf_memory.K_SD_THETA]
+    prior[models.X_THETA] = cfg[ekf_memory.CFG_SD_THETA]
     prior[models.X_THETA_DOT] = prior[models.X_PHI_DOT] = params.rate_std_rad_s
     prior[models.X_PHI] = params.phi_std_rad
     prior[models.X_BIAS_OUTER] = prior[models.X_BIAS_INNER] = params.gyro_bias_std_rad_s

@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..fusion import registry
 from .config import ClosedLoopConfig
 from .engines import run_trial
@@ -240,16 +241,16 @@ def run_study(
         run in another process (see the module docs).
     """
     if not (isinstance(trials, int) and trials >= 1):
-        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+        raise ParameterError(f"trials must be a positive integer, got {trials!r}")
     if not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
     pairs = [tuple(p) for p in pairs]
     if not pairs:
         raise ValueError("no (estimator, controller) pair to run")
     if len(set(pairs)) != len(pairs):
         raise ValueError("an (estimator, controller) pair is listed twice")
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+        raise ParameterError(f"workers must be a positive integer, got {workers!r}")
     tasks = [(est, ctrl, i) for i in range(trials) for est, ctrl in pairs]
     results: dict[tuple[str, str], list[TrialResult | None]] = {p: [None] * trials for p in pairs}
     total = len(tasks)

@@ -119,8 +119,8 @@ INT_STATE = layout("SensorIntState", (
 I_TICK, I_CNT_PREV, I_STAMP, I_HAS_STAMP, I_CNT_AT, N_INT_STATE = INT_STATE
 # Columns of the hidden-truth rows written each tick
 HIDDEN_NAMES = (
-    "gyro_outer_bias_rad_s",
-    "gyro_inner_bias_rad_s",
+    "gyro_bias_outer_rad_s",
+    "gyro_bias_inner_rad_s",
     "out_of_plane_rate_rad_s",
     "accel_z_bias_m_s2",
     "accel_x_bias_m_s2",

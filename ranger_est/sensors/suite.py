@@ -176,7 +176,7 @@ class SensorRun:
     frames : ndarray of FRAME_DTYPE, (n,)
     realization : SensorRealization
     hidden : dict of str -> (n,) array
-        ``gyro_outer_bias_rad_s``, ``gyro_inner_bias_rad_s`` (true bias incl. turn-on offset,
+        ``gyro_bias_outer_rad_s``, ``gyro_bias_inner_rad_s`` (true bias incl. turn-on offset,
         model convention), ``out_of_plane_rate_rad_s``, ``accel_z_bias_m_s2``,
         ``accel_x_bias_m_s2``, and ``<joint>_motor_rad`` (motor-side angle in joint radians)
         for joint in hip, ankle_outer, ankle_inner. For tests and for judging bias estimates;
