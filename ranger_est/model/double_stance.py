@@ -144,9 +144,9 @@ class DoubleStance(NamedTuple):
     part_outer, part_inner : int8 arrays
         ``SoleContact`` code of the part of each foot that touches.
     consistent : bool array
-        True where each touching part is also that foot's lowest point, so the solution is a
-        physically possible stance (e.g. an ARC assumption whose arc point would lie beyond the heel
-        end is not).
+        True where each touching part is also that foot's lowest point and the hip is above the
+        ground, so the solution is a physically possible stance (e.g. an ARC assumption whose arc
+        point would lie beyond the heel end is not).
     """
 
     theta_outer: np.ndarray
@@ -196,14 +196,27 @@ def _wrap(angle):
 
 
 @register_jitable
+def is_resting(geo, theta, phi, psi_outer, psi_inner, part_outer, part_inner):
+    """Whether the double stance at ``theta`` stands: each assumed touching part is its foot's
+    lowest part, and the hip is above the ground (False for NaN)."""
+    return (not math.isnan(theta) and lowest_part_code(geo, theta, psi_outer) == part_outer
+            and lowest_part_code(geo, theta + phi, psi_inner) == part_inner
+            and hip_height(geo, theta, psi_outer, part_outer) > 0.0)
+
+
+@register_jitable
 def solve_outer(geo, phi, psi_outer, psi_inner, part_outer, part_inner):
     """Outer leg angle of a double stance with the given touching parts, rad (NaN: none).
 
     Rotating the rigid relative configuration by theta about the hip maps a point p to a height
     ``p_x sin(theta) + p_y cos(theta)``; both defining points at their ground depths gives
     ``rho sin(theta + beta) = c_inner - c_outer`` with ``v = p_inner - p_outer``,
-    ``rho = |v|``, ``beta = atan2(v_y, v_x)``; the root nearer upright is the physical one (it
-    keeps the feet below the hip).
+    ``rho = |v|``, ``beta = atan2(v_y, v_x)``: two roots. The physical one is the root at which
+    each assumed part is its foot's lowest part (:func:`is_resting`); where both roots or neither
+    qualify, the root nearer upright (it keeps the feet below the hip). Nearer upright alone is not
+    enough: with a foot on a corner and the legs nearly together, ``rho`` is small and both roots
+    lie within a few tenths of a radian of upright, and the nearer one can put the assumed corner
+    above the ground's touching point (``tests/test_double_stance_toe.py``).
     """
     po_x, po_y, c_o = defining_point(geo, 0.0, psi_outer, part_outer)
     pi_x, pi_y, c_i = defining_point(geo, phi, psi_inner, part_inner)
@@ -217,7 +230,11 @@ def solve_outer(geo, phi, psi_outer, psi_inner, part_outer, part_inner):
     s = math.asin(ratio)
     c0 = _wrap(s - beta)
     c1 = _wrap(math.pi - s - beta)
-    return c1 if abs(c1) < abs(c0) else c0
+    near, far = (c1, c0) if abs(c1) < abs(c0) else (c0, c1)
+    if (not is_resting(geo, near, phi, psi_outer, psi_inner, part_outer, part_inner)
+            and is_resting(geo, far, phi, psi_outer, psi_inner, part_outer, part_inner)):
+        return far
+    return near
 
 
 @register_jitable
@@ -229,17 +246,17 @@ def hip_height(geo, theta, psi_outer, part_outer):
 
 
 @register_jitable
-def is_resting(geo, theta, phi, psi_outer, psi_inner, part_outer, part_inner):
-    """Whether each assumed touching part is its foot's lowest part at ``theta`` (False for NaN)."""
-    return (not math.isnan(theta) and lowest_part_code(geo, theta, psi_outer) == part_outer
-            and lowest_part_code(geo, theta + phi, psi_inner) == part_inner)
-
-
-@register_jitable
 def solve_outer_resting(geo, phi, psi_outer, psi_inner):
     """Double stance with each foot resting on its lowest part (the scalar
-    :func:`solve_double_stance_resting`): from both arcs, re-choose each foot's touching part as
-    its lowest part at the last solution until the choice is stable (at most six times).
+    :func:`solve_double_stance_resting`).
+
+    From both arcs, re-choose each foot's touching part as its lowest part at the last solution
+    until the choice is stable (at most six times). The fixed point can walk into a pair of parts
+    that has no solution, or settle on the upside-down root (e.g. the back foot on its toe corner
+    with the legs nearly together and a large sole radius); then every pair of parts is tried and
+    the first that stands (:func:`is_resting`) is taken. It is the only one: for two convex feet
+    on flat ground there are two common supporting lines, and only one has the hip above the
+    ground.
 
     Returns
     -------
@@ -247,22 +264,29 @@ def solve_outer_resting(geo, phi, psi_outer, psi_inner):
     part_outer, part_inner : int
         SoleContact codes of the touching parts.
     consistent : bool
-        Each touching part is that foot's lowest point.
+        Each touching part is that foot's lowest point and the hip is above the ground.
     """
     part_o = _ARC
     part_i = _ARC
+    theta = math.nan
     for _ in range(6):
         theta = solve_outer(geo, phi, psi_outer, psi_inner, part_o, part_i)
         if math.isnan(theta):
-            return theta, part_o, part_i, False
+            break
         new_o = lowest_part_code(geo, theta, psi_outer)
         new_i = lowest_part_code(geo, theta + phi, psi_inner)
         if new_o == part_o and new_i == part_i:
-            return theta, part_o, part_i, True
+            if hip_height(geo, theta, psi_outer, part_o) > 0.0:
+                return theta, part_o, part_i, True
+            break
         part_o = new_o
         part_i = new_i
-    theta = solve_outer(geo, phi, psi_outer, psi_inner, part_o, part_i)
-    return theta, part_o, part_i, is_resting(geo, theta, phi, psi_outer, psi_inner, part_o, part_i)
+    for try_o in (_ARC, _HEEL, _TOE):
+        for try_i in (_ARC, _HEEL, _TOE):
+            candidate = solve_outer(geo, phi, psi_outer, psi_inner, try_o, try_i)
+            if is_resting(geo, candidate, phi, psi_outer, psi_inner, try_o, try_i):
+                return candidate, try_o, try_i, True
+    return theta, part_o, part_i, False
 
 
 @kernel
@@ -365,9 +389,10 @@ def solve_double_stance_resting(geometry: WalkerGeometry, phi, psi_outer, psi_in
     """Double stance with each foot resting on whatever part is lowest (arc, heel or toe corner).
 
     Iterates :func:`solve_double_stance`, starting from both arcs, re-choosing each foot's
-    touching part as its lowest part at the last solution, until the choice is stable
-    (:func:`solve_outer_resting`, compiled over the elements). This is the configuration flat
-    ground actually imposes for the given relative angles.
+    touching part as its lowest part at the last solution, until the choice is stable, and where
+    that finds no standing solution tries every pair of parts (:func:`solve_outer_resting`,
+    compiled over the elements). This is the configuration flat ground actually imposes for the
+    given relative angles.
     """
     shape, (phi, psi_o, psi_i) = _flat_angles(phi, psi_outer, psi_inner)
     po, pi_ = np.empty(phi.size, dtype=np.int64), np.empty(phi.size, dtype=np.int64)
