@@ -163,6 +163,19 @@ class Estimator(ABC):
         self.reset()
         return Estimates.from_steps([self.step(f) for f in frames])
 
+    def smoothing_layout(self):
+        """How the state this estimator records for smoothing maps to its estimate
+        (:class:`ranger_est.fusion.smoother.SmoothingLayout`), or None (default): the estimator
+        keeps no such record and cannot be smoothed."""
+        return None
+
+    def record_transitions(self, recorder) -> None:
+        """Write every following tick's prior, posterior and transition Jacobian into
+        ``recorder`` (a :class:`ranger_est.fusion.smoother.TransitionRecorder`: row
+        ``recorder.count`` of ``recorder.chunk``, then ``recorder.advance()``); None stops.
+        Only an estimator with a :meth:`smoothing_layout` implements it (``docs/extending.md``)."""
+        raise NotImplementedError(f"the {self.name or type(self).__name__!r} estimator records nothing to smooth")
+
     def kernel(self) -> CompiledStep | None:
         """The compiled form of :meth:`step` on this object's current state, or None (default).
 

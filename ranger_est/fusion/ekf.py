@@ -56,6 +56,7 @@ from .ekf_parameters import (
     pack_settings,
 )
 from .registry import register
+from .smoother import SmoothingLayout, TransitionRecorder, empty_records
 
 #: Estimate records and covariances allocated at a time by ``step``.
 _OUTPUT_BLOCK = 4096
@@ -139,12 +140,38 @@ class ExtendedKalmanEstimator(Estimator):
         self._next = 0
         self._work_A = np.empty((4, models.N_DYNAMIC))
         self._filterpy: ModelEKF | None = None
+        self._no_record = empty_records(0, models.N_STATE, models.N_DYNAMIC)
+        self._recorder: TransitionRecorder | None = None
         self.reset()
 
     @classmethod
     def from_context(cls, context: EstimatorContext) -> ExtendedKalmanEstimator:
         """Registry factory."""
         return cls(context)
+
+    def smoothing_layout(self) -> SmoothingLayout:
+        """The full state (:data:`.ekf_models.STATE_NAMES`) with the dynamic block as the
+        transition's non-identity part; the gyro bias fields are the calibration offsets plus
+        the residual bias states."""
+        return SmoothingLayout(models.N_STATE, models.N_DYNAMIC, (
+            ("theta", models.X_THETA), ("theta_dot", models.X_THETA_DOT), ("phi", models.X_PHI),
+            ("phi_dot", models.X_PHI_DOT), ("gyro_bias_outer_rad_s", models.X_BIAS_OUTER),
+            ("gyro_bias_inner_rad_s", models.X_BIAS_INNER)))
+
+    def record_transitions(self, recorder: TransitionRecorder | None) -> None:
+        """Write each following tick's prior, posterior and transition block into ``recorder``
+        (:mod:`.smoother`), in both backends; None stops. Without a recorder the compiled tick
+        only tests the length of empty arrays."""
+        if recorder is not None and (recorder.n, recorder.m) != (models.N_STATE, models.N_DYNAMIC):
+            raise ValueError(f"the EKF records {models.N_STATE} states with a {models.N_DYNAMIC}-state "
+                             f"transition block; the recorder holds {recorder.n} and {recorder.m}")
+        self._recorder = recorder
+
+    def _record_target(self):
+        """(record arrays, row) the next tick writes to; empty arrays when not recording."""
+        if self._recorder is None:
+            return self._no_record, 0
+        return self._recorder.chunk, self._recorder.count
 
     def input_fields(self) -> tuple[str, ...]:
         """Frame fields measured from (:mod:`.inputs`): gyros, hip, contacts, the accelerometer."""
@@ -198,8 +225,12 @@ class ExtendedKalmanEstimator(Estimator):
         return psi - self.params.ankle_compliance_rad_per_nm * torque_nm - side * self.params.ankle_half_backlash_rad
 
     def _filterpy_tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
-        """The reference tick: our pieces around filterpy's predict and update."""
+        """The reference tick: our pieces around filterpy's predict and update (and the
+        smoother's record of filterpy's prior, posterior and F, when recording)."""
         kf = self._filterpy
+        rec, ri = self._record_target()
+        recording = len(rec.link) > 0
+        nd = models.N_DYNAMIC
         S, G, cfg = self.scalars, self.calibration.state, self.settings
         _update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
         action, dt, torque_prev = _tick_begin(z, G, S, cfg)
@@ -211,6 +242,8 @@ class ExtendedKalmanEstimator(Estimator):
         active = np.zeros(models.N_ROWS, dtype=np.bool_)
         if action == kern.HOLD:
             _initialize(z, G, cfg, self.noise, kf.x, kf.P)
+            if recording:
+                rec.link[ri], rec.x_prior[ri], rec.P_prior[ri], rec.F[ri] = False, kf.x, kf.P, np.eye(nd)
             n_gated = 0
             if not math.isnan(ds_z):
                 _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
@@ -218,19 +251,29 @@ class ExtendedKalmanEstimator(Estimator):
                 _hold_rows(active)
                 n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
                 self._filterpy_update(y, h, H, r, active)
+            if recording:
+                rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
             self.x[:] = kf.x
             self.P[:] = kf.P
             _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, False, False)
             return
         if action == kern.INITIALIZE:
             _initialize(z, G, cfg, self.noise, kf.x, kf.P)
+            if recording:
+                rec.link[ri], rec.F[ri] = False, np.eye(nd)
         else:
             _process_noise(dt, self.kind, self.noise, kf.Q)
             kf.predict(u=(torque_prev, dt))
+            if recording:
+                rec.link[ri], rec.F[ri] = True, kf.F[:nd, :nd]
+        if recording:
+            rec.x_prior[ri], rec.P_prior[ri] = kf.x, kf.P
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                                 self._work_A)
         n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
         self._filterpy_update(y, h, H, r, active)
+        if recording:
+            rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
         self.x[:] = kf.x
         self.P[:] = kf.P
         _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, missing, action == kern.INITIALIZE)
@@ -260,17 +303,20 @@ class ExtendedKalmanEstimator(Estimator):
         self._next += 1
         records, covs = self._records, self._covs
         if self._filterpy is None:
-            if not kern.step_front(frames, self.memory, self.consts, self._active, covs, records, i):
+            rec, ri = self._record_target()
+            if not kern.step_front(frames, self.memory, self.consts, self._active, covs, records, i, rec, ri):
                 ds_z, ds_slope = self._double_stance_at(frames, 0, self._z)
                 kern.step_finish(float(frames["t_ms"][0]), ds_z, ds_slope, self.memory, self.consts,
-                                 self._active, covs, records, i)
-            return Estimate(records[i], covs[i])
-        z = self.frontend.step(frames)
-        event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks,
-                                                               float(self.repeat_ticks))
-        ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
-        self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
-        records[i] = tuple(self._out.tolist())
+                                 self._active, covs, records, i, rec, ri)
+        else:
+            z = self.frontend.step(frames)
+            event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks,
+                                                                   float(self.repeat_ticks))
+            ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
+            self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
+            records[i] = tuple(self._out.tolist())
+        if self._recorder is not None:
+            self._recorder.advance()
         return Estimate(records[i], covs[i])
 
     def kernel(self) -> CompiledStep | None:
@@ -278,7 +324,8 @@ class ExtendedKalmanEstimator(Estimator):
         the filterpy backend."""
         if self._filterpy is not None:
             return None
-        return CompiledStep(kern.loop_step, (self.memory, self.consts, self._active, np.empty((1, 4, 4))))
+        return CompiledStep(kern.loop_step, (self.memory, self.consts, self._active, np.empty((1, 4, 4)),
+                                             self._no_record))
 
     def run(self, frames: np.ndarray) -> Estimates:
         self.reset()
@@ -294,11 +341,24 @@ class ExtendedKalmanEstimator(Estimator):
         t_ms = frames["t_ms"].astype(float)
         out = np.empty((n, mem.N_OUT))
         cov = np.empty((n, 4, 4))
-        if self._filterpy is None:
-            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.memory, self.consts, self._active, cov, out)
+        recorder = self._recorder
+        if self._filterpy is None and recorder is None:
+            kern.run_batch(Z, t_ms, ds_z, ds_slope, self.memory, self.consts, self._active, cov, out,
+                           self._no_record, 0)
+        elif self._filterpy is None:
+            # Chunk by chunk of the recorder: the filter memory carries the run across calls.
+            a = 0
+            while a < n:
+                b = min(n, a + recorder.chunk_ticks - recorder.count)
+                kern.run_batch(Z[a:b], t_ms[a:b], ds_z[a:b], ds_slope[a:b], self.memory, self.consts,
+                               self._active, cov[a:b], out[a:b], recorder.chunk, recorder.count)
+                recorder.advance(b - a)
+                a = b
         else:
             for k in range(n):
                 self._filterpy_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], out[k], cov[k])
+                if recorder is not None:
+                    recorder.advance()
         records = np.empty(n, dtype=ESTIMATE_DTYPE)
         for i, (name, _, _) in enumerate(ESTIMATE_FIELDS):
             records[name] = out[:, i]

@@ -12,7 +12,11 @@ One tick (:func:`filter_tick`) is
 5. :func:`update`: the joint update of the accepted rows, Joseph form, evaluated row by row
    (equal to filterpy's joint update for rows linearized at the prior; no allocation: the
    kernel reuses scratch kept in the filter memory, :func:`workspace_views`);
-6. :func:`write_estimate`.
+6. :func:`write_estimate`;
+
+and, when a smoother asks for them (:func:`record_prior`, :func:`record_posterior`), the tick's
+prior, posterior and transition block are written into its record arrays
+(:mod:`.smoother`); without a recorder the arrays are empty and the tick only tests their length.
 
 The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
 and replaces 2 and 5 by ``ExtendedKalmanFilter.predict`` / ``update``; the tests hold the two to
@@ -296,12 +300,40 @@ def write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, reset):
 
 
 @register_jitable
-def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, bw):
+def record_prior(rec, i, x, P, F, link):
+    """Row ``i`` of the smoother's records (:class:`.smoother.TransitionRecords` ``rec``): the
+    prior, the transition's dynamic block (identity beyond it; the identity at a fresh start)
+    and whether the prior follows the previous tick's posterior."""
+    rec_link, x_prior, P_prior, _, _, F_block = rec
+    rec_link[i] = link
+    for a in range(N_STATE):
+        x_prior[i, a] = x[a]
+        for b in range(N_STATE):
+            P_prior[i, a, b] = P[a, b]
+    for a in range(N_DYNAMIC):
+        for b in range(N_DYNAMIC):
+            F_block[i, a, b] = F[a, b] if link else (1.0 if a == b else 0.0)
+
+
+@register_jitable
+def record_posterior(rec, i, x, P):
+    """The posterior of row ``i`` of the smoother's records."""
+    x_post, P_post = rec[3], rec[4]
+    for a in range(N_STATE):
+        x_post[i, a] = x[a]
+        for b in range(N_STATE):
+            P_post[i, a, b] = P[a, b]
+
+
+@register_jitable
+def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, bw, rec, ri):
     """One EKF tick on a measurement vector ``z`` (module docstring), compiled path.
 
-    ``fw, bw``: the float scratch and row flags of :func:`workspace_views`.
+    ``fw, bw``: the float scratch and row flags of :func:`workspace_views`. ``rec``: the
+    smoother's record arrays, written at row ``ri`` (empty arrays: no recording).
     """
     W = workspace_views(fw, bw)
+    recording = rec[0].shape[0] > 0
     update_stance(S, z[fe.M_CONTACT_OUTER], z[fe.M_CONTACT_INNER], z[fe.M_HIP])
     action, dt, torque_prev = tick_begin(z, G, S, cfg)
     ds_z, ds_slope = double_stance_input(z, ds_z, ds_slope, S, action)
@@ -310,12 +342,16 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
         # Held in cal_gyros: report the prior a fresh start would have, set by the double
         # stance when the robot stands on both feet.
         initialize(z, G, cfg, N, x, P)
+        if recording:
+            record_prior(rec, ri, x, P, W.F, False)
         n_gated = 0
         if not math.isnan(ds_z):
             measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A)
             hold_rows(active)
             n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
             update(x, P, y, h, H, r, active, W)
+        if recording:
+            record_posterior(rec, ri, x, P)
         write_estimate(out, t_ms, x, P, cov, S, G, n_gated, False, False)
         return
     F, Q, xn = W.F, W.Q, W.prior
@@ -328,9 +364,13 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
         for i in range(N_STATE):
             x[i] = xn[i]
         predict(P, F, Q, W.matrix)
+    if recording:
+        record_prior(rec, ri, x, P, F, action != INITIALIZE)
     missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A)
     n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
     update(x, P, y, h, H, r, active, W)
+    if recording:
+        record_posterior(rec, ri, x, P)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
 
 
@@ -347,27 +387,31 @@ def front_batch(frames, mem, consts, Z, events):
 
 
 @kernel
-def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out):
+def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out, rec, rec_start):
     """The compiled filter over measurement vectors ``Z`` (n, N_MEASUREMENTS); output rows
-    ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4)."""
+    ``out`` (n, N_OUT) and covariances ``cov`` (n, 4, 4); smoother records, when ``rec`` is not
+    empty, at rows ``rec_start + k``."""
     x, P, S, G, _, _, _, _, fw = memory_views(mem)
     cfg, Rb, N, _ = constant_views(consts)
     for k in range(Z.shape[0]):
-        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, cfg, Rb, N, out[k], cov[k], fw, bw)
+        filter_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], x, P, S, G, cfg, Rb, N, out[k], cov[k], fw, bw,
+                    rec, rec_start + k)
 
 
 @kernel
-def step_front(frames, mem, consts, bw, covs, records, i):
+def step_front(frames, mem, consts, bw, covs, records, i, rec, ri):
     """Streaming tick, fused: convert the frame and, unless a double-stance event needs the
-    solver, filter it and fill ``records[i]`` and ``covs[i]``. Returns True when the tick is
-    done; False leaves the measurement vector in memory for :func:`step_finish`."""
+    solver, filter it and fill ``records[i]`` and ``covs[i]`` (and row ``ri`` of the smoother's
+    records ``rec`` when not empty). Returns True when the tick is done; False leaves the
+    measurement vector in memory for :func:`step_finish`."""
     x, P, S, G, out, z, D, U, fw = memory_views(mem)
     cfg, Rb, N, C = constant_views(consts)
     fe.convert_tick(frames[0], C, U, z)
     settle = cfg[CFG_SETTLE_TICKS]
     if settle > 0 and double_stance_event(D, z, settle, cfg[CFG_REPEAT_TICKS]):
         return False
-    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw)
+    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw,
+                rec, ri)
     write_record(out, records, i)
     return True
 
@@ -377,15 +421,15 @@ def loop_step(frames, truth, k, estimates, state):
     """The compiled step the EKF publishes (``Estimator.kernel``): :func:`step_front` on
     ``frames[k]`` into ``estimates[k]``; False at a double-stance event (its solver runs in
     Python, :meth:`ExtendedKalmanEstimator.step`). ``state`` is (memory, constants, row flags,
-    covariance scratch (1, 4, 4))."""
-    memory, consts, active, cov = state
-    return step_front(frames[k:k + 1], memory, consts, active, cov, estimates[k:k + 1], 0)
+    covariance scratch (1, 4, 4), empty smoother records)."""
+    memory, consts, active, cov, rec = state
+    return step_front(frames[k:k + 1], memory, consts, active, cov, estimates[k:k + 1], 0, rec, 0)
 
 
 @kernel
-def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i):
+def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i, rec, ri):
     """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
     x, P, S, G, out, z, _, _, fw = memory_views(mem)
     cfg, Rb, N, _ = constant_views(consts)
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw)
+    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw, rec, ri)
     write_record(out, records, i)
