@@ -31,6 +31,8 @@ def register(subparsers) -> None:
     p.add_argument("--salvage", action="store_true", help="read past damaged chunks of LOG")
     add_max_record_bytes(p)
     p.add_argument("--gap-ms", type=float, default=None, help="gap threshold, ms (default 20)")
+    p.add_argument("--smooth", action="store_true",
+                   help="also write /ranger/estimate/NAME-smoothed: fixed-interval RTS over the whole log")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_plugin_option(p)
     p.set_defaults(handler=_replay)
@@ -48,6 +50,7 @@ def _replay(args: argparse.Namespace) -> int:
         max_record_bytes=args.max_record_bytes,
         policy=policy,
         progress=args.progress,
+        smooth=args.smooth,
     )
     if args.json:
         print_json(result.as_json())

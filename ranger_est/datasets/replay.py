@@ -12,6 +12,10 @@ Scores per estimator (null where the log is too short or has no truth):
 * ``abs_theta_at_10s_rad`` / ``_60s``: |theta error| at the first accepted tick whose time
   since the first frame is at least 10 s / 60 s;
 * ``abs_theta_at_end_rad``: |theta error| at the last tick with truth.
+
+With ``smooth``, each named estimator that records its transitions is also RTS-smoothed over the
+whole log (:mod:`.smoothed_replay`): ``/ranger/estimate/NAME-smoothed`` (and its errors) are
+written after the forward pass and scored under the name ``NAME-smoothed``.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from .metadata import LogMetadata
 from .plausibility import log_profile
 from .quality import InputMonitor, InputPolicy
 from .record_scan import DEFAULT_MAX_RECORD_BYTES
+from .smoothed_replay import TRUTH_COLUMNS, SmoothedTopic
 from .sparse import ReadingIntervals, RobotEstimates, sparsity
 from .topics import FRAMES_TOPIC, error_topic, estimate_topic
 
@@ -206,6 +211,7 @@ def replay(
     progress: Callable[[Iterable, int, str], Iterator] | None = None,
     block_size: int = 256,
     max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
+    smooth: bool = False,
 ) -> ReplayResult:
     """Replay a log through registered estimators and write their estimates and errors to ``out``.
 
@@ -231,6 +237,9 @@ def replay(
         Frames decoded at a time.
     max_record_bytes : int
         Largest record the reader loads (:class:`~ranger_est.datasets.log_reader.LogReader`).
+    smooth : bool
+        Also write and score each estimator's fixed-interval smoothing (module docstring); an
+        estimator that records no transitions is a :class:`ParameterError`.
 
     Returns
     -------
@@ -249,6 +258,21 @@ def replay(
         if getattr(model, "needs_truth", False) and not has_truth:
             raise LogError(f"the {name!r} estimator needs truth records; {reader.path} has none")
         model.reset()
+    smoothing: dict[str, SmoothedTopic] = {}
+    try:
+        for name, model in models.items() if smooth else ():
+            smoothing[name] = SmoothedTopic(name, model)
+        return _replay(reader, log, estimators, out, models, smoothing, context, force, salvage, policy,
+                       progress, block_size)
+    finally:
+        for topic in smoothing.values():
+            topic.discard()
+
+
+def _replay(reader, log, estimators, out, models, smoothing, context, force, salvage, policy, progress,
+            block_size) -> ReplayResult:
+    has_truth = reader.has_truth
+    written = list(estimators) + [t.smoothed for t in smoothing.values()]
     in_meta = reader.metadata or LogMetadata(source="unknown")
     out_meta = replace(
         in_meta,
@@ -259,25 +283,26 @@ def replay(
             "input_log": os.fspath(log),
             "original_source": in_meta.source,
             "estimators": list(estimators),
+            **({"smoothed": [t.smoothed for t in smoothing.values()]} if smoothing else {}),
             "gap_ms": (policy or InputPolicy()).gap_ms,
         },
     )
     monitor = InputMonitor(policy)
     intervals = ReadingIntervals(_contact_threshold(context))
-    scores = {name: ErrorScore() for name in estimators}
-    counts = {name: {"written": 0, "skipped_no_truth": 0} for name in estimators}
+    scores = {name: ErrorScore() for name in written}
+    counts = {name: {"written": 0, "skipped_no_truth": 0} for name in written}
     total_blocks = _expected_blocks(reader, block_size)
     with LogWriter(
         out,
         out_meta,
         frames=False,
-        estimators=list(estimators),
-        errors=list(estimators) if has_truth else [],
+        estimators=written,
+        errors=written if has_truth else [],
         force=force,
     ) as writer:
         channels = {
             name: (writer.channel(estimate_topic(name)), writer.channel(error_topic(name)) if has_truth else None)
-            for name in estimators
+            for name in written
         }
         blocks = reader.ticks(block_size)
         if progress is not None:
@@ -288,8 +313,12 @@ def replay(
             intervals.add(verdict.frames[verdict.accept])
             if t0_ms is None and len(block.frames):
                 t0_ms = int(block.frames["t_ms"][0])
-            _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts)
-        for name in estimators:
+            _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, smoothing)
+        for topic in smoothing.values():
+            est_ch, err_ch = channels[topic.smoothed]
+            counts[topic.smoothed]["written"] = topic.finish(writer, est_ch, err_ch, scores[topic.smoothed])
+            counts[topic.smoothed]["prior_not_positive_definite"] = topic.prior_not_positive_definite
+        for name in written:
             counts[name]["nonfinite_state"] = scores[name].nonfinite_estimates
         sparse = sparsity(models, intervals, context.robot)
         log_shows = None
@@ -299,7 +328,7 @@ def replay(
             ticks=monitor.accepted,
             scores={
                 name: scores[name].scores() if has_truth else dict.fromkeys(SCORE_NAMES)
-                for name in estimators
+                for name in written
             },
             input=monitor.summary(),
             estimates=counts,
@@ -362,13 +391,26 @@ _NO_COVARIANCE = (math.nan,) * 10
 _UPPER = np.triu_indices(4)
 
 
-def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts) -> None:
+def _truth_columns(ticks, with_truth, x_true, angles_true, elapsed_s) -> np.ndarray:
+    """The smoothing spool's truth columns (:data:`.smoothed_replay.TRUTH_COLUMNS`) of ``ticks``."""
+    columns = np.full((len(ticks), TRUTH_COLUMNS), np.nan)
+    columns[:, 0] = 0.0
+    columns[:, 7] = elapsed_s
+    if x_true is not None:
+        columns[:, 0] = with_truth
+        columns[:, 1:5] = x_true[ticks]
+        columns[:, 5:7] = angles_true[ticks]
+    return columns
+
+
+def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, smoothing) -> None:
     frames = verdict.frames
     accepted = np.flatnonzero(verdict.accept)
     if len(accepted) == 0:
         return
     t_ms = frames["t_ms"]
     truth = block.truth
+    x_true = angles_true = None
     if truth is not None:
         x_true = model_state(truth)
         inner = truth["stance"] == 1
@@ -399,6 +441,10 @@ def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts) 
         for t, payload in zip(tick_ms, estimate_codec.encode_rows(rows), strict=True):
             add(est_ch, t, payload)
         counts[name]["written"] += len(rows)
+        if name in smoothing:
+            with_truth = block.truth_ok[ticks] if truth is not None else None
+            smoothing[name].add(rows, _truth_columns(ticks, with_truth, x_true, angles_true,
+                                                     (t_ms[ticks] - t0_ms) / 1000.0))
         if truth is None:
             continue
         with_truth = block.truth_ok[ticks]
