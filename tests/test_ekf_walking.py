@@ -86,9 +86,11 @@ def test_double_stance_is_measured_once_per_step(walk):
 
     Z = np.empty((len(frames), frontend.N_MEASUREMENTS))
     events = np.zeros(len(frames), dtype=bool)
+    ds_z, ds_slope = np.empty(len(frames)), np.empty(len(frames))
     est.reset()
-    ekf_kernel.front_batch(frames, est.memory, est.consts, Z, events)
+    ekf_kernel.front_batch(frames, est.memory, est.consts, Z, events, ds_z, ds_slope)
     assert events.sum() == expected and expected > 60
+    assert np.isnan(ds_z[~events]).all() and np.isfinite(ds_z[events]).mean() > 0.95
 
 
 def test_heel_landings_are_handled_by_the_general_solver():
@@ -117,3 +119,51 @@ def test_step_equals_run_with_double_stance_events(walk):
     for name in batch.records.dtype.names:
         assert np.array_equal(batch[name], stepped[name], equal_nan=True), name
     assert np.array_equal(batch.covariance, stepped.covariance)
+
+
+def _row_from_the_array_solver(params, z, torque_outer_nm, torque_inner_nm):
+    """The double-stance row through the numpy solver API (the streaming path before the row
+    was compiled into the tick): ankles corrected (C-2.2.3), three resting solves, a central
+    difference."""
+    from ranger_est.fusion import frontend
+    from ranger_est.model.double_stance import solve_double_stance_resting
+
+    def corrected(psi, torque):
+        if not np.isfinite(torque):
+            return psi
+        return psi - params.ankle_compliance_rad_per_nm * torque - np.sign(torque) * params.ankle_half_backlash_rad
+
+    phi = z[frontend.M_HIP]
+    psi_o = corrected(z[frontend.M_ANKLE_OUTER], torque_outer_nm)
+    psi_i = corrected(z[frontend.M_ANKLE_INNER], torque_inner_nm)
+    eps = 1e-5
+    sol = solve_double_stance_resting(params.geometry, np.array([phi - eps, phi, phi + eps]), psi_o, psi_i)
+    same = np.all(sol.part_outer == sol.part_outer[1]) and np.all(sol.part_inner == sol.part_inner[1])
+    if not (np.all(sol.consistent) and same):
+        return np.nan, np.nan
+    slope = (sol.theta_outer[2] - sol.theta_outer[0]) / (2.0 * eps)
+    return sol.theta_outer[1] - slope * phi, slope
+
+
+def test_compiled_double_stance_row_equals_the_array_solver(walk):
+    # The row the fused ticks compute equals the one from the numpy solver API, bit for bit, at
+    # every double-stance event of the walk (with commanded ankle torques of both signs).
+    from ranger_est.fusion import ekf_kernel, frontend
+
+    _, frames, _, _ = walk
+    frames = frames.copy()
+    rng = np.random.default_rng(8)
+    frames["ankle_outer_torque_cmd_nm"] = rng.uniform(-3.0, 3.0, len(frames))
+    frames["ankle_inner_torque_cmd_nm"] = rng.uniform(-3.0, 3.0, len(frames))
+    est = ExtendedKalmanEstimator(CONTEXT)
+    n = len(frames)
+    Z, events = np.empty((n, frontend.N_MEASUREMENTS)), np.zeros(n, dtype=bool)
+    ds_z, ds_slope = np.empty(n), np.empty(n)
+    ekf_kernel.front_batch(frames, est.memory, est.consts, Z, events, ds_z, ds_slope)
+    assert events.sum() > 60
+    for k in np.flatnonzero(events):
+        t_o, t_i = frames["ankle_outer_torque_cmd_nm"][k], frames["ankle_inner_torque_cmd_nm"][k]
+        expected = _row_from_the_array_solver(est.params, Z[k], t_o, t_i)
+        assert np.array_equal((ds_z[k], ds_slope[k]), expected, equal_nan=True), k
+        assert np.array_equal(est.double_stance_measurement(Z[k], t_o, t_i), expected, equal_nan=True), k
+    assert np.isfinite(ds_z[events]).mean() > 0.95

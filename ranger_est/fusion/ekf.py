@@ -33,12 +33,12 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from ..jit import kernel
-from ..model.double_stance import solve_double_stance_resting
 from ..model.parameters import RobotParameters
 from ..records import FRAME_DTYPE
 from . import ekf_kernel as kern
 from . import ekf_memory as mem
 from . import ekf_models as models
+from . import ekf_update as upd
 from . import frontend as fe
 from .base import (
     ESTIMATE_DTYPE,
@@ -71,6 +71,7 @@ _write_estimate = kernel(kern.write_estimate)
 _transition = kernel(models.transition)
 _double_stance_event = kernel(kern.double_stance_event)
 _double_stance_input = kernel(kern.double_stance_input)
+_double_stance_row = kernel(upd.double_stance_row)
 _hold_rows = kernel(kern.hold_rows)
 _process_noise = kernel(models.process_noise)
 
@@ -118,7 +119,7 @@ class ExtendedKalmanEstimator(Estimator):
         # One buffer for the mutable filter memory (one argument for the compiled calls); the
         # names below are views of it.
         self.memory = np.zeros(mem.MEMORY_SIZE)
-        (self.x, self.P, self.scalars, cal_state, self._out, self._z, self.ds_ticks, unwrap_state,
+        (self.x, self.P, self.scalars, cal_state, self._out, _, self.ds_ticks, unwrap_state,
          _) = mem.memory_views(self.memory)
         self.frontend = fe.FrontEnd(context.sensors, unwrap_state)
         self.calibration = fe.GyroCalibration(cal_state)
@@ -195,34 +196,11 @@ class ExtendedKalmanEstimator(Estimator):
     # ---------------------------------------------------------------------------------------
     def double_stance_measurement(self, z: np.ndarray, ankle_outer_torque_nm: float,
                                   ankle_inner_torque_nm: float) -> tuple[float, float]:
-        """(z_ds, slope) of the double-stance row, or NaNs when the solver has no clean answer.
-
-        The ankle angles are first corrected for cable stretch and gearbox backlash with the
-        commanded ankle torques (C-2.2.3; unknown torques leave them as read). The general solver, each foot resting on its lowest part (arc, heel or toe corner), gives
-        ``Theta(phi, psi_outer, psi_inner)``, the outer leg angle. The encoder's phi carries the
-        backlash, which the state knows better; linearized about the encoder's phi
-        (``Theta(phi) = Theta(phi_enc) + slope (phi - phi_enc)``, the neglected term is
-        ``Theta'' beta^2 / 2 < 1e-5 rad``) the row is ``theta - slope phi = z_ds``.
-        """
-        phi = z[fe.M_HIP]
-        psi_o = self._corrected_ankle(z[fe.M_ANKLE_OUTER], ankle_outer_torque_nm)
-        psi_i = self._corrected_ankle(z[fe.M_ANKLE_INNER], ankle_inner_torque_nm)
-        if not (math.isfinite(phi) and math.isfinite(psi_o) and math.isfinite(psi_i)):
-            return math.nan, math.nan
-        eps = 1e-5
-        sol = solve_double_stance_resting(self.params.geometry, np.array([phi - eps, phi, phi + eps]), psi_o, psi_i)
-        same_parts = np.all(sol.part_outer == sol.part_outer[1]) and np.all(sol.part_inner == sol.part_inner[1])
-        if not (np.all(sol.consistent) and same_parts):
-            return math.nan, math.nan
-        theta = float(sol.theta_outer[1])
-        slope = float((sol.theta_outer[2] - sol.theta_outer[0]) / (2.0 * eps))
-        return theta - slope * phi, slope
-
-    def _corrected_ankle(self, psi: float, torque_nm: float) -> float:
-        if not math.isfinite(torque_nm):
-            return psi
-        side = float(kern.torque_sign(torque_nm))
-        return psi - self.params.ankle_compliance_rad_per_nm * torque_nm - side * self.params.ankle_half_backlash_rad
+        """(z_ds, slope) of the double-stance row from a measurement vector ``z``
+        (``frontend.M_*``) and the commanded ankle torques, N·m, or NaNs when the solver has no
+        clean answer: :func:`.ekf_update.double_stance_row`, compiled (the code the fused ticks
+        run)."""
+        return _double_stance_row(z, float(ankle_outer_torque_nm), float(ankle_inner_torque_nm), self.settings)
 
     def _filterpy_tick(self, z, t_ms, ds_z, ds_slope, out, cov) -> None:
         """The reference tick: our pieces around filterpy's predict and update (and the
@@ -304,10 +282,7 @@ class ExtendedKalmanEstimator(Estimator):
         records, covs = self._records, self._covs
         if self._filterpy is None:
             rec, ri = self._record_target()
-            if not kern.step_front(frames, self.memory, self.consts, self._active, covs, records, i, rec, ri):
-                ds_z, ds_slope = self._double_stance_at(frames, 0, self._z)
-                kern.step_finish(float(frames["t_ms"][0]), ds_z, ds_slope, self.memory, self.consts,
-                                 self._active, covs, records, i, rec, ri)
+            kern.step_one(frames, self.memory, self.consts, self._active, covs, records, i, rec, ri)
         else:
             z = self.frontend.step(frames)
             event = self.settle_ticks > 0 and _double_stance_event(self.ds_ticks, z, self.settle_ticks,
@@ -332,12 +307,10 @@ class ExtendedKalmanEstimator(Estimator):
         frames = fe._as_frames(frames)
         n = len(frames)
         Z = np.empty((n, fe.N_MEASUREMENTS))
-        events = np.zeros(n, dtype=np.bool_)
-        kern.front_batch(frames, self.memory, self.consts, Z, events)
-        ds_z = np.full(n, math.nan)
-        ds_slope = np.full(n, math.nan)
-        for k in np.flatnonzero(events):
-            ds_z[k], ds_slope[k] = self._double_stance_at(frames, k, Z[k])
+        events = np.empty(n, dtype=np.bool_)
+        ds_z = np.empty(n)
+        ds_slope = np.empty(n)
+        kern.front_batch(frames, self.memory, self.consts, Z, events, ds_z, ds_slope)
         t_ms = frames["t_ms"].astype(float)
         out = np.empty((n, mem.N_OUT))
         cov = np.empty((n, 4, 4))

@@ -20,8 +20,9 @@ prior, posterior and transition block are written into its record arrays
 
 The filterpy reference path (:mod:`.ekf`) runs steps 1, 3, 4 and 6 through these same functions
 and replaces 2 and 5 by ``ExtendedKalmanFilter.predict`` / ``update``; the tests hold the two to
-1e-9. :func:`run_batch` loops the compiled tick over a frame array; :func:`run_one` runs it for one
-frame (streaming), with the same code, so ``step`` and ``run`` agree bit for bit.
+1e-9. :func:`run_batch` loops the compiled tick over a frame array; :func:`step_one` runs it for one
+frame (streaming), with the same code, so ``step`` and ``run`` agree bit for bit; both take the
+double-stance row from the same compiled solver (:func:`.ekf_update.double_stance_row`).
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ from .ekf_models import (
     process_noise,
     transition,
 )
-from .ekf_update import gate, hold_rows, measurements, torque_sign, update
+from .ekf_update import double_stance_row, gate, hold_rows, measurements, torque_sign, update
 
 #: Actions of :func:`tick_begin`.
 HOLD, INITIALIZE, RUN = 0, 1, 2
@@ -375,15 +376,28 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
 
 
 @kernel
-def front_batch(frames, mem, consts, Z, events):
-    """Convert a frame array and mark the double-stance events (one pass, compiled)."""
+def front_batch(frames, mem, consts, Z, events, ds_z, ds_slope):
+    """Convert a frame array, mark the double-stance events and take their rows (one pass,
+    compiled): ``events`` (n,) bool, ``ds_z``, ``ds_slope`` (n,) NaN where no event or no clean
+    answer."""
     cfg, _, _, C = constant_views(consts)
     _, _, _, _, _, _, D, U, _ = memory_views(mem)
-    settle = cfg[CFG_SETTLE_TICKS]
-    repeat = cfg[CFG_REPEAT_TICKS]
     for k in range(frames.shape[0]):
         fe.convert_tick(frames[k], C, U, Z[k])
-        events[k] = double_stance_event(D, Z[k], settle, repeat) if settle > 0 else False
+        events[k], ds_z[k], ds_slope[k] = tick_double_stance(frames[k], Z[k], D, cfg)
+
+
+@register_jitable
+def tick_double_stance(frame, z, D, cfg):
+    """(event, z_ds, slope) of this tick: whether a double-stance event falls on it
+    (:func:`double_stance_event`), and its row (:func:`.ekf_update.double_stance_row`; NaNs
+    without an event)."""
+    settle = cfg[CFG_SETTLE_TICKS]
+    if settle > 0 and double_stance_event(D, z, settle, cfg[CFG_REPEAT_TICKS]):
+        ds_z, slope = double_stance_row(z, frame["ankle_outer_torque_cmd_nm"],
+                                        frame["ankle_inner_torque_cmd_nm"], cfg)
+        return True, ds_z, slope
+    return False, math.nan, math.nan
 
 
 @kernel
@@ -399,37 +413,25 @@ def run_batch(Z, t_ms, ds_z, ds_slope, mem, consts, bw, cov, out, rec, rec_start
 
 
 @kernel
-def step_front(frames, mem, consts, bw, covs, records, i, rec, ri):
-    """Streaming tick, fused: convert the frame and, unless a double-stance event needs the
-    solver, filter it and fill ``records[i]`` and ``covs[i]`` (and row ``ri`` of the smoother's
-    records ``rec`` when not empty). Returns True when the tick is done; False leaves the
-    measurement vector in memory for :func:`step_finish`."""
+def step_one(frames, mem, consts, bw, covs, records, i, rec, ri):
+    """Streaming tick, fused and compiled, double stance included: convert ``frames[0]``, take
+    its double-stance row at an event, filter it and fill ``records[i]`` and ``covs[i]`` (and row
+    ``ri`` of the smoother's records ``rec`` when not empty)."""
     x, P, S, G, out, z, D, U, fw = memory_views(mem)
     cfg, Rb, N, C = constant_views(consts)
     fe.convert_tick(frames[0], C, U, z)
-    settle = cfg[CFG_SETTLE_TICKS]
-    if settle > 0 and double_stance_event(D, z, settle, cfg[CFG_REPEAT_TICKS]):
-        return False
-    filter_tick(z, frames[0]["t_ms"], math.nan, math.nan, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw,
+    _, ds_z, ds_slope = tick_double_stance(frames[0], z, D, cfg)
+    filter_tick(z, frames[0]["t_ms"], ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw,
                 rec, ri)
     write_record(out, records, i)
-    return True
 
 
 @register_jitable
 def loop_step(frames, truth, k, estimates, state):
-    """The compiled step the EKF publishes (``Estimator.kernel``): :func:`step_front` on
-    ``frames[k]`` into ``estimates[k]``; False at a double-stance event (its solver runs in
-    Python, :meth:`ExtendedKalmanEstimator.step`). ``state`` is (memory, constants, row flags,
-    covariance scratch (1, 4, 4), empty smoother records)."""
+    """The compiled step the EKF publishes (``Estimator.kernel``): :func:`step_one` on
+    ``frames[k]`` into ``estimates[k]``; always True (every tick, double stance included, runs
+    compiled). ``state`` is (memory, constants, row flags, covariance scratch (1, 4, 4), empty
+    smoother records)."""
     memory, consts, active, cov, rec = state
-    return step_front(frames[k:k + 1], memory, consts, active, cov, estimates[k:k + 1], 0, rec, 0)
-
-
-@kernel
-def step_finish(t_ms, ds_z, ds_slope, mem, consts, bw, covs, records, i, rec, ri):
-    """Second half of a streaming tick with a double-stance measurement (:func:`step_front`)."""
-    x, P, S, G, out, z, _, _, fw = memory_views(mem)
-    cfg, Rb, N, _ = constant_views(consts)
-    filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, covs[i], fw, bw, rec, ri)
-    write_record(out, records, i)
+    step_one(frames[k:k + 1], memory, consts, active, cov, estimates[k:k + 1], 0, rec, 0)
+    return True

@@ -228,6 +228,11 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     cfg[mem.CFG_SD_SCALE] = params.gyro_scale_std
     cfg[mem.CFG_SETTLE_TICKS] = max(1, int(round(params.double_stance_settle_s * fs))) if kind == models.KINEMATIC else 0
     cfg[mem.CFG_REPEAT_TICKS] = int(round(params.double_stance_repeat_s * fs))
+    cfg[mem.CFG_ANKLE_COMPLIANCE] = params.ankle_compliance_rad_per_nm
+    cfg[mem.CFG_ANKLE_HALF_BACKLASH] = params.ankle_half_backlash_rad
+    geo = params.geometry
+    cfg[mem.CFG_FOOT_L1:mem.CFG_FOOT_TOE + 1] = (geo.l1, geo.l2, geo.sole_radius_m, geo.heel_angle_rad,
+                                                 geo.toe_angle_rad)
     return cfg
 
 

@@ -15,8 +15,17 @@ import math
 
 from numba.extending import register_jitable
 
+from ..model.double_stance import solve_outer_resting
+from ..model.feet import FootGeometry
 from . import frontend as fe
 from .ekf_memory import (
+    CFG_ANKLE_COMPLIANCE,
+    CFG_ANKLE_HALF_BACKLASH,
+    CFG_FOOT_HEEL,
+    CFG_FOOT_L1,
+    CFG_FOOT_L2,
+    CFG_FOOT_RADIUS,
+    CFG_FOOT_TOE,
     CFG_KIND,
     CFG_R_ACCEL,
     CFG_R_ACCEL_WALK,
@@ -52,6 +61,54 @@ def torque_sign(torque):
     if torque < 0.0:
         return -1.0
     return 0.0
+
+
+@register_jitable
+def corrected_ankle(psi, torque_nm, cfg):
+    """Ankle angle corrected for cable stretch and gearbox backlash with the commanded ankle
+    torque (C-2.2.3): ``psi - compliance T - sign(T) half_backlash``, rad; an unknown (NaN)
+    torque leaves it as read."""
+    if not math.isfinite(torque_nm):
+        return psi
+    return (psi - cfg[CFG_ANKLE_COMPLIANCE] * torque_nm
+            - torque_sign(torque_nm) * cfg[CFG_ANKLE_HALF_BACKLASH])
+
+
+#: Step of the central difference of the double-stance slope ``dTheta/dphi``, rad.
+DOUBLE_STANCE_EPS_RAD = 1e-5
+
+
+@register_jitable
+def double_stance_row(z, ankle_outer_torque_nm, ankle_inner_torque_nm, cfg):
+    """(z_ds, slope) of the double-stance row, or NaNs when the solver has no clean answer.
+
+    The ankle angles are first corrected (:func:`corrected_ankle`). The general solver, each foot
+    resting on its lowest part (arc, heel or toe corner;
+    :func:`ranger_est.model.double_stance.solve_outer_resting`, the same compiled geometry the
+    batch solver loops), gives ``Theta(phi, psi_outer, psi_inner)``, the outer leg angle. The
+    encoder's phi carries the backlash, which the state knows better; linearized about the
+    encoder's phi (``Theta(phi) = Theta(phi_enc) + slope (phi - phi_enc)``, slope by a central
+    difference of :data:`DOUBLE_STANCE_EPS_RAD`; the neglected term is
+    ``Theta'' beta^2 / 2 < 1e-5 rad``) the row is ``theta - slope phi = z_ds``. No clean answer:
+    a reading missing, a stance that does not stand, or the touching parts change within the
+    difference.
+    """
+    phi = z[fe.M_HIP]
+    psi_o = corrected_ankle(z[fe.M_ANKLE_OUTER], ankle_outer_torque_nm, cfg)
+    psi_i = corrected_ankle(z[fe.M_ANKLE_INNER], ankle_inner_torque_nm, cfg)
+    if not (math.isfinite(phi) and math.isfinite(psi_o) and math.isfinite(psi_i)):
+        return math.nan, math.nan
+    geo = FootGeometry(cfg[CFG_FOOT_L1], cfg[CFG_FOOT_L2], cfg[CFG_FOOT_RADIUS], cfg[CFG_FOOT_HEEL],
+                       cfg[CFG_FOOT_TOE])
+    eps = DOUBLE_STANCE_EPS_RAD
+    low, low_o, low_i, low_ok = solve_outer_resting(geo, phi - eps, psi_o, psi_i)
+    mid, mid_o, mid_i, mid_ok = solve_outer_resting(geo, phi, psi_o, psi_i)
+    high, high_o, high_i, high_ok = solve_outer_resting(geo, phi + eps, psi_o, psi_i)
+    same_parts = low_o == mid_o and high_o == mid_o and low_i == mid_i and high_i == mid_i
+    if not (low_ok and mid_ok and high_ok and same_parts):
+        return math.nan, math.nan
+    slope = (high - low) / (2.0 * eps)
+    return mid - slope * phi, slope
 
 
 @register_jitable

@@ -13,8 +13,8 @@ command:
 * the controller publishes its law through :meth:`ranger_est.control.controllers.Controller.kernel`
   and :func:`ranger_est.control.compiled.command` evaluates it (one loop serves every controller).
 
-A loop returns the fall tick, -1 (balanced) or -2 (the estimator's step declined a tick, e.g. the
-EKF at a double-stance event, whose solver runs in Python).
+A loop returns the fall tick, -1 (balanced) or -2 (the estimator's step declined a tick; the
+built-in estimators take every tick compiled, the EKF's double-stance row included).
 """
 
 from __future__ import annotations

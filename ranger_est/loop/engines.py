@@ -149,8 +149,7 @@ def run_trial(
             _warn_fallback(estimator, exc)
             return run_trial(config, estimator, controller, seed, trial, engine="fused", record=record)
         if fall_tick == -2:
-            raise RuntimeError(f"the {estimator!r} estimator's compiled step declined a tick (the EKF "
-                               "at a double-stance event, whose solver runs in Python); use "
+            raise RuntimeError(f"the {estimator!r} estimator's compiled step declined a tick; use "
                                "engine='fused'")
     else:
         fall_tick = _python_trial(config, model, ctrl, plant, estimates, command, n_cal, n_total)
