@@ -193,6 +193,24 @@ def test_tables_hold_the_numbers_and_the_paper_values(report):
         assert f"| `{name}` | absent: not registered in this library |" in md
 
 
+def test_report_opens_with_its_summary_and_contents_and_flags_no_oracle_zero(report):
+    md = render_markdown(report.blocks)
+    head = md[:md.index("## Estimators")]
+    assert head.index("## Summary") < head.index("**Contents**")
+    for name in SETTINGS.datasets:
+        assert f"- [Dataset `{name}`](#dataset-{name})" in head
+        assert f"- `{name}`: RMSE θ (rad), best first: `test_drift`" in head
+    assert "| `truth` | 60 % | 0 | 0 |" in md  # the oracle's zeros are exact, not flagged
+    # test_drift's NEES rows, one per dataset: the verdict column and the flag follow the band.
+    rows = [line for line in md.splitlines() if line.startswith("| `test_drift` | ") and " – " in line]
+    assert len(rows) == len(SETTINGS.datasets)
+    for row, d in zip(rows, report.results["datasets"].values(), strict=True):
+        nees = d["estimators"]["test_drift"]["nees"]
+        inside = nees["band_lower"] <= nees["mean_nees"] <= nees["band_upper"]
+        assert row.endswith("| consistent |") == inside
+        assert ("⚠" in row) == (not inside)
+
+
 def test_paper_rows_follow_the_legacy_rows():
     ok = {"status": "ok", "drift": {a: {"10s": {"mean_rad": 0.01, "max_rad": 0.03, "trials": 1}} for a in ("theta", "phi")},
           "rate_noise": {r: {"p60_rad_s": 0.001, "p90_rad_s": 0.002} for r in ("theta_dot", "phi_dot")}}

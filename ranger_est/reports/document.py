@@ -15,6 +15,15 @@ from .. import strict_json
 from ..sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
 from .report import LEGACY, BenchSettings
 from .scoring import ANGLES, mark_key
+from .summary import (
+    FLAG,
+    NEES_NOTE,
+    ZERO_NOTE,
+    flag_cell,
+    headline_blocks,
+    nees_verdict,
+    zero_flagged,
+)
 
 
 def _fmt(x, digits: int = 3) -> str:
@@ -35,6 +44,7 @@ def bench_document(results: dict, settings: BenchSettings) -> list:
         f"{settings.seed + settings.trials - 1}). Library version {results['library_version']}. "
         "Errors are estimate minus truth; times count from each estimate's start of integration."
     )))
+    b.extend(headline_blocks(results))
     b.extend(_estimator_list(results))
     for name, d in results["datasets"].items():
         b.append(("h2", f"Dataset `{name}`"))
@@ -75,11 +85,22 @@ def _with_references(est: dict, rows_of, references: list) -> list:
     return rows
 
 
+def _zero_cell(value, scores: dict) -> str:
+    """A figure, flagged when it is an exact 0 of an estimator that is not exact (.summary)."""
+    return flag_cell(_fmt(value), zero_flagged(value, scores))
+
+
+def _with_zero_note(table: tuple) -> list:
+    """The table, and the note on flagged zeros when one of its cells is flagged."""
+    flagged = any(FLAG in str(cell) for row in table[2] for cell in row)
+    return [table, ("p", ZERO_NOTE)] if flagged else [table]
+
+
 def _drift_table(est: dict, marks, references: list) -> tuple:
     header = ["estimator", "row"] + [f"|δ{'θ' if a == 'theta' else 'φ'}| {_mark_label(m)} (rad)" for m in marks for a in ANGLES]
 
     def rows_of(name, s):
-        return [[f"`{name}`", label] + [_fmt(s["drift"][a][mark_key(m)][stat]) for m in marks for a in ANGLES]
+        return [[f"`{name}`", label] + [_zero_cell(s["drift"][a][mark_key(m)][stat], s) for m in marks for a in ANGLES]
                 for stat, label in (("mean_rad", "Average"), ("max_rad", "Max"))]
 
     return ("table", header, _with_references(est, rows_of, references))
@@ -95,7 +116,8 @@ def _noise_table(est: dict, references: list) -> tuple:
     header = ["estimator", "row", "|δθ̇| (rad/s)", "|δφ̇| (rad/s)"]
 
     def rows_of(name, s):
-        return [[f"`{name}`", label, _fmt(s["rate_noise"]["theta_dot"][key]), _fmt(s["rate_noise"]["phi_dot"][key])]
+        return [[f"`{name}`", label, _zero_cell(s["rate_noise"]["theta_dot"][key], s),
+                 _zero_cell(s["rate_noise"]["phi_dot"][key], s)]
                 for key, label in (("p60_rad_s", "60 %"), ("p90_rad_s", "90 %"))]
 
     return ("table", header, _with_references(est, rows_of, references))
@@ -125,14 +147,14 @@ def _dataset_blocks(name: str, est: dict, marks, settings: BenchSettings, study:
         "the conditions of `rest-standby`) stand beside the legacy row; a dash is a time the trials "
         "do not reach."
     )))
-    b.append(_drift_table(est, marks, table3))
+    b.extend(_with_zero_note(_drift_table(est, marks, table3)))
     b.append(("h3", "Rate noise (the form of the paper's Table 4)"))
     b.append(("p", (
         f"Bounds holding {_percent(settings.noise_fractions[0])} and {_percent(settings.noise_fractions[1])} of "
         f"|rate error| samples in the first {settings.noise_window_s:g} s after the start of "
         "integration, pooled over trials."
     )))
-    b.append(_noise_table(est, table4))
+    b.extend(_with_zero_note(_noise_table(est, table4)))
     if study is not None:
         b.append(("p", _study_text(study)))
     b.append(("img", f"rate_noise_{name}.png", f"{name}: rate-error histograms with the 60 % / 90 % bounds"))
@@ -163,20 +185,24 @@ def _accuracy_blocks(est: dict) -> list:
     rows = []
     for name, s in ok.items():
         r, m = s["rmse"], s["max_abs_error"]
-        rows.append([f"`{name}`", _fmt(r["theta_rad"]), _fmt(r["theta_dot_rad_s"]), _fmt(r["phi_rad"]),
-                     _fmt(r["phi_dot_rad_s"]), _fmt(r["stance_leg_angle_rad"]), _fmt(r["swing_leg_angle_rad"]),
-                     _fmt(m["theta_rad"]), _fmt(m["phi_rad"])])
-    b = [("h3", "Accuracy over the whole trial"), ("table", header, rows)]
+        rows.append([f"`{name}`"] + [_zero_cell(r[k], s) for k in (
+            "theta_rad", "theta_dot_rad_s", "phi_rad", "phi_dot_rad_s", "stance_leg_angle_rad",
+            "swing_leg_angle_rad")] + [_zero_cell(m["theta_rad"], s), _zero_cell(m["phi_rad"], s)])
+    b = [("h3", "Accuracy over the whole trial")] + _with_zero_note(("table", header, rows))
     health = [[f"`{n}`", _fmt(s["gated"]["gated_measurements"]), _fmt(s["gated"]["ticks_with_gating"]),
                _fmt(s["resets"]), _fmt(s["input_missing_ticks"]), _fmt(s["ticks"])] for n, s in ok.items()]
     b.append(("table", ["estimator", "gated measurements", "ticks with gating", "resets",
                         "ticks input missing", "ticks"], health))
-    nees = [[f"`{n}`", _fmt(s["nees"]["mean_nees"]), f"{_fmt(s['nees']['band_lower'])} – {_fmt(s['nees']['band_upper'])}",
-             _fmt(s["nees"]["fraction_in_band"]), _fmt(s["nees"]["n_runs"])] for n, s in ok.items() if s["nees"]]
+    nees = [[f"`{n}`", flag_cell(_fmt(s["nees"]["mean_nees"]), nees_verdict(s["nees"]) is not None),
+             f"{_fmt(s['nees']['band_lower'])} – {_fmt(s['nees']['band_upper'])}",
+             _fmt(s["nees"]["fraction_in_band"]), _fmt(s["nees"]["n_runs"]), nees_verdict(s["nees"]) or "consistent"]
+            for n, s in ok.items() if s["nees"]]
     if nees:
         b.append(("p", "NEES of the 4 states for the estimators with a covariance (consistent: mean 4, "
                        "the trial-averaged NEES inside the 95 % chi-square band 95 % of the time)."))
-        b.append(("table", ["estimator", "mean NEES", "95 % band", "fraction in band", "runs"], nees))
+        b.append(("table", ["estimator", "mean NEES", "95 % band", "fraction in band", "runs", "verdict"], nees))
+        if any(row[-1] != "consistent" for row in nees):
+            b.append(("p", NEES_NOTE))
     no_cov = [n for n, s in ok.items() if not s["nees"]]
     if no_cov:
         b.append(("p", "No covariance (no NEES): " + ", ".join(f"`{n}`" for n in no_cov) + "."))
@@ -285,6 +311,7 @@ def log_document(results: dict, settings: BenchSettings) -> list:
         + ("The log is one trial, so each table's Average and Max coincide. " if log["has_truth"] else "")
         + f"Library version {results['library_version']}."
     )))
+    b.append(("toc",))
     b.extend(_estimator_list(results))
     if log.get("log_shows"):
         b.extend(_log_shows_blocks(log))

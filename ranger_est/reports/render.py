@@ -1,5 +1,10 @@
 """Rendering and writing a report: Markdown, self-contained HTML, ``results.json``, PNGs.
 
+Besides headings, paragraphs, tables and images (:mod:`.document`), a document may hold
+``("list", items)`` (a bulleted list) and ``("toc",)``: the table of contents, a linked list of
+the document's ``h2`` headings. Each heading's anchor is :func:`heading_anchors`' slug, the one
+GitHub gives a Markdown heading, and the ``id`` of the HTML heading, so the links work in both.
+
 Every file is written atomically (:func:`ranger_est.datasets.atomic.atomic_output`) and an
 existing one is replaced only with ``force``; the same report gives the same bytes.
 """
@@ -9,12 +14,33 @@ from __future__ import annotations
 import base64
 import html
 import os
+import re
 from collections.abc import Iterable
 from pathlib import Path
 
 from .. import strict_json
 from ..datasets.atomic import atomic_output, check_output
 from .report import Report
+
+
+def heading_anchors(blocks: list) -> list[str]:
+    """The anchor of each heading block, in order: GitHub's slug of the heading's text (code
+    spans unwrapped; lower case; every character but letters, digits, ``_``, ``-`` and spaces
+    dropped; spaces as ``-``), with ``-1``, ``-2``, ... on repeats, as GitHub numbers them."""
+    anchors, seen = [], {}
+    for block in blocks:
+        if block[0] in ("h1", "h2", "h3"):
+            slug = re.sub(r"[^\w\- ]", "", block[1].replace("`", "").replace("\n", " ").lower()).replace(" ", "-")
+            count = seen.get(slug, 0)
+            seen[slug] = count + 1
+            anchors.append(slug if count == 0 else f"{slug}-{count}")
+    return anchors
+
+
+def _contents(blocks: list) -> list[tuple[str, str]]:
+    """(text, anchor) of the document's h2 headings."""
+    headings = [b for b in blocks if b[0] in ("h1", "h2", "h3")]
+    return [(b[1], a) for b, a in zip(headings, heading_anchors(blocks), strict=True) if b[0] == "h2"]
 
 
 def render_markdown(blocks: list) -> str:
@@ -26,6 +52,12 @@ def render_markdown(blocks: list) -> str:
             out.append("#" * int(kind[1]) + " " + _md_text(block[1]).replace("\n", " "))
         elif kind == "p":
             out.append(_md_text(block[1]))
+        elif kind == "list":
+            out.append("\n".join("- " + _md_text(item).replace("\n", " ") for item in block[1]))
+        elif kind == "toc":
+            out.append("**Contents**\n\n" + "\n".join(
+                f"- [{_md_text(text).replace('[', '&#91;').replace(']', '&#93;')}](#{anchor})"
+                for text, anchor in _contents(blocks)))
         elif kind == "table":
             header, rows = block[1], block[2]
             lines = ["| " + " | ".join(_md_cell(h) for h in header) + " |", "|" + "---|" * len(header)]
@@ -55,12 +87,19 @@ def _inline_code(text: str) -> str:
 def render_html(blocks: list, pngs: dict[str, bytes]) -> str:
     """The document as one self-contained HTML page (figures embedded as base64 PNG)."""
     body = []
+    anchors = iter(heading_anchors(blocks))
     for block in blocks:
         kind = block[0]
         if kind in ("h1", "h2", "h3"):
-            body.append(f"<{kind}>{_inline_code(block[1])}</{kind}>")
+            body.append(f'<{kind} id="{html.escape(next(anchors))}">{_inline_code(block[1])}</{kind}>')
         elif kind == "p":
             body.append(f"<p>{_inline_code(block[1])}</p>")
+        elif kind == "list":
+            body.append("<ul>" + "".join(f"<li>{_inline_code(item)}</li>" for item in block[1]) + "</ul>")
+        elif kind == "toc":
+            links = "".join(f'<li><a href="#{html.escape(anchor)}">{_inline_code(text)}</a></li>'
+                            for text, anchor in _contents(blocks))
+            body.append(f"<nav><strong>Contents</strong><ul>{links}</ul></nav>")
         elif kind == "table":
             head = "".join(f"<th>{_inline_code(h)}</th>" for h in block[1])
             rows = "".join("<tr>" + "".join(f"<td>{_inline_code(str(c))}</td>" for c in r) + "</tr>" for r in block[2])
