@@ -100,23 +100,31 @@ def test_linear_case_equals_the_linear_kalman_filter(case):
     r = np.diag([est.settings[ekf_memory.CFG_R_GYRO_OUTER], est.settings[ekf_memory.CFG_R_GYRO_INNER],
                  est.settings[ekf_memory.CFG_R_HIP]])
     dt = SENSORS.nominal.dt_s
+    M = ekf_models
     a = np.exp(-dt * 2 * np.pi * params.disturbance_torque_bandwidth_hz)
+    a_hip = np.exp(-dt * 2 * np.pi * params.hip_torque_error_bandwidth_hz)
     F = np.eye(n_x)
-    F[0, 1] = F[2, 3] = dt
-    F[4, 4] = a
+    F[M.X_THETA, M.X_THETA_DOT] = F[M.X_PHI, M.X_PHI_DOT] = dt
+    F[M.X_TORQUE, M.X_TORQUE] = a
+    F[M.X_HIP_TORQUE, M.X_HIP_TORQUE] = a_hip
     Q = np.zeros((n_x, n_x))
-    ekf_models.process_noise(dt, ekf_models.KINEMATIC, est.noise, Q)
+    ekf_models.process_noise(dt, ekf_models.KINEMATIC, est.noise, Q, est.noise[ekf_models.Q_HIP_VAR])
     states = []
+    side, side_age = 0.0, 0.0
     for k, z in enumerate(Z):
         if k:
             kf.predict(F=F, Q=Q)
         s = np.sign(z[fe.M_TORQUE])
+        # The hip row's play allowance: no torque, or within the crossing time of a side change.
+        tick = dt if k == 0 else z[fe.M_T] - Z[k - 1, fe.M_T]  # the kernel's clock
+        side_age = 0.0 if s != side else side_age + tick
+        side = s
         H = np.zeros((3, n_x))
-        H[0, [1, 5]] = 1.0
-        H[1, [1, 3, 6]] = 1.0
-        H[2, 2], H[2, 9] = 1.0, s
+        H[0, [M.X_THETA_DOT, M.X_BIAS_OUTER]] = 1.0
+        H[1, [M.X_THETA_DOT, M.X_PHI_DOT, M.X_BIAS_INNER]] = 1.0
+        H[2, M.X_PHI], H[2, M.X_BACKLASH] = 1.0, s
         rk = r.copy()
-        if s == 0.0:  # no torque: the gears float in their play
+        if s == 0.0 or side_age < params.backlash_crossing_s:  # the gears float in their play
             rk[2, 2] += est.settings[ekf_memory.CFG_R_HIP_PLAY]
         kf.update(np.array([z[fe.M_GYRO_OUTER], z[fe.M_GYRO_INNER], z[fe.M_HIP]]), R=rk, H=H)
         states.append(kf.x[:4].copy())
@@ -245,20 +253,27 @@ def test_estimate_fields_filled(case):
 
 def test_nees_within_the_95_percent_band_over_monte_carlo_runs():
     # Normalised estimation error squared of [theta, theta_dot, phi, phi_dot] (4 dof) at one
-    # sample per second after a 5 s convergence, averaged over N seeded runs. Under a consistent
-    # filter N * mean is chi-square(4 N): the two-sided 95 % band below. With 20 sample times,
-    # about one falls outside by chance; more than 4 would happen with probability < 0.3 %.
-    n_runs, seconds = 8, 25.0
-    times = np.arange(N_CAL + 5000, N_CAL + int(seconds * 1000), 1000)
+    # sample per second, averaged over N seeded runs. Under a consistent filter N * mean is
+    # chi-square(4 N): the two-sided 95 % band below. With 20 sample times, about one falls
+    # outside by chance; more than 4 would happen with probability < 0.3 %. Sampled from 30 s on,
+    # after the hip torque error's spread has adapted to this drive, which delivers its command
+    # (ten adaptation time constants), and without the backlash-crossing allowance: the balance
+    # scenario's gears switch sides at once, so the allowance only makes the filter cautious
+    # (checked below: then never over-confident).
+    n_runs, seconds = 8, 50.0
+    times = np.arange(N_CAL + 30000, N_CAL + int(seconds * 1000), 1000)
     nees = np.zeros((n_runs, len(times)))
+    cautious = np.zeros_like(nees)
     for i in range(n_runs):
         truth, run = balance_case(seconds, 100 + i)
-        out = ExtendedKalmanEstimator(CONTEXT).run(run.frames)
-        err = (out.states - model_state(truth))[times]
-        nees[i] = np.einsum("ki,kij,kj->k", err, np.linalg.inv(out.covariance[times]), err)
+        for target, params in ((nees, EKFParameters(backlash_crossing_s=0.0)), (cautious, EKFParameters())):
+            out = ExtendedKalmanEstimator(CONTEXT, params).run(run.frames)
+            err = (out.states - model_state(truth))[times]
+            target[i] = np.einsum("ki,kij,kj->k", err, np.linalg.inv(out.covariance[times]), err)
     mean = nees.mean(axis=0)
     lo, hi = chi2.ppf([0.025, 0.975], 4 * n_runs) / n_runs
     assert np.sum((mean < lo) | (mean > hi)) <= 4
     overall_lo, overall_hi = chi2.ppf([0.025, 0.975], 4 * nees.size) / nees.size
     # The overall mean over correlated samples: a band three times wider than the iid one.
     assert overall_lo - 2 * (4 - overall_lo) <= nees.mean() <= overall_hi + 2 * (overall_hi - 4)
+    assert cautious.mean() <= nees.mean() and np.sum(cautious.mean(axis=0) > hi) <= 1

@@ -40,8 +40,12 @@ def test_compiled_records_equal_filterpy_records_and_step_equals_run(case):
     compiled = recorded(ExtendedKalmanEstimator(CONTEXT), frames)
     reference = recorded(ExtendedKalmanEstimator(CONTEXT, EKFParameters(backend="filterpy")), frames)
     np.testing.assert_array_equal(compiled.link, reference.link)
-    for name, atol in (("x_prior", 1e-9), ("x_post", 1e-9), ("P_prior", 1e-12), ("P_post", 1e-12), ("F", 1e-12)):
-        np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name), rtol=0, atol=atol, err_msg=name)
+    # The full covariance mixes units: the hip torque error's variance, ~0.25 (N m)^2, carries
+    # rounding of ~1e-12 in absolute terms, hence a relative bound beside the absolute one.
+    for name, rtol, atol in (("x_prior", 0, 1e-9), ("x_post", 0, 1e-9), ("P_prior", 1e-10, 1e-12),
+                             ("P_post", 1e-10, 1e-12), ("F", 0, 1e-12)):
+        np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name), rtol=rtol, atol=atol,
+                                   err_msg=name)
     stepped = recorded(ExtendedKalmanEstimator(CONTEXT), frames, stepped=True)
     for name in compiled._fields:
         np.testing.assert_array_equal(getattr(compiled, name), getattr(stepped, name), err_msg=name)
@@ -66,10 +70,11 @@ def test_recording_changes_no_estimate_and_resets_break_intervals(case):
 def test_records_obey_the_filters_prediction(case):
     _, run = case
     frames = run.frames[:2600]
-    est = ExtendedKalmanEstimator(CONTEXT)
+    # With the hip torque error's spread fixed (no covariance matching) Q is the same every tick.
+    est = ExtendedKalmanEstimator(CONTEXT, EKFParameters(hip_torque_adapt_s=0.0))
     rec = recorded(est, frames)
     Q = np.empty((models.N_STATE, models.N_STATE))
-    models.process_noise(0.001, models.DYNAMIC, est.noise, Q)
+    models.process_noise(0.001, models.DYNAMIC, est.noise, Q, est.noise[models.Q_HIP_VAR])
     F = np.eye(models.N_STATE)
     for k in (N_CAL + 2, N_CAL + 500, 2599):
         F[:models.N_DYNAMIC, :models.N_DYNAMIC] = rec.F[k]
@@ -77,6 +82,20 @@ def test_records_obey_the_filters_prediction(case):
         np.testing.assert_allclose(rec.P_prior[k], predicted, rtol=1e-9, atol=1e-15)
         # Beyond the dynamic block the states are random walks: the prior keeps the posterior.
         np.testing.assert_array_equal(rec.x_prior[k, models.N_DYNAMIC:], rec.x_post[k - 1, models.N_DYNAMIC:])
+    # Adapted (the default): the same prediction but for the hip torque error's own variance,
+    # whose process noise is the tick's adapted variance, within [floor, configured] (1 - a^2).
+    est = ExtendedKalmanEstimator(CONTEXT)
+    rec = recorded(est, frames)
+    params, j = est.params, models.X_HIP_TORQUE
+    for k in (N_CAL + 2, N_CAL + 500, 2599):
+        F[:models.N_DYNAMIC, :models.N_DYNAMIC] = rec.F[k]
+        predicted = F @ rec.P_post[k - 1] @ F.T + Q
+        added = rec.P_prior[k, j, j] - (predicted[j, j] - Q[j, j])
+        predicted[j, j] = rec.P_prior[k, j, j]
+        np.testing.assert_allclose(rec.P_prior[k], predicted, rtol=1e-9, atol=1e-15)
+        decay = 1.0 - rec.F[k][j, j] ** 2
+        assert (params.hip_torque_error_min_std_nm**2 * decay * (1 - 1e-9) <= added
+                <= params.hip_torque_error_std_nm**2 * decay * (1 + 1e-9))
 
 
 def dense_rts(rec, n_block):

@@ -67,11 +67,13 @@ def test_x_axis_confounds_tilt_with_its_offset_without_dynamics():
 def test_riccati_steady_state_matches_the_running_filter():
     from test_ekf import CONTEXT, N_CAL, balance_case
 
-    truth, run = balance_case(12.0, 3)
+    # The analysis takes the hip torque as commanded: compare once the filter's hip torque error
+    # has adapted to this drive, which delivers its command (from 45 s, fifteen time constants).
+    truth, run = balance_case(60.0, 3)
     est = ExtendedKalmanEstimator(CONTEXT)
     out = est.run(run.frames)
     sd = O.steady_state_std(O.SensorCase("Z", "dynamic", False), robot=ROBOT)
-    running = np.sqrt(np.median(out.covariance[N_CAL + 6000:, 0, 0]))
+    running = np.sqrt(np.median(out.covariance[N_CAL + 45000:, 0, 0]))
     assert sd["theta"] == pytest.approx(running, rel=0.15)
     assert sd["theta"] < 0.002
 

@@ -74,6 +74,10 @@ _double_stance_input = kernel(kern.double_stance_input)
 _double_stance_row = kernel(upd.double_stance_row)
 _hold_rows = kernel(kern.hold_rows)
 _process_noise = kernel(models.process_noise)
+_hip_torque_variance = kernel(kern.hip_torque_variance)
+_restart_hip_adaptation = kernel(kern.restart_hip_adaptation)
+_adapt_hip_torque = kernel(kern.adapt_hip_torque)
+_backlash_crossing = kernel(kern.backlash_crossing)
 
 
 class ModelEKF(ExtendedKalmanFilter):
@@ -219,13 +223,14 @@ class ExtendedKalmanEstimator(Estimator):
         r = np.empty(models.N_ROWS)
         active = np.zeros(models.N_ROWS, dtype=np.bool_)
         if action == kern.HOLD:
+            _restart_hip_adaptation(S, cfg, self.noise)
             _initialize(z, G, cfg, self.noise, kf.x, kf.P)
             if recording:
                 rec.link[ri], rec.x_prior[ri], rec.P_prior[ri], rec.F[ri] = False, kf.x, kf.P, np.eye(nd)
             n_gated = 0
             if not math.isnan(ds_z):
                 _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
-                              self._work_A)
+                              self._work_A, False)
                 _hold_rows(active)
                 n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
                 self._filterpy_update(y, h, H, r, active)
@@ -236,20 +241,22 @@ class ExtendedKalmanEstimator(Estimator):
             _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, False, False)
             return
         if action == kern.INITIALIZE:
+            _restart_hip_adaptation(S, cfg, self.noise)
             _initialize(z, G, cfg, self.noise, kf.x, kf.P)
             if recording:
                 rec.link[ri], rec.F[ri] = False, np.eye(nd)
         else:
-            _process_noise(dt, self.kind, self.noise, kf.Q)
+            _process_noise(dt, self.kind, self.noise, kf.Q, _hip_torque_variance(S, cfg, self.noise))
             kf.predict(u=(torque_prev, dt))
             if recording:
                 rec.link[ri], rec.F[ri] = True, kf.F[:nd, :nd]
         if recording:
             rec.x_prior[ri], rec.P_prior[ri] = kf.x, kf.P
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
-                                self._work_A)
+                                self._work_A, _backlash_crossing(S, cfg))
         n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
         self._filterpy_update(y, h, H, r, active)
+        _adapt_hip_torque(S, cfg, kf.x, dt)
         if recording:
             rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
         self.x[:] = kf.x

@@ -35,8 +35,12 @@ from ..jit import kernel
 from . import frontend as fe
 from .ekf_memory import (
     CFG_BACKLASH0,
+    CFG_CROSSING_S,
     CFG_DT_S,
     CFG_GATE,
+    CFG_HIP_ADAPT_GAIN2,
+    CFG_HIP_ADAPT_RATE,
+    CFG_HIP_VAR_MIN,
     CFG_KIND,
     CFG_Q_BIAS_INNER,
     CFG_Q_BIAS_OUTER,
@@ -67,24 +71,30 @@ from .ekf_memory import (
     S_CONTACT_OUTER_PREV,
     S_DS_SLOPE,
     S_DS_Z,
+    S_HIP_MEAN_SQUARE,
     S_INITIALIZED,
+    S_SIDE_AGE_S,
     S_STANCE,
     S_T_PREV,
     S_TORQUE_PREV,
+    S_TORQUE_SIDE,
     constant_views,
     memory_views,
     workspace_views,
     write_record,
 )
 from .ekf_models import (
+    KINEMATIC,
     N_DYNAMIC,
     N_STATE,
+    Q_HIP_VAR,
     Q_TORQUE_VAR,
     X_ACCEL_X,
     X_ACCEL_Z,
     X_BACKLASH,
     X_BIAS_INNER,
     X_BIAS_OUTER,
+    X_HIP_TORQUE,
     X_PHI,
     X_PHI_DOT,
     X_SCALE_INNER,
@@ -201,6 +211,15 @@ def tick_begin(z, G, S, cfg):
     if math.isnan(torque_prev):
         torque_prev = 0.0
     S[S_TORQUE_PREV] = z[fe.M_TORQUE]
+    # Time since the commanded torque took its side: after a reversal the motor crosses the
+    # gearbox's dead band (its rotor's inertia, its friction), and the encoder on its shaft reads
+    # neither side for a while.
+    side = torque_sign(z[fe.M_TORQUE])
+    if side != S[S_TORQUE_SIDE]:
+        S[S_TORQUE_SIDE] = side
+        S[S_SIDE_AGE_S] = 0.0
+    else:
+        S[S_SIDE_AGE_S] += dt
     if fe.calibration_update(G, z[fe.M_MODE], z[fe.M_GYRO_OUTER], z[fe.M_GYRO_INNER]):
         S[S_INITIALIZED] = 0.0
         return HOLD, dt, torque_prev
@@ -211,11 +230,53 @@ def tick_begin(z, G, S, cfg):
 
 
 @register_jitable
+def hip_torque_variance(S, cfg, N):
+    """Stationary variance of the hip torque error this tick, (N m)^2.
+
+    Covariance matching: ``gain^2`` times the running mean square of the estimated hip torque
+    error, within [minimum, configured]; without adaptation (rate 0) the configured variance.
+    With a drive that delivers its command (no friction, the mass model right) the estimate
+    stays near zero and the variance shrinks, so Eq. 2 holds theta as the torque-exact model
+    does; with friction the estimate is large, the variance stays, and theta comes from the
+    momentum about the foot (Eq. 1), which no hip torque enters. A fresh start takes the
+    configured variance (:func:`restart_hip_adaptation`): a drive is not assumed ideal before
+    the data say so.
+    """
+    if cfg[CFG_HIP_ADAPT_RATE] <= 0.0:
+        return N[Q_HIP_VAR]
+    return min(max(cfg[CFG_HIP_ADAPT_GAIN2] * S[S_HIP_MEAN_SQUARE], cfg[CFG_HIP_VAR_MIN]), N[Q_HIP_VAR])
+
+
+@register_jitable
+def restart_hip_adaptation(S, cfg, N):
+    """The running mean square at a fresh start: the configured variance over ``gain^2``."""
+    S[S_HIP_MEAN_SQUARE] = N[Q_HIP_VAR] / cfg[CFG_HIP_ADAPT_GAIN2] if cfg[CFG_HIP_ADAPT_GAIN2] > 0.0 else 0.0
+
+
+@register_jitable
+def adapt_hip_torque(S, cfg, x, dt):
+    """Running mean square of the posterior hip torque error (first-order, time constant
+    ``1 / rate``; dynamic model only: the kinematic one has no torque)."""
+    rate = cfg[CFG_HIP_ADAPT_RATE]
+    if rate > 0.0 and int(cfg[CFG_KIND]) != KINEMATIC:
+        a = min(rate * dt, 1.0)
+        S[S_HIP_MEAN_SQUARE] += a * (x[X_HIP_TORQUE] * x[X_HIP_TORQUE] - S[S_HIP_MEAN_SQUARE])
+
+
+@register_jitable
+def backlash_crossing(S, cfg):
+    """Whether the motor may still be crossing the backlash: the commanded torque took its side
+    less than ``CFG_CROSSING_S`` ago (the hip row then carries the play's variance)."""
+    return S[S_SIDE_AGE_S] < cfg[CFG_CROSSING_S]
+
+
+@register_jitable
 def initialize(z, G, cfg, N, x, P):
     """Prior of a fresh start (after calibration or at the first frame), in place.
 
     theta at ``theta0`` (upright); rates zero (the robot starts at rest); phi from the encoder
-    minus the expected backlash side; the disturbance torque at its stationary prior; residual
+    minus the expected backlash side; the disturbance torque and the hip torque error at their
+    stationary priors; residual
     gyro biases zero with the calibration's standard
     error plus the bias wander during the calibration window, or the turn-on spread without one.
     """
@@ -245,31 +306,40 @@ def initialize(z, G, cfg, N, x, P):
     P[X_ACCEL_X, X_ACCEL_X] = cfg[CFG_SD_ACCEL_OFFSET] ** 2
     P[X_BACKLASH, X_BACKLASH] = cfg[CFG_SD_BACKLASH] ** 2
     P[X_TORQUE, X_TORQUE] = N[Q_TORQUE_VAR]
+    P[X_HIP_TORQUE, X_HIP_TORQUE] = N[Q_HIP_VAR]
     P[X_SCALE_OUTER, X_SCALE_OUTER] = cfg[CFG_SD_SCALE] ** 2
     P[X_SCALE_INNER, X_SCALE_INNER] = cfg[CFG_SD_SCALE] ** 2
 
 
 @register_jitable
 def predict(P, F, Q, T):
-    """Covariance prediction ``P = F P F^T + Q`` in place, for the block-diagonal ``F`` of
-    :func:`ekf_models.transition` (dynamic block, identity elsewhere): the products are taken
-    over the dynamic block only. ``T`` (N_STATE, N_STATE) is scratch."""
+    """Covariance prediction ``P = F P F^T + Q`` in place, for the ``F`` of
+    :func:`ekf_models.transition`: identity outside the dynamic block, and in it the mechanical
+    rows (the first four) full while the torque states' rows are their decay alone, so the
+    products are taken over those entries only (the others are exact zeros). ``T`` (N_STATE,
+    N_STATE) is scratch."""
     nd = N_DYNAMIC
-    for i in range(nd):
+    for i in range(4):
         for j in range(N_STATE):
             acc = 0.0
             for m in range(nd):
                 acc += F[i, m] * P[m, j]
             T[i, j] = acc
+    for i in range(4, nd):
+        f = F[i, i]
+        for j in range(N_STATE):
+            T[i, j] = f * P[i, j]
     for i in range(nd, N_STATE):
         for j in range(N_STATE):
             T[i, j] = P[i, j]
     for i in range(N_STATE):
-        for j in range(nd):
+        for j in range(4):
             acc = 0.0
             for m in range(nd):
                 acc += T[i, m] * F[j, m]
             P[i, j] = acc + Q[i, j]
+        for j in range(4, nd):
+            P[i, j] = T[i, j] * F[j, j] + Q[i, j]
         for j in range(nd, N_STATE):
             P[i, j] = T[i, j] + Q[i, j]
 
@@ -342,12 +412,13 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
     if action == HOLD:
         # Held in cal_gyros: report the prior a fresh start would have, set by the double
         # stance when the robot stands on both feet.
+        restart_hip_adaptation(S, cfg, N)
         initialize(z, G, cfg, N, x, P)
         if recording:
             record_prior(rec, ri, x, P, W.F, False)
         n_gated = 0
         if not math.isnan(ds_z):
-            measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A)
+            measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A, False)
             hold_rows(active)
             n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
             update(x, P, y, h, H, r, active, W)
@@ -357,19 +428,22 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
         return
     F, Q, xn = W.F, W.Q, W.prior
     if action == INITIALIZE:
+        restart_hip_adaptation(S, cfg, N)
         initialize(z, G, cfg, N, x, P)
     else:
         kind = int(cfg[CFG_KIND])
-        process_noise(dt, kind, N, Q)
+        process_noise(dt, kind, N, Q, hip_torque_variance(S, cfg, N))
         transition(x, torque_prev, dt, kind, Rb, N, xn, F, W.A)
         for i in range(N_STATE):
             x[i] = xn[i]
         predict(P, F, Q, W.matrix)
     if recording:
         record_prior(rec, ri, x, P, F, action != INITIALIZE)
-    missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A)
+    missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A,
+                           backlash_crossing(S, cfg))
     n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
     update(x, P, y, h, H, r, active, W)
+    adapt_hip_torque(S, cfg, x, dt)
     if recording:
         record_posterior(rec, ri, x, P)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)

@@ -23,13 +23,14 @@ from .ekf_models import N_DYNAMIC, N_PROCESS, N_ROBOT, N_ROWS, N_STATE
  CFG_R_DOUBLE_STANCE, CFG_USE_ACCEL_Z, CFG_USE_ACCEL_X, CFG_DT_S, CFG_THETA0, CFG_SD_THETA, CFG_SD_RATE,
  CFG_SD_PHI, CFG_SD_BIAS, CFG_Q_BIAS_OUTER, CFG_Q_BIAS_INNER, CFG_SD_ACCEL_OFFSET, CFG_BACKLASH0,
  CFG_SD_BACKLASH, CFG_SETTLE_TICKS, CFG_SD_SCALE, CFG_REPEAT_TICKS, CFG_ANKLE_COMPLIANCE,
- CFG_ANKLE_HALF_BACKLASH, CFG_FOOT_L1, CFG_FOOT_L2, CFG_FOOT_RADIUS, CFG_FOOT_HEEL, CFG_FOOT_TOE) = range(32)
-N_SETTINGS = 32
+ CFG_ANKLE_HALF_BACKLASH, CFG_FOOT_L1, CFG_FOOT_L2, CFG_FOOT_RADIUS, CFG_FOOT_HEEL, CFG_FOOT_TOE,
+ CFG_HIP_ADAPT_RATE, CFG_HIP_ADAPT_GAIN2, CFG_HIP_VAR_MIN, CFG_CROSSING_S) = range(36)
+N_SETTINGS = 36
 
 # Scalar filter state.
 (S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
- S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE) = range(8)
-N_SCALARS = 8
+ S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE, S_HIP_MEAN_SQUARE, S_TORQUE_SIDE, S_SIDE_AGE_S) = range(11)
+N_SCALARS = 11
 
 # Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
 (O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,
@@ -48,7 +49,7 @@ _FLOAT_WORK = (
     ("r", (N_ROWS,)),
     ("A", (4, N_DYNAMIC)),
     ("matrix", (N_STATE, N_STATE)),
-    ("vectors", (4, N_STATE)),
+    ("vectors", (5, N_STATE)),
 )
 FLOAT_WORK_SIZE = sum(int(np.prod(shape)) for _, shape in _FLOAT_WORK)
 #: The scratch arrays by name (:func:`workspace_views`); ``active`` holds the row flags.
@@ -83,7 +84,7 @@ def workspace_views(fw, bw):
     o += 4 * nd
     matrix = fw[o:o + n * n].reshape((n, n))
     o += n * n
-    vectors = fw[o:o + 4 * n].reshape((4, n))
+    vectors = fw[o:o + 5 * n].reshape((5, n))
     return Workspace(F, Q, prior, y, h, H, r, bw, A, matrix, vectors)
 
 

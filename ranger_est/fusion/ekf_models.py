@@ -6,26 +6,35 @@ and the filterpy reference path (:mod:`.ekf`) calls the same code compiled one f
 Arrays are 1-D state vectors and small dense matrices; scratch arrays are passed in, so nothing
 allocates inside a tick.
 
-State (:data:`STATE_NAMES`, n = 12)
+State (:data:`STATE_NAMES`, n = 13)
 -----------------------------------
-``x = [theta, theta_dot, phi, phi_dot, tau, b_outer, b_inner, c_z, c_x, beta, g_outer,
+``x = [theta, theta_dot, phi, phi_dot, tau, T_e, b_outer, b_inner, c_z, c_x, beta, g_outer,
 g_inner]``: the
 model-convention angles and rates (paper, Section 2); the unknown generalized force on theta
-``tau`` (N m: ground and ankle compliance, a tug, pushes); the residual biases of the two gyros
+``tau`` (N m: ground and ankle compliance, a tug, pushes); the hip torque error ``T_e`` (N m:
+what reaches the inner legs minus the command: the drive's friction, the backlash crossings,
+a wrong mass model's gravity on the inner legs); the residual biases of the two gyros
 after the at-rest calibration (rad/s); the offsets of the accelerometer's Z and X axes (m/s^2;
 they absorb the 0 g offset, the gain error on the +g that Z reads upright and, on X, the mounting
 misalignment times g); half the hip gearbox backlash (rad); and the relative scale errors of
 the two gyros (the sensitivity spread of C-3.3's automatic gyro calibration: a 2 % error on the
 stance leg's 0.4 rad sweep of a step is 0.008 rad, the largest error left in walking). The
-first five are the
+first six are the
 *dynamic block* (:data:`N_DYNAMIC`): the process model couples them; the rest are constants
 driven by random walks.
+
+With both torques unknown and constant, a tilt is unobservable (a constant tau holds it, a
+constant T_e keeps the inner legs where they were: ``tests/test_balance_physics.py``); what
+separates them is that tau is a zero-mean disturbance (an OU process) while T_e has the
+variance the data demand (covariance matching, :mod:`.ekf_kernel`): with a frictionless drive
+it shrinks and Eq. 2 holds theta; with friction it stays large and theta comes from Eq. 1,
+the momentum about the foot, which no hip torque enters (:mod:`ranger_est.model.balance_point`).
 
 Process models
 --------------
 * **dynamic** (balance): the nonlinear double pendulum of Eqs. 1-2,
-  ``M(phi) q_ddot = [tau, T] - c(q, q_dot) - G(q)``, with the commanded hip torque T and tau
-  held over the tick (the truth generator's zero-order hold). One step is classical RK4 over the
+  ``M(phi) q_ddot = [tau, T + T_e] - c(q, q_dot) - G(q)``, with the commanded hip torque T,
+  tau and T_e held over the tick (the truth generator's zero-order hold). One step is classical RK4 over the
   tick (the truth generator's own integrator); its Jacobian is the transition matrix
   ``I + A dt + A^2 dt^2 / 2`` of the analytic Jacobian ``A`` of Eqs. 1-2 at the tick's midpoint
   (:func:`dynamics_jacobian`; tested against finite differences of the RK4 map and Eq. 5),
@@ -33,7 +42,8 @@ Process models
   first-order Gauss-Markov process (an Ornstein-Uhlenbeck torque): after the step it decays by
   ``a = exp(-dt / T_c)`` and gains variance ``sigma^2 (1 - a^2)``. Modelling it as a state
   rather than as white noise matters for the accelerometer's X axis, whose tangential term
-  ``d theta_ddot`` carries it at low frequency, where it would otherwise read as tilt.
+  ``d theta_ddot`` carries it at low frequency, where it would otherwise read as tilt. T_e is
+  an OU torque as well, its stationary variance set each tick by the kernel.
 * **kinematic** (walking): ``theta_ddot`` and ``phi_ddot`` white (the rates are random walks);
   tau takes no part (it keeps its stationary prior).
 
@@ -71,14 +81,14 @@ from ..model.dynamics import dynamics_jacobian as model_jacobian
 from ..model.integrators import rk4_increment, rk4_stage2, rk4_stage3, rk4_stage4
 from ..sensors.accelerometer import specific_force
 
-STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot", "disturbance_torque", "gyro_bias_outer",
-               "gyro_bias_inner", "accel_offset_z", "accel_offset_x", "hip_half_backlash",
-               "gyro_scale_outer", "gyro_scale_inner")
-(X_THETA, X_THETA_DOT, X_PHI, X_PHI_DOT, X_TORQUE, X_BIAS_OUTER, X_BIAS_INNER, X_ACCEL_Z,
- X_ACCEL_X, X_BACKLASH, X_SCALE_OUTER, X_SCALE_INNER) = range(12)
-N_STATE = 12
-#: Size of the dynamic block [theta, theta_dot, phi, phi_dot, tau].
-N_DYNAMIC = 5
+STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot", "disturbance_torque", "hip_torque_error",
+               "gyro_bias_outer", "gyro_bias_inner", "accel_offset_z", "accel_offset_x",
+               "hip_half_backlash", "gyro_scale_outer", "gyro_scale_inner")
+(X_THETA, X_THETA_DOT, X_PHI, X_PHI_DOT, X_TORQUE, X_HIP_TORQUE, X_BIAS_OUTER, X_BIAS_INNER,
+ X_ACCEL_Z, X_ACCEL_X, X_BACKLASH, X_SCALE_OUTER, X_SCALE_INNER) = range(13)
+N_STATE = 13
+#: Size of the dynamic block [theta, theta_dot, phi, phi_dot, tau, T_e].
+N_DYNAMIC = 6
 
 MEASUREMENT_ROWS = ("gyro_outer", "gyro_inner", "hip_encoder", "accel_z", "accel_x", "double_stance")
 Y_GYRO_OUTER, Y_GYRO_INNER, Y_HIP, Y_ACCEL_Z, Y_ACCEL_X, Y_DOUBLE_STANCE = range(6)
@@ -93,8 +103,8 @@ N_ROBOT = 8
 
 # Packed process-noise parameters (``ekf.pack_process_noise``).
 (Q_TORQUE_VAR, Q_TORQUE_TIME, Q_ACCEL, Q_WALK_THETA, Q_WALK_PHI, Q_BIAS_OUTER, Q_BIAS_INNER,
- Q_ACCEL_OFFSET, Q_BACKLASH, Q_SCALE) = range(10)
-N_PROCESS = 10
+ Q_ACCEL_OFFSET, Q_BACKLASH, Q_SCALE, Q_HIP_VAR, Q_HIP_TIME) = range(12)
+N_PROCESS = 12
 
 
 def pack_robot(robot, accelerometer) -> np.ndarray:
@@ -125,11 +135,22 @@ def dynamics(th, thd, ph, phd, torque, tau, R):
 
 @register_jitable
 def dynamics_jacobian(th, thd, ph, phd, torque, tau, R, A):
-    """Jacobian ``A`` (4, 5) of the mechanical derivative with respect to [theta, theta_dot, phi,
-    phi_dot, tau], in place; returns (theta_ddot, phi_ddot)
-    (:func:`ranger_est.model.dynamics.dynamics_jacobian` on the packed robot ``R``)."""
-    return model_jacobian(th, thd, ph, phd, torque, tau, R[R_C0], R[R_M22], R[R_LB], R[R_GA],
-                          R[R_GB], A)
+    """Jacobian ``A`` (4, 6) of the mechanical derivative with respect to [theta, theta_dot, phi,
+    phi_dot, tau, T_e], in place; returns (theta_ddot, phi_ddot)
+    (:func:`ranger_est.model.dynamics.dynamics_jacobian` on the packed robot ``R``, whose first
+    five columns these are; ``torque`` is the hip torque with T_e included). The T_e column is
+    that of the hip torque, ``M^-1 e_2``."""
+    tdd, pdd = model_jacobian(th, thd, ph, phd, torque, tau, R[R_C0], R[R_M22], R[R_LB], R[R_GA],
+                              R[R_GB], A)
+    lb_c = R[R_LB] * math.cos(ph)
+    m11 = R[R_C0] - 2.0 * lb_c
+    m12 = R[R_M22] - lb_c
+    det = m11 * R[R_M22] - m12 * m12
+    A[0, X_HIP_TORQUE] = 0.0
+    A[1, X_HIP_TORQUE] = -m12 / det
+    A[2, X_HIP_TORQUE] = 0.0
+    A[3, X_HIP_TORQUE] = m11 / det
+    return tdd, pdd
 
 
 @register_jitable
@@ -139,11 +160,17 @@ def torque_decay(dt, N):
 
 
 @register_jitable
+def hip_torque_decay(dt, N):
+    """OU decay factor ``exp(-dt / T_c)`` of the hip torque error over a tick."""
+    return math.exp(-dt / N[Q_HIP_TIME])
+
+
+@register_jitable
 def transition(x, torque, dt, kind, R, N, x_next, F, work_A):
     """Discrete process model: the prior ``x_next`` (N_STATE,) and its Jacobian ``F`` (in place).
 
-    Dynamic model: the mechanical state advances by classical RK4 with T and tau held over the
-    tick (:mod:`ranger_est.model.integrators`, dividing by 6); ``F`` is the transition matrix
+    Dynamic model: the mechanical state advances by classical RK4 with T + T_e and tau held over
+    the tick (:mod:`ranger_est.model.integrators`, dividing by 6); ``F`` is the transition matrix
     ``Phi = I + A dt + A^2 dt^2 / 2`` of the linearization along the step, with A the analytic
     Jacobian of Eqs. 1-2 and its tau column (:func:`dynamics_jacobian`) taken at the tick's
     midpoint (RK4's second stage point). Its error against the derivative of the RK4 map is
@@ -174,6 +201,9 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_A):
     a = torque_decay(dt, N)
     x_next[X_TORQUE] = a * x[X_TORQUE]
     F[X_TORQUE, X_TORQUE] = a
+    a_hip = hip_torque_decay(dt, N)
+    x_next[X_HIP_TORQUE] = a_hip * x[X_HIP_TORQUE]
+    F[X_HIP_TORQUE, X_HIP_TORQUE] = a_hip
     if kind == KINEMATIC:
         x_next[X_THETA] = x[X_THETA] + dt * x[X_THETA_DOT]
         x_next[X_PHI] = x[X_PHI] + dt * x[X_PHI_DOT]
@@ -181,6 +211,7 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_A):
         F[X_PHI, X_PHI_DOT] = dt
         return
     tau = x[X_TORQUE]
+    torque = torque + x[X_HIP_TORQUE]
     A = work_A
     th, thd, ph, phd = x[X_THETA], x[X_THETA_DOT], x[X_PHI], x[X_PHI_DOT]
     half_dt = 0.5 * dt
@@ -200,7 +231,8 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_A):
     x_next[X_THETA_DOT] = rk4_increment(thd, dt, a1, a2, a3, a4, False)
     x_next[X_PHI] = rk4_increment(ph, dt, phd, phd2, phd3, phd4, False)
     x_next[X_PHI_DOT] = rk4_increment(phd, dt, b1, b2, b3, b4, False)
-    # Phi = I + A dt + (A dt)^2 / 2 over the dynamic block; A's tau row is zero (tau is held).
+    # Phi = I + A dt + (A dt)^2 / 2 over the dynamic block; A's tau and T_e rows are zero (both
+    # are held over the tick; their decay is F's diagonal).
     half = 0.5 * dt * dt
     for i in range(4):
         for j in range(N_DYNAMIC):
@@ -211,8 +243,11 @@ def transition(x, torque, dt, kind, R, N, x_next, F, work_A):
 
 
 @register_jitable
-def process_noise(dt, kind, N, Q):
-    """Discrete process-noise covariance ``Q`` (N_STATE, N_STATE), in place (module docstring)."""
+def process_noise(dt, kind, N, Q, hip_var):
+    """Discrete process-noise covariance ``Q`` (N_STATE, N_STATE), in place (module docstring).
+
+    ``hip_var`` is this tick's stationary variance of the hip torque error, (N m)^2
+    (:func:`ranger_est.fusion.ekf_kernel.hip_torque_variance`)."""
     for i in range(N_STATE):
         for j in range(N_STATE):
             Q[i, j] = 0.0
@@ -234,6 +269,8 @@ def process_noise(dt, kind, N, Q):
     Q[X_PHI_DOT, X_PHI_DOT] = dt * qa_phi
     a = torque_decay(dt, N)
     Q[X_TORQUE, X_TORQUE] = N[Q_TORQUE_VAR] * (1.0 - a * a)
+    a_hip = hip_torque_decay(dt, N)
+    Q[X_HIP_TORQUE, X_HIP_TORQUE] = hip_var * (1.0 - a_hip * a_hip)
     Q[X_BIAS_OUTER, X_BIAS_OUTER] = N[Q_BIAS_OUTER] * dt
     Q[X_BIAS_INNER, X_BIAS_INNER] = N[Q_BIAS_INNER] * dt
     Q[X_ACCEL_Z, X_ACCEL_Z] = N[Q_ACCEL_OFFSET] * dt
@@ -252,8 +289,8 @@ def measure(x, torque, backlash_sign, ds_slope, kind, tangential, R, h, H, work_
     x : (N_STATE,) array
         Prior state.
     torque : float
-        This tick's commanded hip torque, N m (the theta_ddot of the accelerometer's tangential
-        term, dynamic model).
+        This tick's commanded hip torque, N m (with T_e, the theta_ddot of the accelerometer's
+        tangential term, dynamic model).
     backlash_sign : float
         sign(T_cmd): +1, -1, or 0 when no torque presses the gears.
     ds_slope : float
@@ -264,7 +301,7 @@ def measure(x, torque, backlash_sign, ds_slope, kind, tangential, R, h, H, work_
         Whether to evaluate theta_ddot for the X row (dynamic model; f_z does not depend on it,
         so without an X axis it is skipped and the X row is left with theta_ddot = 0).
     R : (N_ROBOT,) array
-    work_A : (4, 5) array
+    work_A : (4, N_DYNAMIC) array
         Scratch for the dynamics Jacobian.
     """
     for i in range(N_ROWS):
@@ -298,7 +335,8 @@ def measure(x, torque, backlash_sign, ds_slope, kind, tangential, R, h, H, work_
     c = math.cos(th)
     A = work_A
     if kind == DYNAMIC and tangential:
-        tdd, _ = dynamics_jacobian(th, thd, x[X_PHI], x[X_PHI_DOT], torque, x[X_TORQUE], R, A)
+        tdd, _ = dynamics_jacobian(th, thd, x[X_PHI], x[X_PHI_DOT], torque + x[X_HIP_TORQUE],
+                                   x[X_TORQUE], R, A)
     else:
         tdd = 0.0
         for i in range(4):

@@ -39,9 +39,35 @@ class EKFParameters:
     disturbance_torque_bandwidth_hz : float
         Its corner frequency, Hz; correlation time 1 / (2 pi f) (assumption: the same, 1 Hz).
     accel_model_density : float
-        White acceleration on both angles for unmodelled dynamics (hip friction, parameter
-        error), (rad/s^2)^2 s (assumption: 1e-5, a 3 mrad/s^2 rms error over a 1 Hz band; with
-        it the balance NEES sits in its 95 % band, docs/fusion.md).
+        White acceleration on both angles for unmodelled dynamics (parameter error), (rad/s^2)^2 s
+        (assumption: 1e-5, a 3 mrad/s^2 rms error over a 1 Hz band; with it the balance NEES
+        sits in its 95 % band, docs/fusion.md).
+    hip_torque_error_std_nm : float
+        Largest stationary spread of the hip torque error T_e (what reaches the inner legs minus
+        the command: friction, backlash crossings, the inner legs' mass model), an OU state, N m
+        (hardware facts: the drive's friction is 0.01 N m x 66 = 0.66 N m Coulomb plus 10 % of
+        the torque, up to 1.16 N m at 5 N m: 1.0). 0 removes the state (the torque is exact).
+    hip_torque_error_bandwidth_hz : float
+        Its corner frequency, Hz (assumption: 2 Hz; the Coulomb friction changes sign with the
+        inner legs' swing, about 0.6 Hz; measured in the loop, 0.5 to 5 Hz balance alike).
+    hip_torque_error_min_std_nm : float
+        Floor of the adapted spread, N m (assumption: 0.005, a sixth of the ground disturbance's
+        spread: the commanded torque is then trusted as the paper's model does).
+    hip_torque_adapt_s : float
+        Time constant of the covariance matching that adapts the spread to the data
+        (``ekf_kernel.hip_torque_variance``), s; 0 keeps the largest spread (measured: 3 s;
+        at 1-2 s the spread falls too far with a mass model 10 % off and 3-4 of 20 robots
+        fell, at 10 s the balance log's theta error needs a minute and a half to settle,
+        docs/fusion.md).
+    hip_torque_adapt_gain : float
+        Spread over the running RMS of the estimated error (assumption: 2; the estimate of a
+        partly observed state is smaller than the state).
+    backlash_crossing_s : float
+        After the commanded torque changes side the hip row carries the play's variance this
+        long, s: the motor is crossing the dead band and the encoder on its shaft reads neither
+        side (the closed loop's rotor takes sqrt(2 x 0.0175 x 0.007 / T) = 15-30 ms at 0.3-1 N m,
+        longer through friction; 0.05 s, measured: 0.15 s costs torque RMS, 0 lets the lqr
+        loop shake, docs/closed_loop.md). The balance log's play switches at once.
     walk_theta_density, walk_phi_density : float
         Kinematic model: densities of theta_ddot and phi_ddot while walking, (rad/s^2)^2 s
         (assumption: 20 and 60; a 0.6 s step swings the legs by about 0.4 rad with accelerations
@@ -136,6 +162,12 @@ class EKFParameters:
     disturbance_torque_std_nm: float = 0.03
     disturbance_torque_bandwidth_hz: float = 1.0
     accel_model_density: float = 1e-5
+    hip_torque_error_std_nm: float = 1.0
+    hip_torque_error_bandwidth_hz: float = 2.0
+    hip_torque_error_min_std_nm: float = 0.005
+    hip_torque_adapt_s: float = 3.0
+    hip_torque_adapt_gain: float = 2.0
+    backlash_crossing_s: float = 0.05
     walk_theta_density: float = 20.0
     walk_phi_density: float = 60.0
     gyro_noise_outer_rad_s_rthz: float = 7.12e-4
@@ -177,7 +209,8 @@ class EKFParameters:
             value = getattr(self, f.name)
             if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
                 raise ParameterError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
-        for name in ("gate_threshold", "disturbance_torque_bandwidth_hz"):
+        for name in ("gate_threshold", "disturbance_torque_bandwidth_hz", "hip_torque_error_bandwidth_hz",
+                     "hip_torque_adapt_gain"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -233,6 +266,10 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     geo = params.geometry
     cfg[mem.CFG_FOOT_L1:mem.CFG_FOOT_TOE + 1] = (geo.l1, geo.l2, geo.sole_radius_m, geo.heel_angle_rad,
                                                  geo.toe_angle_rad)
+    cfg[mem.CFG_HIP_ADAPT_RATE] = 1.0 / params.hip_torque_adapt_s if params.hip_torque_adapt_s > 0.0 else 0.0
+    cfg[mem.CFG_HIP_ADAPT_GAIN2] = params.hip_torque_adapt_gain**2
+    cfg[mem.CFG_HIP_VAR_MIN] = params.hip_torque_error_min_std_nm**2
+    cfg[mem.CFG_CROSSING_S] = params.backlash_crossing_s
     return cfg
 
 
@@ -249,6 +286,8 @@ def pack_process_noise(params: EKFParameters) -> np.ndarray:
     N[models.Q_ACCEL_OFFSET] = params.accel_offset_walk_m_s2_rts**2
     N[models.Q_BACKLASH] = params.backlash_walk_rad_rts**2
     N[models.Q_SCALE] = params.gyro_scale_walk_rts**2
+    N[models.Q_HIP_VAR] = params.hip_torque_error_std_nm**2
+    N[models.Q_HIP_TIME] = 1.0 / (2.0 * math.pi * params.hip_torque_error_bandwidth_hz)
     return N
 
 

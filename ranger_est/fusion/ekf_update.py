@@ -112,13 +112,15 @@ def double_stance_row(z, ankle_outer_torque_nm, ankle_inner_torque_nm, cfg):
 
 
 @register_jitable
-def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A):
+def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A, crossing):
     """Measurement vector ``y``, prediction ``h``, Jacobian ``H``, noise variances ``r`` and the
     rows present (``active``) this tick, in place. Returns True when a used reading is NaN.
     ``work_A`` (4, N_DYNAMIC) is scratch.
 
     Gyro readings are corrected by the calibration offsets (rad/s). The hip row uses the
-    commanded torque's sign as the backlash side; with no torque the play adds its variance.
+    commanded torque's sign as the backlash side; with no torque, or while the motor may still be
+    crossing the dead band after the torque changed side (``crossing``), the play adds its
+    variance.
     The accelerometer rows use the dynamic model's theta_ddot; with the kinematic model they are
     used only in single stance on the outer legs (where the pinned-foot model applies), with the
     walking model-error variance added.
@@ -143,7 +145,7 @@ def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A):
     y[Y_DOUBLE_STANCE] = ds_z
     r[Y_GYRO_OUTER] = cfg[CFG_R_GYRO_OUTER]
     r[Y_GYRO_INNER] = cfg[CFG_R_GYRO_INNER]
-    r[Y_HIP] = cfg[CFG_R_HIP] + (cfg[CFG_R_HIP_PLAY] if s == 0.0 else 0.0)
+    r[Y_HIP] = cfg[CFG_R_HIP] + (cfg[CFG_R_HIP_PLAY] if (s == 0.0 or crossing) else 0.0)
     r[Y_ACCEL_Z] = cfg[CFG_R_ACCEL]
     r[Y_ACCEL_X] = cfg[CFG_R_ACCEL]
     r[Y_DOUBLE_STANCE] = cfg[CFG_R_DOUBLE_STANCE]
@@ -226,11 +228,12 @@ def update(x, P, y, h, H, r, active, W):
     Each row uses the Joseph form ``P = (I - k h^T) P (I - k h^T)^T + r k k^T`` as a product:
     ``T = (I - k h^T) P = P - k v^T`` with ``v = P h``, then ``T (I - h k^T) + r k k^T =
     T - (T h) k^T + r k k^T``, which keeps P symmetric positive semi-definite for any gain. The
-    result is symmetric, so only its lower triangle is computed (T's entries on the fly) and
-    mirrored before the next row. ``W`` is the tuple of :func:`workspace_views`.
+    result is symmetric, so only its lower triangle is computed (T's entries on the fly), read
+    back as the symmetric matrix it stands for, and mirrored once after the last row. ``W`` is
+    the tuple of :func:`workspace_views`.
     """
     vec = W.vectors
-    x0, v, w, k = vec[0], vec[1], vec[2], vec[3]
+    x0, v, w, k, nz = vec[0], vec[1], vec[2], vec[3], vec[4]
     n = N_STATE
     for j in range(n):
         x0[j] = x[j]
@@ -238,16 +241,28 @@ def update(x, P, y, h, H, r, active, W):
         if not active[i]:
             continue
         hi = H[i]
-        nu = y[i] - h[i]
+        # A row has 2-5 nonzero entries of N_STATE: the products with it run over those only,
+        # in index order (``nz``, as floats in the scratch). Leaving out exact zeros changes no
+        # sum (x + 0.0 * y == x for finite y), so this is the dense loop's arithmetic.
+        m = 0
         for j in range(n):
+            if hi[j] != 0.0:
+                nz[m] = j
+                m += 1
+        nu = y[i] - h[i]
+        for q in range(m):
+            j = int(nz[q])
             nu -= hi[j] * (x[j] - x0[j])
         s = r[i]
         for a in range(n):
             acc = 0.0
-            for j in range(n):
-                acc += P[a, j] * hi[j]
+            for q in range(m):
+                j = int(nz[q])
+                acc += (P[a, j] if a >= j else P[j, a]) * hi[j]
             v[a] = acc
-            s += hi[a] * acc
+        for q in range(m):
+            j = int(nz[q])
+            s += hi[j] * v[j]
         for a in range(n):
             k[a] = v[a] / s
             x[a] += k[a] * nu
@@ -255,8 +270,9 @@ def update(x, P, y, h, H, r, active, W):
         for a in range(n):
             ka = k[a]
             acc = 0.0
-            for j in range(n):
-                acc += (P[a, j] - ka * v[j]) * hi[j]
+            for q in range(m):
+                j = int(nz[q])
+                acc += ((P[a, j] if a >= j else P[j, a]) - ka * v[j]) * hi[j]
             w[a] = acc
         ri = r[i]
         for a in range(n):
@@ -265,6 +281,6 @@ def update(x, P, y, h, H, r, active, W):
             rka = ri * ka
             for b in range(a + 1):
                 P[a, b] = (P[a, b] - ka * v[b]) - wa * k[b] + rka * k[b]
-        for a in range(n):
-            for b in range(a + 1, n):
-                P[a, b] = P[b, a]
+    for a in range(n):
+        for b in range(a + 1, n):
+            P[a, b] = P[b, a]

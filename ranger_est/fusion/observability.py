@@ -169,7 +169,7 @@ def linearization(case: SensorCase, robot: RobotParameters | None = None, sensor
     xn = np.zeros(models.N_STATE)
     models.transition(x, 0.0, dt, kind, Rb, N, xn, F, np.zeros((4, models.N_DYNAMIC)))
     Q = np.zeros_like(F)
-    models.process_noise(dt, kind, N, Q)
+    models.process_noise(dt, kind, N, Q, N[models.Q_HIP_VAR])
     h = np.zeros(models.N_ROWS)
     Hall = np.zeros((models.N_ROWS, models.N_STATE))
     models.measure(x, 0.0, 1.0, slope, kind, True, Rb, h, Hall, np.zeros((4, models.N_DYNAMIC)))
