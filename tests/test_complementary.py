@@ -358,16 +358,23 @@ def test_balance_z_only_without_pendulum_drifts_as_the_legacy_estimator(balance)
 
 def test_pendulum_reference_rests_on_the_applied_hip_torque(balance):
     """The pendulum reads the gravity torque through the commanded hip torque: a friction model
-    the (frictionless) drive does not have biases it by about friction / (g m_b b)."""
+    the (frictionless) drive does not have biases it by about friction / (g m_b b). The momentum
+    about the foot has no torque term: the same friction model leaves it bit for bit alone."""
     truth, run, n0 = balance
     late = slice(n0 + 10000, None)
 
-    def mean_error(**options):
+    def theta(**options):
         cf = ComplementaryFilter(SensorSuiteParameters(), ComplementaryParameters(**options), BALANCE_ROBOT,
                                  mode="balance")
-        return np.mean(np.abs(cf.run(run.frames)["theta"] - truth["theta_outer"])[late])
+        return cf.run(run.frames)["theta"]
 
-    assert mean_error(hip_friction_nm=0.66, hip_friction_ratio=0.1) > 4 * mean_error()
+    def mean_error(**options):
+        return np.mean(np.abs(theta(**options) - truth["theta_outer"])[late])
+
+    friction = dict(hip_friction_nm=0.66, hip_friction_ratio=0.1)
+    assert mean_error(balance_reference="pendulum", **friction) > 4 * mean_error(balance_reference="pendulum")
+    np.testing.assert_array_equal(theta(**friction), theta())
+    assert mean_error() < 0.003
 
 
 def test_balance_x_axis_holds_theta_and_the_outer_bias():

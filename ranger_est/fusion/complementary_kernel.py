@@ -54,6 +54,8 @@ from .complementary_layout import (
     P_HEEL,
     P_L1,
     P_L2,
+    P_MOM_KB,
+    P_MOM_KP,
     P_PEND_GATE,
     P_PEND_KB,
     P_PEND_KP,
@@ -62,6 +64,7 @@ from .complementary_layout import (
     P_SOLE_R,
     P_TOE,
     P_TORQUE_LIMIT,
+    P_USE_MOMENTUM,
     P_USE_X,
     P_USED_MASK,
     S_ACAL_N,
@@ -101,6 +104,7 @@ from .complementary_references import (
     accelerometer_reference,
     double_stance_reference,
     hip_encoder_reference,
+    momentum_innovation,
     pendulum_innovation,
     pose_theta,
     reference_update,
@@ -355,15 +359,22 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
             # Rates of both legs from the prefiltered gyros, bias removed.
             rate_o = S[S_GAIN_OUTER] * (yw_o - S[S_BIAS_OUTER])
             rate_i = S[S_GAIN_INNER] * (yw_i - S[S_BIAS_INNER])
-            pend_ok, e_pend, rejected = pendulum_innovation(P, mode, loaded_i, torque_raw, phi_raw, yphi,
-                                                             ytorque, acc_o, acc_i, rate_o, ytheta)
+            if P[P_USE_MOMENTUM] == 1.0:
+                pend_ok, e_pend, rejected = momentum_innovation(P, mode, loaded_i, phi_raw, yphi, acc_o,
+                                                                acc_i, rate_o, rate_i, ytheta)
+            else:
+                pend_ok, e_pend, rejected = pendulum_innovation(P, mode, loaded_i, torque_raw, phi_raw,
+                                                                 yphi, ytorque, acc_o, acc_i, rate_o, ytheta)
             gated += rejected
             ytheta, pend_ok, e_pend, rejected = accelerometer_reference(
                 P, S, F, FC, mode, fx_raw, fz_raw, yfx, yfz, yphi, acc_o, acc_i, rate_o, rate_i, ytheta,
                 pend_ok, e_pend, t_ms, g, dt)
             gated += rejected
             if pend_ok:
-                shift, rejected = reference_update(S, F, FC, e_pend, P[P_PEND_KP], P[P_PEND_KB],
+                momentum = P[P_USE_MOMENTUM] == 1.0
+                k_theta = P[P_MOM_KP] if momentum else P[P_PEND_KP]
+                k_bias = P[P_MOM_KB] if momentum else P[P_PEND_KB]
+                shift, rejected = reference_update(S, F, FC, e_pend, k_theta, k_bias,
                                                     P[P_PEND_GATE], S_PEND_OK_MS, t_ms, P[P_REACQUIRE_MS])
                 ytheta += shift
                 gated += rejected

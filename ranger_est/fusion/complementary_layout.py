@@ -35,8 +35,9 @@ STANCE_OUTER, STANCE_INNER = 0, 1
  P_GAIN_TRACKING, P_GAIN_FRACTION, P_GAIN_MIN_ROTATION, P_GAIN_TAU_S, P_GAIN_RATE_FLOOR, P_GAIN_LIMIT,
  P_REACQUIRE_MS, P_X_OFFSET_TAU_S, P_DS_REPEAT_MS, P_FRICTION_NM, P_FRICTION_RATIO, P_FRICTION_RATE,
  P_M22, P_LB, P_GB,
- P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE) = range(55)
-N_PARAMS = 55
+ P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE,
+ P_USE_MOMENTUM, P_C0, P_GA, P_MOM_KP, P_MOM_KB) = range(60)
+N_PARAMS = 60
 
 # ---------------------------------------------------------------------------------------------
 # Filter state (slots of S)

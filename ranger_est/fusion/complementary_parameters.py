@@ -18,6 +18,8 @@ from . import frontend as fe
 pi_gains = cl.pi_gains
 
 _RATE_SOURCES = ("auto", "raw", "firmware")
+#: Balance-mode dynamic references (:attr:`ComplementaryParameters.balance_reference`).
+BALANCE_REFERENCES = ("momentum", "pendulum")
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,19 @@ class ComplementaryParameters:
     pendulum_crossover_hz : float
         Swing-leg pendulum loop, Hz (0.2: the minimum of the same budget, whose reference carries
         the differentiated noise of both gyros; the balance sweep agrees).
+    balance_reference : str
+        The balance-mode dynamic reference: ``"momentum"`` (the whole robot's angular momentum
+        about the foot, Eq. 1, which no hip torque enters: friction, backlash and a wrong drive
+        model leave it alone, and with wrong masses it puts theta at the balance point) or
+        ``"pendulum"`` (the inner legs' Eq. 2 with the commanded torque; exact only for a drive
+        that delivers its command). Default ``"momentum"``: measured in the closed loop with
+        the hardware facts' friction, 0 / 10 robots balanced with the pendulum, 20 / 20 with
+        the momentum (docs/closed_loop.md).
+    momentum_crossover_hz : float
+        Momentum loop, Hz (0.1, measured in the closed loop: at 0.2 Hz 18 / 20 robots with
+        friction and 16 / 20 with a 10 % mass error balanced, at 0.1 Hz 20 / 20 each; its
+        reference carries the differentiated outer gyro, c = M11 / (g (m_a a + m_b (l - b)))
+        = 0.1 s^2, three times quieter than the pendulum's inner gyro).
     double_stance_crossover_hz : float
         Double-stance loop, Hz, applied once per double stance (0.3: the walking sweep; lower
         lets the bias walk into the angle, higher passes the step-to-step errors of the
@@ -69,9 +84,9 @@ class ComplementaryParameters:
     accel_z_floor_rad : float
         Z-only weighting ``sin^2 / (sin^2 + floor^2)``, rad (assumption: 0.1).
     use_pendulum : bool
-        Use the swing-leg pendulum reference in balance mode. With the X axis as well, the
-        pendulum holds the X axis's tilt offset instead (``x_offset_time_constant_s``) and X
-        carries theta.
+        Use the balance-mode dynamic reference (``balance_reference``). With the X axis as well,
+        it holds the X axis's tilt offset instead (``x_offset_time_constant_s``) and X carries
+        theta.
     x_offset_time_constant_s : float
         Low-pass of the X-tilt minus pendulum-tilt difference that estimates the X axis's tilt
         offset, s (5 s: the balance sweep over 3-20 s; the offset converges within about 15 s
@@ -152,6 +167,8 @@ class ComplementaryParameters:
 
     accel_crossover_hz: float = 0.3
     pendulum_crossover_hz: float = 0.2
+    balance_reference: str = "momentum"
+    momentum_crossover_hz: float = 0.1
     double_stance_crossover_hz: float = 0.3
     hip_crossover_hz: float = 1.0
     damping_ratio: float = 1.0 / math.sqrt(2.0)
@@ -210,10 +227,16 @@ class ComplementaryParameters:
             if getattr(self, name) < 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("damping_ratio", "hip_damping_ratio", "reference_filter_hz", "inner_gain_time_constant_s",
+                     "momentum_crossover_hz",
                      "hip_friction_rate_rad_s",
                      "x_offset_time_constant_s", "double_stance_max_interval_s", "hip_torque_limit_nm"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"ComplementaryParameters.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.balance_reference not in BALANCE_REFERENCES:
+            raise ParameterError(
+                f"ComplementaryParameters.balance_reference must be one of {', '.join(BALANCE_REFERENCES)}, "
+                f"got {self.balance_reference!r}"
+            )
         if self.rate_source not in _RATE_SOURCES:
             raise ParameterError(
                 f"ComplementaryParameters.rate_source must be one of {', '.join(_RATE_SOURCES)}, "
@@ -298,8 +321,12 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     P[cl.P_REACQUIRE_MS] = 1000.0 * params.reacquire_s
     P[cl.P_X_OFFSET_TAU_S] = params.x_offset_time_constant_s
     # Eq. 2's constants (docs/model.md): M22 = I_b + m_b b^2, M12 = M22 - m_b l b cos(phi),
-    # gravity g m_b b.
+    # gravity g m_b b; Eq. 1's: M11 = C0 - 2 m_b l b cos(phi), gravity g (m_a a + m_b l).
     P[cl.P_M22], P[cl.P_LB], P[cl.P_GB] = robot.I22, robot.m_b * robot.l * robot.b, robot.Mg2
+    P[cl.P_C0] = robot.I_a + robot.I_b + robot.m_a * robot.a**2 + robot.m_b * (robot.l**2 + robot.b**2)
+    P[cl.P_GA] = robot.g * (robot.m_a * robot.a + robot.m_b * robot.l)
+    P[cl.P_USE_MOMENTUM] = 1.0 if params.balance_reference == "momentum" else 0.0
+    P[cl.P_MOM_KP], P[cl.P_MOM_KB] = pi_gains(omega(params.momentum_crossover_hz), zeta, dt)
     geo = params.geometry
     P[cl.P_L1], P[cl.P_L2], P[cl.P_SOLE_R] = geo.l1, geo.l2, geo.sole_radius_m
     P[cl.P_HEEL], P[cl.P_TOE] = geo.heel_angle_rad, geo.toe_angle_rad

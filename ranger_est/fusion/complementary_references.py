@@ -1,7 +1,7 @@
 """The complementary filter's absolute references, each pulling the integrated gyros (one tick).
 
-The hip encoder (phi, the inner gyro's bias and gain), the swing-leg pendulum of Eq. 2, the
-accelerometer (tilt, or g cos(theta) with Z alone), the double stance (the general solver of
+The hip encoder (phi, the inner gyro's bias and gain), the whole robot's momentum about the foot
+(Eq. 1, no hip torque) or the swing-leg pendulum of Eq. 2, the accelerometer (tilt, or g cos(theta) with Z alone), the double stance (the general solver of
 :mod:`ranger_est.model.double_stance`, averaged over a window), and the pose of a robot held
 still. Each is a second-order (PI) complementary loop on the angle and the gyro bias
 (:func:`reference_update`, gains of :func:`.complementary_layout.pi_gains`) with a gate on the
@@ -26,6 +26,7 @@ from .complementary_layout import (
     P_ACCEL_WALKING,
     P_BALANCE_REF,
     P_BELOW_HIP_M,
+    P_C0,
     P_DS_GATE,
     P_DS_MAX_INTERVAL_MS,
     P_DS_OMEGA,
@@ -33,6 +34,7 @@ from .complementary_layout import (
     P_DS_SETTLE_MS,
     P_DS_WINDOW_MS,
     P_FORCE_TOL,
+    P_GA,
     P_GAIN_FRACTION,
     P_GAIN_LIMIT,
     P_GAIN_MIN_ROTATION,
@@ -208,6 +210,35 @@ def pendulum_innovation(P, mode, loaded_i, torque_raw, phi_raw, yphi, ytorque, a
                  + P[P_LB] * math.sin(yphi) * rate_o * rate_o) / P[P_GB]
         if -1.0 < s_abs < 1.0:
             return True, (math.asin(s_abs) - yphi) - ytheta, 0
+        return False, 0.0, 1
+    return False, 0.0, 0
+
+
+@register_jitable
+def momentum_innovation(P, mode, loaded_i, phi_raw, yphi, acc_o, acc_i, rate_o, rate_i, ytheta):
+    """The whole robot's angular momentum about the foot (balance; Eq. 1,
+    :mod:`ranger_est.model.balance_point`): the hip torque, its friction and the backlash are
+    internal and drop out, so gravity's moment about the foot is what the legs' motion shows,
+
+        g (m_a a + m_b l) sin(theta) - g m_b b sin(theta + phi)
+            = M11 th'' + M12 ph'' + m_b l b sin(phi) (2 th' ph' + ph'^2),
+
+    solved for theta: with A = g (m_a a + m_b l) - g m_b b cos(phi), B = g m_b b sin(phi) the left
+    side is sqrt(A^2 + B^2) sin(theta - atan2(B, A)). With the model's masses off, theta comes
+    out where the model puts the measured centre of mass: the balance point, not the geometric
+    angle. Returns (usable, innovation, rejected)."""
+    if P[P_USE_PEND] == 1.0 and mode == MODE_BALANCE and not loaded_i and not math.isnan(phi_raw):
+        c_ph = math.cos(yphi)
+        s_ph = math.sin(yphi)
+        lb = P[P_LB]
+        phd = rate_i - rate_o
+        moment = ((P[P_C0] - 2.0 * lb * c_ph) * acc_o + (P[P_M22] - lb * c_ph) * (acc_i - acc_o)
+                  + lb * s_ph * (2.0 * rate_o * phd + phd * phd))
+        a_coef = P[P_GA] - P[P_GB] * c_ph
+        b_coef = P[P_GB] * s_ph
+        ratio = moment / math.hypot(a_coef, b_coef)
+        if -1.0 < ratio < 1.0:
+            return True, math.atan2(b_coef, a_coef) + math.asin(ratio) - ytheta, 0
         return False, 0.0, 1
     return False, 0.0, 0
 
