@@ -1,7 +1,9 @@
 """``ranger-est balance``: closed-loop balance with an estimator in the loop, seeded Monte Carlo.
 
     ranger-est balance --estimator ekf --controller robust --trials 20 --json
-    ranger-est balance --compare --out results/balance
+    ranger-est balance --estimator ekf --controller robust --friction hardware --model-error 0.1,0.01
+    ranger-est balance --compare --out results/balance       # the main job: the nominal robot and the robot as it is
+    ranger-est balance --compare --estimators ekf,truth --controllers robust --friction hardware --out DIR
     ranger-est balance --estimator ekf --trials 200 --scheduler tcp://HOST:8786   # on a Dask cluster
 """
 
@@ -18,13 +20,24 @@ from dataclasses import replace
 
 from ..control.designs import available as controllers_available
 from ..fusion.registry import available as estimators_available
-from ..loop.config import RELEASES, ClosedLoopConfig, HandlingProcedure
+from ..loop.config import (
+    FRICTION_SETTINGS,
+    RELEASES,
+    ClosedLoopConfig,
+    HandlingProcedure,
+    ModelError,
+)
 from ..loop.monte_carlo import compare, run_study, summarize
 from .common import add_plugin_option, print_json
 
 #: Estimators and controllers ``--compare`` runs when they are registered.
 COMPARE_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
 COMPARE_CONTROLLERS = ("standby", "lqr", "lqr-relaxed", "lqr-theta", "lqg", "robust")
+#: The main job's second table, the robot as it is: the estimators that use the robot's sensors
+#: and the oracle, with the paper's controller and the robust one (fewer pairs than the nominal
+#: table, to keep the main job's time: docs/closed_loop.md).
+ROBOT_ESTIMATORS = ("truth", "complementary", "ekf")
+ROBOT_CONTROLLERS = ("lqr", "robust")
 
 
 def register(subparsers) -> None:
@@ -63,6 +76,19 @@ def register(subparsers) -> None:
                    help="hip encoder on the motor shaft (the robot) or on the joint (hardware change)")
     p.add_argument("--x-axis", action="store_true",
                    help="add the accelerometer's second (X) axis (hardware change)")
+    p.add_argument("--friction", choices=FRICTION_SETTINGS, default="off",
+                   help="hip drive friction: off (the paper's model) or hardware (the hardware facts: "
+                        "0.66 N m Coulomb plus 10 %% of the torque)")
+    p.add_argument("--model-error", default=None, metavar="MASS_FRACTION,COM_OFFSET_M",
+                   help="per-trial error of the true robot against the model: masses within "
+                        "+-MASS_FRACTION, centres of mass within +-COM_OFFSET_M, e.g. 0.1,0.01")
+    p.add_argument("--estimators", default=None, metavar="A,B",
+                   help="--compare: only these estimators (default: " + ",".join(COMPARE_ESTIMATORS) + ")")
+    p.add_argument("--controllers", default=None, metavar="X,Y",
+                   help="--compare: only these controllers (default: " + ",".join(COMPARE_CONTROLLERS) + ")")
+    p.add_argument("--no-robot-table", action="store_true",
+                   help="--compare: skip the second table, the robot as it is (run when neither "
+                        "--friction nor --model-error is given)")
     p.add_argument("--estimator-options", default=None, metavar="JSON",
                    help='options of the estimator in the loop, e.g. \'{"hip_encoder_noise_counts": 90}\'')
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -76,9 +102,10 @@ def _config(args: argparse.Namespace) -> ClosedLoopConfig:
     if args.seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
     config = ClosedLoopConfig(balance_s=args.seconds, procedure=HandlingProcedure(release=args.release),
-                              hip_encoder=args.hip_encoder)
+                              hip_encoder=args.hip_encoder, model_error=_model_error(args.model_error))
     if args.x_axis:
         config = config.with_sensors(config.sensors.with_x_axis())
+    config = config.with_friction(args.friction)
     if args.estimator_options is not None:
         try:
             options = json.loads(args.estimator_options)
@@ -90,6 +117,37 @@ def _config(args: argparse.Namespace) -> ClosedLoopConfig:
             raise ValueError("--estimator-options applies to the one --estimator, not to --compare")
         config = replace(config, estimator_options={args.estimator: options})
     return config
+
+
+def _model_error(text: str | None) -> ModelError:
+    """``--model-error MASS_FRACTION,COM_OFFSET_M``."""
+    if text is None:
+        return ModelError()
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        mass, com = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ValueError(f"--model-error takes MASS_FRACTION,COM_OFFSET_M (e.g. 0.1,0.01), got {text!r}") from None
+    if not (math.isfinite(mass) and math.isfinite(com)):
+        raise ValueError(f"--model-error takes finite numbers, got {text!r}")
+    try:
+        return ModelError(mass, com)
+    except ValueError as exc:  # ParameterError: name the flag
+        raise ValueError(f"--model-error: {exc}") from None
+
+
+def _names(text: str | None, default, flag: str) -> list[str]:
+    """A comma-separated name list, or the default; names once each."""
+    if text is None:
+        return list(default)
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise ValueError(f"{flag} takes comma-separated names, got {text!r}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{flag} names a value twice: {text!r}")
+    return names
 
 
 def _check_names(estimators, controllers) -> None:
@@ -138,6 +196,10 @@ def _balance(args: argparse.Namespace) -> int:
 def _single(args: argparse.Namespace, executor: Executor | None) -> int:
     if not args.estimator:
         raise ValueError("give --estimator NAME (or --compare --out DIR)")
+    for flag, value in (("--estimators", args.estimators), ("--controllers", args.controllers),
+                        ("--no-robot-table", args.no_robot_table or None)):
+        if value is not None:
+            raise ValueError(f"{flag} applies to --compare; a single study takes --estimator and --controller")
     trials = 20 if args.trials is None else args.trials
     if trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {trials}")
@@ -149,9 +211,9 @@ def _single(args: argparse.Namespace, executor: Executor | None) -> int:
                         progress=args.progress)[pair]
     summary = summarize(results).as_json()
     if args.json:
-        summary["seed"] = args.seed
-        summary["balance_s"] = config.balance_s
-        print_json(summary)
+        from ..reports.closed_loop import study_settings
+
+        print_json({"settings": study_settings(config, args.seed, trials), **summary})
         return 0
     print(f"{trials} trials of {args.estimator} + {args.controller}, {config.balance_s:g} s after "
           f"the release ({args.release} release), seed {args.seed}, {time.perf_counter() - start:.1f} s")
@@ -162,6 +224,10 @@ def _single(args: argparse.Namespace, executor: Executor | None) -> int:
     print(f"  torque RMS          {summary['torque_rms_nm']:.3f} N m "
           f"(above 5 Hz: {summary['torque_hf_rms_nm']:.3f} N m, peak {summary['torque_hf_peak_hz']:.1f} Hz)")
     print(f"  theta error RMS     {summary['theta_error_rms_rad']:.4f} rad")
+    print(f"  hip swing RMS       {summary['hip_swing_rms_rad']:.3f} rad")
+    if summary["nonfinite_estimates"]:
+        print(f"  non-finite estimates {summary['nonfinite_estimates']} ticks in "
+              f"{summary['trials_with_nonfinite']} trials (no torque commanded on those ticks)")
     return 0
 
 
@@ -174,24 +240,38 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     if trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {trials}")
     registered = estimators_available()
-    estimators = [e for e in COMPARE_ESTIMATORS if e in registered]
-    missing = [e for e in COMPARE_ESTIMATORS if e not in registered]
-    controllers = list(COMPARE_CONTROLLERS)
-    from ..reports.closed_loop import comparison_json, comparison_markdown, write_comparison
+    wanted = _names(args.estimators, COMPARE_ESTIMATORS, "--estimators")
+    controllers = _names(args.controllers, COMPARE_CONTROLLERS, "--controllers")
+    if args.estimators is not None:
+        _check_names(wanted, controllers)
+    else:
+        _check_names([], controllers)
+    estimators = [e for e in wanted if e in registered]
+    missing = [e for e in wanted if e not in registered]
+    from ..reports.closed_loop import main_job_json, main_job_markdown, write_comparison
 
     config = _config(args)
     start = time.perf_counter()
     comparison = compare(config, estimators, controllers, args.seed, trials, executor=executor,
                          workers=args.workers, progress=args.progress)
-    written = write_comparison(args.out, comparison, force=args.force)
-    doc = comparison_json(comparison)
+    robot = None
+    nominal = args.friction == "off" and args.model_error is None
+    robot_estimators = [e for e in ROBOT_ESTIMATORS if e in estimators]
+    robot_controllers = [c for c in ROBOT_CONTROLLERS if c in controllers]
+    if nominal and not args.no_robot_table and robot_estimators and robot_controllers:
+        robot = compare(config.robot_as_it_is(), robot_estimators, robot_controllers, args.seed, trials,
+                        executor=executor, workers=args.workers, progress=args.progress)
+    written = write_comparison(args.out, comparison, robot=robot, force=args.force)
+    doc = main_job_json(comparison, robot)
     doc.pop("config")
+    if robot is not None:
+        doc["robot_as_it_is"].pop("config")
     doc["missing_estimators"] = missing
     doc["files"] = written
     if args.json:
         print_json(doc)
         return 0
-    print(comparison_markdown(comparison), end="")
+    print(main_job_markdown(comparison, robot), end="")
     if missing:
         print(f"not registered (left out): {', '.join(missing)}")
     print(f"wrote {', '.join(sorted(written))} to {args.out} in {time.perf_counter() - start:.0f} s")

@@ -25,6 +25,8 @@ from .actuator import ActuatorParameters
 HIP_ENCODER_SITES = ("motor", "joint")
 #: Release modes of :class:`HandlingProcedure`.
 RELEASES = ("full", "leash")
+#: Hip drive friction settings of :meth:`ClosedLoopConfig.with_friction`.
+FRICTION_SETTINGS = ("off", "hardware")
 
 MODE_CAL_GYROS = float(ROBOT_MODES["cal_gyros"])
 MODE_BALANCE = float(ROBOT_MODES["balance"])
@@ -108,6 +110,11 @@ class ModelError:
         return replace(robot, m_a=robot.m_a * fa, I_a=robot.I_a * fa, m_b=robot.m_b * fb,
                        I_b=robot.I_b * fb, a=robot.a + self.com_offset_m * unit[2],
                        b=robot.b + self.com_offset_m * unit[3])
+
+
+#: The model error of the robot as it is (issue 11's study): masses within +-10 %, centres of mass
+#: within +-1 cm of Table 1 (assembly tolerances; an assumption, docs/closed_loop.md).
+ROBOT_MODEL_ERROR = ModelError(0.1, 0.01)
 
 
 @dataclass(frozen=True)
@@ -218,6 +225,50 @@ class ClosedLoopConfig:
         """The same loop with another sensor suite (the actuator's backlash follows it)."""
         return replace(self, sensors=sensors,
                        actuator=replace(self.actuator, backlash_rad=sensors.hardware.hip_encoder.backlash_rad))
+
+    def with_friction(self, setting: str) -> ClosedLoopConfig:
+        """The same loop with the hip drive's friction ``"off"`` or at the ``"hardware"`` facts'
+        level (:meth:`ActuatorParameters.with_hardware_friction`); the backlash is kept."""
+        if setting not in FRICTION_SETTINGS:
+            raise ParameterError(f"friction must be one of {', '.join(FRICTION_SETTINGS)}, got {setting!r}")
+        hardware = ActuatorParameters.with_hardware_friction()
+        coulomb, ratio = ((hardware.coulomb_friction_nm, hardware.current_friction_ratio)
+                          if setting == "hardware" else (0.0, 0.0))
+        return replace(self, actuator=replace(self.actuator, coulomb_friction_nm=coulomb,
+                                              current_friction_ratio=ratio))
+
+    def robot_as_it_is(self) -> ClosedLoopConfig:
+        """The same loop on the robot as it really is: the hardware facts' hip friction and the
+        model error of :data:`ROBOT_MODEL_ERROR` (masses +-10 %, centres of mass +-1 cm)."""
+        return replace(self.with_friction("hardware"), model_error=ROBOT_MODEL_ERROR)
+
+    def friction_setting(self) -> str:
+        """``"off"``, ``"hardware"`` (:meth:`with_friction`'s levels) or ``"custom"``."""
+        a = self.actuator
+        hardware = ActuatorParameters.with_hardware_friction()
+        if a.coulomb_friction_nm == 0.0 and a.current_friction_ratio == 0.0:
+            return "off"
+        if (a.coulomb_friction_nm, a.current_friction_ratio) == (hardware.coulomb_friction_nm,
+                                                                 hardware.current_friction_ratio):
+            return "hardware"
+        return "custom"
+
+    def settings(self) -> dict:
+        """The conditions of a study in the terms of ``ranger-est balance``'s flags (release, hip
+        encoder site, X axis, friction with its levels, model error, estimator options, the time a
+        trial must stay up), JSON-ready."""
+        return {
+            "release": self.procedure.release,
+            "hip_encoder": self.hip_encoder,
+            "x_axis": bool(self.sensors.nominal.accelerometer.x_axis_enabled),
+            "friction": self.friction_setting(),
+            "friction_coulomb_nm": self.actuator.coulomb_friction_nm,
+            "friction_current_ratio": self.actuator.current_friction_ratio,
+            "model_error": {"mass_fraction": self.model_error.mass_fraction,
+                            "com_offset_m": self.model_error.com_offset_m},
+            "estimator_options": {name: dict(opts) for name, opts in self.estimator_options.items()},
+            "seconds": self.balance_s,
+        }
 
     def with_loop_rate(self, loop_rate_hz: float) -> ClosedLoopConfig:
         """The same loop run at another control rate, Hz."""

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, replace
@@ -63,6 +64,13 @@ class PairSummary:
         RMS of the theta estimate error over all balance-mode ticks of all trials, rad.
     saturated_fraction : float
         Fraction of balance-mode ticks with the command at its limit.
+    hip_swing_rms_rad : float
+        RMS of the true hip angle over all balance-mode ticks of all trials, rad.
+    nonfinite_estimates : int
+        Balance-mode ticks, over all trials, whose estimate was not finite (the controller then
+        commands no torque).
+    trials_with_nonfinite : int
+        Trials with at least one such tick.
     """
 
     estimator: str
@@ -78,6 +86,9 @@ class PairSummary:
     torque_hf_peak_hz: float
     theta_error_rms_rad: float
     saturated_fraction: float
+    hip_swing_rms_rad: float = math.nan
+    nonfinite_estimates: int = 0
+    trials_with_nonfinite: int = 0
 
     def as_json(self) -> dict:
         """JSON-ready dict (the ``balance --json`` document's keys first)."""
@@ -89,6 +100,9 @@ class PairSummary:
             "median_time_to_fall_s": self.median_time_to_fall_s,
             "torque_rms_nm": self.torque_rms_nm,
             "theta_error_rms_rad": self.theta_error_rms_rad,
+            "nonfinite_estimates": self.nonfinite_estimates,
+            "trials_with_nonfinite": self.trials_with_nonfinite,
+            "hip_swing_rms_rad": self.hip_swing_rms_rad,
             "balanced_ci95": list(self.balanced_ci95),
             "torque_peak_hz": self.torque_peak_hz,
             "torque_hf_rms_nm": self.torque_hf_rms_nm,
@@ -143,7 +157,26 @@ def summarize(results: Sequence[TrialResult]) -> PairSummary:
         torque_hf_peak_hz=median([r.torque_hf_peak_hz for r in results]),
         theta_error_rms_rad=pooled_rms([r.theta_error_rms_rad for r in results]),
         saturated_fraction=float(np.sum(ticks[ok] * sat[ok]) / np.sum(ticks[ok])) if ok.any() else math.nan,
+        hip_swing_rms_rad=pooled_rms([r.hip_swing_rms_rad for r in results]),
+        nonfinite_estimates=int(sum(r.nonfinite_estimates for r in results)),
+        trials_with_nonfinite=int(sum(r.nonfinite_estimates > 0 for r in results)),
     )
+
+
+_NONFINITE_WARNED: set[str] = set()
+
+
+def warn_nonfinite(results: dict[tuple[str, str], list[TrialResult]]) -> None:
+    """Warn (once per estimator and process) when an estimator gave non-finite estimates: the
+    controller then commanded no torque, so those trials measure a failed estimator."""
+    for (estimator, controller), rs in results.items():
+        bad = [r for r in rs if r.nonfinite_estimates > 0]
+        if bad and estimator not in _NONFINITE_WARNED:
+            _NONFINITE_WARNED.add(estimator)
+            ticks = sum(r.nonfinite_estimates for r in bad)
+            warnings.warn(f"the {estimator!r} estimator gave non-finite estimates in {len(bad)} of "
+                          f"{len(rs)} trials with {controller!r} ({ticks} ticks); the controller "
+                          "commanded no torque on those ticks", RuntimeWarning, stacklevel=3)
 
 
 def _trial_task(config: ClosedLoopConfig, estimator: str, controller: str, seed: int, trial: int,
@@ -263,7 +296,9 @@ def run_study(
             done = progress(done, total, "balance")
         for est, ctrl, i, result in done:
             results[(est, ctrl)][i] = result
-        return {p: list(r) for p, r in results.items()}
+        out = {p: list(r) for p, r in results.items()}
+        warn_nonfinite(out)
+        return out
     shipped = _shipped_plugins(pairs, plugins, executor)
     own = executor is None
     if own:
@@ -284,7 +319,9 @@ def run_study(
     finally:
         if own:
             executor.shutdown(cancel_futures=True)
-    return {p: list(r) for p, r in results.items()}
+    out = {p: list(r) for p, r in results.items()}
+    warn_nonfinite(out)
+    return out
 
 
 def run_variants(

@@ -72,6 +72,11 @@ class TrialResult:
         Fraction of balance-mode ticks with the command at its limit.
     balance_ticks : int
         Balance-mode ticks the statistics above are over (up to the fall).
+    hip_swing_rms_rad : float
+        RMS of the true hip angle phi over balance mode, rad: how far the inner legs swing.
+    nonfinite_estimates : int
+        Balance-mode ticks whose estimate [theta, theta_dot, phi, phi_dot] was not finite; the
+        controller then commands no torque (an estimator that failed, not a robot that fell).
     series : TrialSeries or None
         The per-tick records, when requested.
     """
@@ -89,6 +94,8 @@ class TrialResult:
     theta_error_end_rad: float
     saturated_fraction: float
     balance_ticks: int
+    hip_swing_rms_rad: float = math.nan
+    nonfinite_estimates: int = 0
     series: TrialSeries | None = None
 
     def summary(self) -> dict:
@@ -102,6 +109,8 @@ class TrialResult:
             "theta_error_end_rad": self.theta_error_end_rad,
             "saturated_fraction": self.saturated_fraction,
             "balance_ticks": self.balance_ticks,
+            "hip_swing_rms_rad": self.hip_swing_rms_rad,
+            "nonfinite_estimates": self.nonfinite_estimates,
         }
 
 
@@ -122,6 +131,9 @@ def trial_result(config, estimator, controller, trial, plant, estimates, command
                              command[:n].copy(), plant.applied[:n].copy(),
                              plant.transmitted[:n].copy(), plant.gap[:n].copy(), n_cal)
     finite = err[np.isfinite(err)]
+    finite_state = np.isfinite(estimates["theta"][bal] + estimates["theta_dot"][bal] + estimates["phi"][bal]
+                               + estimates["phi_dot"][bal])  # the loop's own test (a sum is NaN if any is)
+    phi = plant.truth["theta_inner"][bal] - plant.truth["theta_outer"][bal]
     return TrialResult(
         trial=trial,
         estimator=estimator,
@@ -136,5 +148,7 @@ def trial_result(config, estimator, controller, trial, plant, estimates, command
         theta_error_end_rad=float(abs(err[-1])) if err.size and np.isfinite(err[-1]) else math.nan,
         saturated_fraction=float(np.mean(np.abs(a) >= sat * (1.0 - 1e-12))) if a.size else math.nan,
         balance_ticks=int(a.size),
+        hip_swing_rms_rad=float(np.sqrt(np.mean(phi**2))) if phi.size else math.nan,
+        nonfinite_estimates=int(finite_state.size - np.count_nonzero(finite_state)),
         series=series,
     )

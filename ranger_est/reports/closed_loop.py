@@ -1,7 +1,9 @@
 """The closed-loop comparison as files: its table (Markdown, JSON), figures and one trial's log.
 
 ``ranger-est balance --compare`` runs every (estimator, controller) pair on the same seeded
-trials (:func:`ranger_est.loop.monte_carlo.compare`); this module renders the result.
+trials (:func:`ranger_est.loop.monte_carlo.compare`), and the main job a second comparison on the
+robot as it is (:meth:`ranger_est.loop.config.ClosedLoopConfig.robot_as_it_is`); this module
+renders them.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import strict_json
+from .. import __version__, strict_json
 from ..datasets.atomic import atomic_output, check_output
 from ..datasets.closed_loop_log import write_trial_log
 from ..datasets.metadata import to_jsonable
@@ -21,30 +23,50 @@ from ..loop.monte_carlo import Comparison
 from .figures import png_bytes
 
 
+def study_settings(config: ClosedLoopConfig, seed: int, trials: int) -> dict:
+    """Every setting of a study as ``ranger-est balance`` names it (release, hip encoder site,
+    X axis, friction, model error, estimator options, seconds), with the seed, the trials per
+    pair and the library's version."""
+    return {**config.settings(), "seed": seed, "trials": trials, "library_version": __version__}
+
+
 def comparison_json(comparison: Comparison) -> dict:
-    """The comparison as a JSON-ready document (configuration, then one row per pair)."""
+    """The comparison as a JSON-ready document: its settings, the best pair, one row per pair,
+    and the full configuration."""
     best = comparison.best_pair()
     return {
-        "seed": comparison.seed,
-        "trials": comparison.trials,
-        "balance_s": comparison.config.balance_s,
+        "settings": study_settings(comparison.config, comparison.seed, comparison.trials),
         "estimators": list(comparison.estimators),
         "controllers": list(comparison.controllers),
         "best_pair": {"estimator": best[0], "controller": best[1]},
-        "config": to_jsonable(comparison.config),
         "results": [comparison.summaries[p].as_json() for p in comparison.pairs()],
+        "config": to_jsonable(comparison.config),
     }
 
 
-def comparison_markdown(comparison: Comparison) -> str:
-    """The comparison table (one row per pair) as Markdown."""
-    lines = [
+def _conditions(config: ClosedLoopConfig) -> str:
+    s = config.settings()
+    error = s["model_error"]
+    parts = [f"{s['release']} release", f"hip encoder on the {s['hip_encoder']}",
+             "accelerometer Z + X" if s["x_axis"] else "accelerometer Z",
+             "hip friction " + ("off" if s["friction"] == "off" else
+                                f"{s['friction_coulomb_nm']:g} N m + {100 * s['friction_current_ratio']:g} % of the torque"),
+             "masses and centres of mass as modelled" if not (error["mass_fraction"] or error["com_offset_m"])
+             else f"masses within +-{100 * error['mass_fraction']:g} %, centres of mass within "
+                  f"+-{100 * error['com_offset_m']:g} cm of the model"]
+    return ", ".join(parts)
+
+
+def comparison_markdown(comparison: Comparison, title: str | None = None) -> str:
+    """The comparison table (one row per pair) as Markdown, under ``title`` if given."""
+    lines = [f"## {title}", ""] if title else []
+    lines += [
         f"Closed-loop balance: {comparison.trials} seeded trials (seed {comparison.seed}) of "
-        f"{comparison.config.balance_s:g} s after the release, per pair.",
+        f"{comparison.config.balance_s:g} s after the release, per pair; {_conditions(comparison.config)}.",
         "",
         "| estimator | controller | balanced | 95 % CI | median time to fall (s) | torque RMS (N m) "
-        "| torque > 5 Hz RMS (N m) | at (Hz) | theta error RMS (rad) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| torque > 5 Hz RMS (N m) | at (Hz) | theta error RMS (rad) | hip swing RMS (rad) | non-finite |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def num(value, fmt):
@@ -57,13 +79,15 @@ def comparison_markdown(comparison: Comparison) -> str:
             f"| {s.estimator} | {s.controller} | {100 * s.balanced_fraction:.0f} % "
             f"| {100 * lo:.0f}-{100 * hi:.0f} % | {num(s.median_time_to_fall_s, '.2f')} "
             f"| {num(s.torque_rms_nm, '.3f')} | {num(s.torque_hf_rms_nm, '.3f')} "
-            f"| {num(s.torque_hf_peak_hz, '.1f')} | {num(s.theta_error_rms_rad, '.4f')} |"
+            f"| {num(s.torque_hf_peak_hz, '.1f')} | {num(s.theta_error_rms_rad, '.4f')} "
+            f"| {num(s.hip_swing_rms_rad, '.3f')} | {s.nonfinite_estimates} |"
         )
     best = comparison.best_pair()
     s = comparison.summaries[best]
     lines += ["", f"Best pair: {best[0]} + {best[1]}, {100 * s.balanced_fraction:.0f} % balanced.",
               "The lqg controller runs its own Kalman filter: its rows are the same for every "
-              "estimator, and its theta error is its filter's."]
+              "estimator, and its theta error is its filter's. Non-finite: balance-mode ticks whose "
+              "estimate was not finite (the controller then commands no torque)."]
     return "\n".join(lines) + "\n"
 
 
@@ -72,8 +96,31 @@ COMPARISON_FILES = ("compare.md", "compare.json", "typical_trial_lqr.png",
                     "typical_trial_best.png", "time_to_fall.png", "best_trial.mcap")
 
 
-def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) -> dict[str, str]:
-    """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``.
+#: Titles of the main job's two tables (:func:`main_job_markdown`).
+NOMINAL_TITLE = "The robot as modelled (Table 1 masses, no hip friction)"
+ROBOT_TITLE = "The robot as it is (hardware-facts hip friction, masses +-10 %, centres of mass +-1 cm)"
+
+
+def main_job_markdown(comparison: Comparison, robot: Comparison | None = None) -> str:
+    """The comparison's table, and with ``robot`` a second one for the robot as it is."""
+    if robot is None:
+        return comparison_markdown(comparison)
+    return comparison_markdown(comparison, NOMINAL_TITLE) + "\n" + comparison_markdown(robot, ROBOT_TITLE)
+
+
+def main_job_json(comparison: Comparison, robot: Comparison | None = None) -> dict:
+    """:func:`comparison_json`, with ``robot``'s under ``"robot_as_it_is"``."""
+    doc = comparison_json(comparison)
+    if robot is not None:
+        doc["robot_as_it_is"] = comparison_json(robot)
+    return doc
+
+
+def write_comparison(out_dir, comparison: Comparison, *, robot: Comparison | None = None,
+                     force: bool = False) -> dict[str, str]:
+    """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``; with
+    ``robot``, the robot-as-it-is comparison's table joins both tables (its own figures are not
+    drawn).
 
     Each file appears whole or not at all (temporary file and rename); an existing file is
     replaced only with ``force``. The figures re-run trial 0 recorded: the paper's ``lqr`` with
@@ -99,8 +146,8 @@ def write_comparison(out_dir, comparison: Comparison, *, force: bool = False) ->
             f.write(data)
         written[name] = str(out / name)
 
-    put("compare.md", comparison_markdown(comparison).encode())
-    put("compare.json", (strict_json.dumps(comparison_json(comparison), sort_keys=True) + "\n").encode())
+    put("compare.md", main_job_markdown(comparison, robot).encode())
+    put("compare.json", (strict_json.dumps(main_job_json(comparison, robot), sort_keys=True) + "\n").encode())
     config, seed = comparison.config, comparison.seed
     best = comparison.best_pair()
     recorded = {}

@@ -1,0 +1,175 @@
+"""The closed loop's study conditions and failure accounting: hip friction and model error as
+settings, the settings echoed in every JSON document, non-finite estimates counted and warned
+about, and the main job's second table (the robot as it is)."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ranger_est import strict_json
+from ranger_est.cli.main import main
+from ranger_est.fusion import registry
+from ranger_est.fusion.base import Estimate, Estimator
+from ranger_est.fusion.complementary import ComplementaryFilter
+from ranger_est.loop import monte_carlo, run_trial
+from ranger_est.loop.actuator import ActuatorParameters
+from ranger_est.loop.config import (
+    ROBOT_MODEL_ERROR,
+    ClosedLoopConfig,
+    HandlingProcedure,
+    ModelError,
+)
+
+CONFIG = ClosedLoopConfig(balance_s=1.0, procedure=HandlingProcedure(calibration_s=0.2))
+
+
+class GapsEstimator(Estimator):
+    """The complementary filter with every 97th estimate NaN (an estimator that fails at times)."""
+
+    name = "test-gaps"
+    PERIOD = 97
+
+    def __init__(self, context) -> None:
+        self.inner = ComplementaryFilter.from_context(context)
+        self.k = 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.k = 0
+
+    def step(self, frame) -> Estimate:
+        record = self.inner.step(frame).record.copy()
+        self.k += 1
+        if self.k % self.PERIOD == 0:
+            record["phi_dot"] = np.nan
+        return Estimate(record)
+
+    def run(self, frames):
+        raise NotImplementedError
+
+
+registry.register("test-gaps", GapsEstimator, "test: the complementary filter with NaN gaps")
+
+
+def test_friction_and_model_error_settings():
+    hardware = ActuatorParameters.with_hardware_friction()
+    cfg = CONFIG.with_friction("hardware")
+    assert (cfg.actuator.coulomb_friction_nm, cfg.actuator.current_friction_ratio) == (0.66, 0.1)
+    assert cfg.actuator.backlash_rad == CONFIG.actuator.backlash_rad == hardware.backlash_rad
+    assert cfg.friction_setting() == "hardware" and cfg.with_friction("off").friction_setting() == "off"
+    assert replace(cfg, actuator=replace(cfg.actuator, coulomb_friction_nm=0.3)).friction_setting() == "custom"
+    robot = CONFIG.robot_as_it_is()
+    assert robot.friction_setting() == "hardware" and robot.model_error == ROBOT_MODEL_ERROR == ModelError(0.1, 0.01)
+    s = robot.settings()
+    assert s["friction"] == "hardware" and s["model_error"] == {"mass_fraction": 0.1, "com_offset_m": 0.01}
+    assert (s["release"], s["hip_encoder"], s["x_axis"], s["seconds"]) == ("full", "motor", False, 1.0)
+    with pytest.raises(ValueError, match="friction must be one of"):
+        CONFIG.with_friction("sticky")
+
+
+def test_nonfinite_estimates_are_counted_and_the_loop_commands_no_torque():
+    r = run_trial(CONFIG, "test-gaps", "robust", 3, 0, engine="fused", record=True)
+    s = r.series
+    bal = slice(s.release_tick, len(s.truth) if r.balanced else len(s.truth) - 1)
+    x = np.stack([s.estimates[n][bal] for n in ("theta", "theta_dot", "phi", "phi_dot")], -1)
+    bad = ~np.all(np.isfinite(x), axis=-1)
+    assert r.nonfinite_estimates == int(bad.sum()) > 5
+    # The command computed on a non-finite estimate is zero.
+    np.testing.assert_array_equal(s.command_nm[bal][bad], 0.0)
+    assert r.summary()["nonfinite_estimates"] == r.nonfinite_estimates
+    phi = s.truth["theta_inner"][bal] - s.truth["theta_outer"][bal]
+    assert r.hip_swing_rms_rad == pytest.approx(float(np.sqrt(np.mean(phi**2))), rel=1e-12)
+
+
+def test_nonfinite_estimates_pooled_in_the_summary_and_warned_once(monkeypatch):
+    monkeypatch.setattr(monte_carlo, "_NONFINITE_WARNED", set())
+    pairs = [("test-gaps", "lqr"), ("truth", "lqr")]
+    with pytest.warns(RuntimeWarning, match="'test-gaps' estimator gave non-finite estimates in 2 of 2"):
+        results = monte_carlo.run_study(CONFIG, pairs, 3, 2, workers=1, engine="fused")
+    gaps = monte_carlo.summarize(results[("test-gaps", "lqr")])
+    assert gaps.nonfinite_estimates == sum(r.nonfinite_estimates for r in results[("test-gaps", "lqr")]) > 0
+    assert gaps.trials_with_nonfinite == 2
+    assert monte_carlo.summarize(results[("truth", "lqr")]).nonfinite_estimates == 0
+    doc = gaps.as_json()
+    assert doc["nonfinite_estimates"] == gaps.nonfinite_estimates and "hip_swing_rms_rad" in doc
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        monte_carlo.run_study(CONFIG, pairs[:1], 3, 1, workers=1, engine="fused")  # once only
+
+
+def test_single_study_json_echoes_every_setting(capsys):
+    assert main(["balance", "--estimator", "truth", "--controller", "lqr", "--trials", "1", "--seconds", "0.5",
+                 "--workers", "1", "--friction", "hardware", "--model-error", "0.1,0.01", "--seed", "4",
+                 "--json"]) == 0
+    doc = strict_json.loads(capsys.readouterr().out)
+    s = doc["settings"]
+    assert s["friction"] == "hardware" and s["friction_coulomb_nm"] == 0.66
+    assert s["model_error"] == {"mass_fraction": 0.1, "com_offset_m": 0.01}
+    assert (s["seed"], s["trials"], s["seconds"], s["release"], s["hip_encoder"], s["x_axis"]) == (
+        4, 1, 0.5, "full", "motor", False)
+    assert s["estimator_options"] == {} and s["library_version"]
+    assert doc["estimator"] == "truth" and doc["nonfinite_estimates"] == 0 and doc["hip_swing_rms_rad"] > 0
+
+
+def test_main_job_writes_the_nominal_table_and_the_robot_as_it_is(tmp_path, capsys):
+    out = tmp_path / "job"
+    assert main(["balance", "--compare", "--estimators", "truth,complementary", "--controllers", "lqr,standby",
+                 "--trials", "1", "--seconds", "0.5", "--workers", "1", "--out", str(out), "--json"]) == 0
+    text = capsys.readouterr().out
+    assert "NaN" not in text
+    doc = strict_json.loads(text)
+    assert doc["settings"]["friction"] == "off" and doc["settings"]["model_error"]["mass_fraction"] == 0.0
+    assert [(r["estimator"], r["controller"]) for r in doc["results"]] == [
+        ("truth", "lqr"), ("truth", "standby"), ("complementary", "lqr"), ("complementary", "standby")]
+    for row in doc["results"]:
+        for key in ("estimator", "controller", "trials", "balanced_fraction", "median_time_to_fall_s",
+                    "torque_rms_nm", "theta_error_rms_rad", "nonfinite_estimates", "hip_swing_rms_rad"):
+            assert key in row
+    robot = doc["robot_as_it_is"]
+    assert robot["settings"]["friction"] == "hardware"
+    assert robot["settings"]["model_error"] == {"mass_fraction": 0.1, "com_offset_m": 0.01}
+    # The second table: the robot's estimators with the paper's and the robust controller.
+    assert [(r["estimator"], r["controller"]) for r in robot["results"]] == [("truth", "lqr"), ("complementary", "lqr")]
+    md = (out / "compare.md").read_text()
+    assert "## The robot as modelled" in md and "## The robot as it is" in md
+    assert json.loads((out / "compare.json").read_text())["robot_as_it_is"]["settings"]["friction"] == "hardware"
+
+
+def test_compare_with_a_condition_flag_writes_one_table(tmp_path, capsys):
+    out = tmp_path / "friction"
+    assert main(["balance", "--compare", "--estimators", "truth", "--controllers", "lqr", "--friction", "hardware",
+                 "--trials", "1", "--seconds", "0.5", "--workers", "1", "--out", str(out), "--json"]) == 0
+    doc = strict_json.loads(capsys.readouterr().out)
+    assert doc["settings"]["friction"] == "hardware" and "robot_as_it_is" not in doc
+    assert main(["balance", "--compare", "--estimators", "truth", "--controllers", "lqr", "--no-robot-table",
+                 "--trials", "1", "--seconds", "0.5", "--workers", "1", "--out", str(tmp_path / "b"),
+                 "--json"]) == 0
+    assert "robot_as_it_is" not in strict_json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["balance", "--estimator", "truth", "--model-error", "0.1"], "--model-error takes MASS_FRACTION,COM_OFFSET_M"),
+        (["balance", "--estimator", "truth", "--model-error", "a,b"], "--model-error takes"),
+        (["balance", "--estimator", "truth", "--model-error", "1.5,0.01"], "--model-error: ModelError.mass_fraction"),
+        (["balance", "--estimator", "truth", "--estimators", "ekf"], "--estimators applies to --compare"),
+        (["balance", "--compare", "--out", "x", "--estimators", "ekf,nope"], "unknown estimator 'nope'"),
+        (["balance", "--compare", "--out", "x", "--controllers", "lqr,lqr"], "--controllers names a value twice"),
+    ],
+)
+def test_condition_flags_bad_input_is_one_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_friction_choices_are_argparse_choices(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["balance", "--estimator", "truth", "--friction", "sticky"])
+    assert exc.value.code == 2 and "--friction: invalid choice: 'sticky'" in capsys.readouterr().err
