@@ -11,6 +11,14 @@ Both are numpy structured arrays, time-major ``(n_ticks,)``; one tick is a ``num
 (``frames[i]``), accessed by field name. The field tables below are the single source of the dtypes
 and of the JSON Schemas in ``ranger_est/datasets/schemas`` (a test keeps the two in sync).
 Readings that are absent (a channel the hardware lacks, a dropped sample) are NaN.
+
+**Freshness.** Channels run at different rates: a frame's ``fresh`` bit mask says which of its
+readings are new at its tick (bit :data:`FRESH_BITS` ``[name]`` of each field of
+:data:`FRESH_FIELDS`). A field whose bit is clear holds the value last read (a register the
+firmware did not refresh); a held value is not a measurement. A reading is *new* when its bit is
+set and it is finite (:func:`new_readings`): :data:`ALL_FRESH`, the default, makes every finite
+reading new, which is how frames without freshness (schema version 1 logs, a CSV without the
+``fresh`` column) are read.
 """
 
 from __future__ import annotations
@@ -84,7 +92,19 @@ FRAME_FIELDS: tuple[Field, ...] = (
     Field("ankle_outer_torque_cmd_nm", "f8", "N m", "commanded outer ankle torque (TorqueOuter)"),
     Field("ankle_inner_torque_cmd_nm", "f8", "N m", "commanded inner ankle torque (TorqueInner)"),
     Field("robot_mode", "f8", "enum", "GBL_Data[RobotMode]: see ROBOT_MODES"),
+    Field("fresh", "u4", "bit mask",
+          "bit i set: the i-th reading field above (t_ms not counted) is new at this tick"),
 )
+
+#: The frame fields that hold readings, in the order of their ``fresh`` bits (every field but
+#: ``t_ms`` and ``fresh``; commands and the robot mode included).
+FRESH_FIELDS: tuple[str, ...] = tuple(f.name for f in FRAME_FIELDS if f.dtype.startswith("f"))
+
+#: Bit of each reading field in a frame's ``fresh`` mask.
+FRESH_BITS: dict[str, int] = {name: 1 << i for i, name in enumerate(FRESH_FIELDS)}
+
+#: The ``fresh`` mask with every bit set: every finite reading is new.
+ALL_FRESH: int = (1 << len(FRESH_FIELDS)) - 1
 
 #: Values of the ``robot_mode`` frame field (the firmware's RobotMode, paper Section 5, C-3).
 ROBOT_MODES = {
@@ -105,8 +125,34 @@ def empty_truth(n_ticks: int) -> np.ndarray:
 
 
 def empty_frames(n_ticks: int) -> np.ndarray:
-    """A frame array of ``n_ticks`` records: readings NaN (absent), ``t_ms`` zero."""
+    """A frame array of ``n_ticks`` records: readings NaN (absent), ``t_ms`` zero, ``fresh``
+    :data:`ALL_FRESH` (a reading written later counts as new)."""
     frames = np.zeros(n_ticks, dtype=FRAME_DTYPE)
-    for f in FRAME_FIELDS[1:]:
-        frames[f.name] = np.nan
+    for name in FRESH_FIELDS:
+        frames[name] = np.nan
+    frames["fresh"] = ALL_FRESH
     return frames
+
+
+def new_readings(frames: np.ndarray, name: str) -> np.ndarray:
+    """Where field ``name`` of ``frames`` holds a new reading: its fresh bit set and finite, (n,) bool."""
+    values = np.asarray(frames[name], dtype=float)
+    bit = np.asarray(frames["fresh"]).astype(np.int64) & FRESH_BITS[name]
+    return (bit != 0) & np.isfinite(values)
+
+
+def with_freshness(frames: np.ndarray) -> np.ndarray:
+    """Frames of an older dtype without ``fresh`` as FRAME_DTYPE, every finite reading new.
+
+    Other fields must all be present; an array of FRAME_DTYPE is returned as is.
+    """
+    frames = np.asarray(frames)
+    if frames.dtype == FRAME_DTYPE or frames.dtype.names is None or "fresh" in frames.dtype.names:
+        return frames
+    missing = [n for n in FRAME_DTYPE.names if n != "fresh" and n not in frames.dtype.names]
+    if missing:
+        return frames
+    out = np.empty(frames.shape, dtype=FRAME_DTYPE)
+    for name in FRAME_DTYPE.names:
+        out[name] = ALL_FRESH if name == "fresh" else frames[name]
+    return out

@@ -10,7 +10,8 @@ from ranger_est.cli.main import main
 from ranger_est.datasets.csv_log import export_csv, import_csv
 from ranger_est.datasets.dataset import read_dataset, write_dataset
 from ranger_est.errors import LogError
-from ranger_est.records import FRAME_FIELDS
+from ranger_est.datasets.schema import SCHEMA_VERSION
+from ranger_est.records import ALL_FRESH, FRAME_FIELDS, FRESH_BITS
 
 
 @pytest.fixture()
@@ -30,7 +31,7 @@ def test_csv_round_trip_is_bit_exact(log, tmp_path):
     csv_path = tmp_path / "log.csv"
     assert export_csv(path, csv_path) == {"ticks": 700, "truth": True, "extra_channels_not_exported": 0}
     text = csv_path.read_text().splitlines()
-    assert text[0] == "# ranger_est log, schema v1" and text[1].startswith("# metadata: ")
+    assert text[0] == f"# ranger_est log, schema v{SCHEMA_VERSION}" and text[1].startswith("# metadata: ")
     assert text[2].split(",")[:2] == ["t_ms", "gyro_outer_adc"] and "truth.t_s" in text[2]
     back_path = tmp_path / "back.mcap"
     assert import_csv(csv_path, back_path) == {"ticks": 700, "truth": True}
@@ -53,6 +54,28 @@ def test_frames_only_csv_without_metadata(tmp_path):
     back = read_dataset(tmp_path / "mine.mcap")
     assert back.truth is None and back.frames.tobytes() == data.frames.tobytes()
     assert back.metadata.source == "csv"
+
+
+def test_csv_fresh_column_is_kept_and_may_be_left_out(tmp_path):
+    data = make_dataset(20, truth=False)
+    data.frames["fresh"][::2] = FRESH_BITS["gyro_outer_adc"] | FRESH_BITS["hip_counts"]
+    names = [f.name for f in FRAME_FIELDS]
+    rows = [",".join(names)]
+    for rec in data.frames.tolist():
+        rows.append(",".join("" if isinstance(v, float) and v != v else repr(v) for v in rec))
+    with_column = tmp_path / "fresh.csv"
+    with_column.write_text("\n".join(rows) + "\n")
+    import_csv(with_column, tmp_path / "fresh.mcap")
+    assert read_dataset(tmp_path / "fresh.mcap").frames.tobytes() == data.frames.tobytes()
+    # Without the column (a CSV of the first schema or a third party's): every reading new.
+    k = names.index("fresh")
+    cut = [",".join(r.split(",")[:k] + r.split(",")[k + 1:]) for r in rows]
+    without = tmp_path / "plain.csv"
+    without.write_text("\n".join(cut) + "\n")
+    import_csv(without, tmp_path / "plain.mcap")
+    back = read_dataset(tmp_path / "plain.mcap").frames
+    assert (back["fresh"] == ALL_FRESH).all()
+    assert all(np.array_equal(back[n], data.frames[n], equal_nan=True) for n in names if n != "fresh")
 
 
 @pytest.mark.parametrize(

@@ -13,7 +13,7 @@ from ranger_est.datasets.ranger_daq import (
     read_channel_table,
 )
 from ranger_est.errors import LogError
-from ranger_est.records import FRAME_FIELDS
+from ranger_est.records import FRAME_FIELDS, FRESH_BITS, FRESH_FIELDS, new_readings
 from ranger_est.sensors.encoder import counts_to_rad, rate_counts_to_rad_s
 from ranger_est.sensors.gyro import gyro_codes_to_rate_rad_s
 from ranger_est.sensors.profiles import hardware_profile
@@ -141,7 +141,7 @@ def test_import_maps_converts_and_keeps_extra_channels(tmp_path, table_path):
     assert report["extra_channels"] == {"MCH_MOTOR_CURRENT": 1, "UI_ROLL": 1, "301": 1}
     assert report["unknown_ids"] == [301]
     filled = {"t_ms", "gyro_outer_adc", "hip_counts", "hip_rate_counts_s", "contact_outer_raw",
-              "ankle_inner_counts", "contact_outer", "hip_torque_cmd_nm"}
+              "ankle_inner_counts", "contact_outer", "hip_torque_cmd_nm", "fresh"}
     assert report["empty_frame_fields"] == [f.name for f in FRAME_FIELDS if f.name not in filled]
     assert report["mapped_channels"]["UI_ANG_RATE_X"] == "gyro_outer_adc"
 
@@ -162,6 +162,13 @@ def test_import_maps_converts_and_keeps_extra_channels(tmp_path, table_path):
     assert f["contact_outer"][1] == 1.0
     assert f["hip_torque_cmd_nm"][1] == pytest.approx(2.0 * 0.018 * 66)
     assert np.isnan(f["gyro_outer_adc"][1:]).all()  # not held: no reading at 1002 or 1006
+    # Freshness: exactly the fields a reading filled at each timestamp.
+    new = {n: new_readings(f, n).tolist() for n in FRESH_FIELDS if new_readings(f, n).any()}
+    assert new == {"gyro_outer_adc": [True, False, False], "hip_counts": [True, False, True],
+                   "hip_rate_counts_s": [True, False, False], "contact_outer_raw": [False, True, False],
+                   "ankle_inner_counts": [False, True, False], "contact_outer": [False, True, False],
+                   "hip_torque_cmd_nm": [False, True, False]}
+    assert f["fresh"][2] == FRESH_BITS["hip_counts"]
 
     reader = LogReader(out)
     assert sorted(reader.topics) == ["/ranger/extra/301", "/ranger/extra/MCH_MOTOR_CURRENT",

@@ -5,6 +5,7 @@ import json
 import numpy as np
 from synthetic_logs import make_dataset
 
+from ranger_est.datasets.schema import SCHEMA_VERSION
 from ranger_est.cli.main import main
 from ranger_est.datasets.dataset import write_dataset
 from ranger_est.datasets.info import log_info
@@ -27,7 +28,7 @@ def _bad_log(tmp_path):
 def test_info_counts_channels_and_bad_input(tmp_path):
     path, data = _bad_log(tmp_path)
     info = log_info(path)
-    assert info["schema_version"] == 1 and info["truth"] is True
+    assert info["schema_version"] == SCHEMA_VERSION and info["truth"] is True
     assert {c["topic"]: c["messages"] for c in info["channels"]} == {
         "/ranger/frames": 1000,
         "/ranger/truth": 1000,

@@ -12,7 +12,7 @@ from ranger_est.datasets.metadata import LogMetadata, from_jsonable, to_jsonable
 from ranger_est.errors import LogError
 from ranger_est.fusion.base import ESTIMATE_FIELDS
 from ranger_est.model import RobotParameters
-from ranger_est.records import FRAME_FIELDS, TRUTH_FIELDS, empty_frames, empty_truth
+from ranger_est.records import ALL_FRESH, FRAME_FIELDS, FRESH_BITS, FRESH_FIELDS, TRUTH_FIELDS, empty_frames, empty_truth
 
 
 def _validator(kind):
@@ -42,6 +42,28 @@ def test_field_tables_are_the_source_of_the_schemas():
     assert S.load_schema("frame")["required"] == ["t_ms"]
 
 
+def test_version_1_files_stay_and_their_frames_read_with_every_reading_new():
+    """A v1 frame (no ``fresh``) validates against the frozen v1 file and decodes as all new."""
+    v1 = S.load_schema("frame", 1)
+    assert "fresh" not in v1["properties"] and S.schema_file("frame", 1).exists()
+    doc = {"t_ms": 5, "gyro_outer_adc": 2048.5}
+    jsonschema.validate(doc, v1)
+    jsonschema.validate(doc, S.load_schema("frame"))  # v2 lets a writer omit fresh too
+    back = codec("frame").decode([json.dumps(doc).encode()], "test")
+    assert back["fresh"][0] == ALL_FRESH and back["gyro_outer_adc"][0] == 2048.5
+    assert S.load_schema("frame")["properties"]["fresh"]["default"] == ALL_FRESH
+    with pytest.raises(LogError, match="fresh holds -1"):
+        codec("frame").decode([b'{"t_ms": 1, "fresh": -1}'], "test")
+    with pytest.raises(LogError, match="fresh holds True"):
+        codec("frame").decode([b'{"t_ms": 1, "fresh": true}'], "test")
+
+
+def test_fresh_bits_follow_the_frame_table():
+    assert FRESH_FIELDS == tuple(f.name for f in FRAME_FIELDS if f.name not in ("t_ms", "fresh"))
+    assert [FRESH_BITS[n] for n in FRESH_FIELDS] == [1 << i for i in range(len(FRESH_FIELDS))]
+    assert ALL_FRESH == sum(FRESH_BITS.values()) and ALL_FRESH < 2**32
+
+
 @pytest.mark.parametrize("kind", ["frame", "truth", "estimate", "error", "extra"])
 def test_every_field_has_one_plain_type_for_foxglove(kind):
     # Foxglove's JSON Schema parser accepts a single string "type" per field (no unions).
@@ -52,8 +74,9 @@ def test_every_field_has_one_plain_type_for_foxglove(kind):
 def _frames(n, rng):
     frames = empty_frames(n)
     frames["t_ms"] = np.arange(n) * 2
-    for f in FRAME_FIELDS[1:]:
-        frames[f.name] = rng.normal(size=n) * 1e3
+    for name in FRESH_FIELDS:
+        frames[name] = rng.normal(size=n) * 1e3
+    frames["fresh"] = rng.integers(0, ALL_FRESH + 1, size=n)
     frames["accel_x_adc"] = np.nan
     frames["gyro_inner_adc"][3] = np.inf
     frames["hip_counts"][3] = -np.inf
@@ -134,8 +157,8 @@ def test_metadata_rejects_foreign_classes_and_unknown_versions():
     with pytest.raises(LogError, match="not part of ranger_est"):
         from_jsonable({"__dataclass__": "os.path.Thing", "fields": {}})
     record = LogMetadata(source="csv").to_record({})
-    record["schema_version"] = "2"
-    with pytest.raises(LogError, match="version 2 is not readable"):
+    record["schema_version"] = "3"
+    with pytest.raises(LogError, match="version 3 is not readable"):
         LogMetadata.from_record(record)
     assert from_jsonable(to_jsonable((1.5, [2, None]))) == (1.5, [2, None])
 

@@ -158,3 +158,53 @@ def test_simulate_returns_hidden_truth_and_frames_equal_to_frames():
         stream.step(record)
     assert stream.hidden["gyro_bias_outer_rad_s"] == run.hidden["gyro_bias_outer_rad_s"][49]
 
+
+
+def test_a_sensor_read_at_a_lower_rate_holds_its_reading_and_clears_its_fresh_bits():
+    """SamplingNominal: the gyros every 5 ticks, the encoders every 4; the per-tick noise and the
+    other sensors are those of the default run (same realization), and batch equals streaming."""
+    from dataclasses import replace
+
+    from ranger_est.records import ALL_FRESH, FRESH_BITS, new_readings
+    from ranger_est.sensors import SamplingNominal
+
+    truth = moving_truth(1000)
+    base_params = SensorSuiteParameters()
+    nominal = replace(base_params.nominal, sampling=SamplingNominal(gyro_ticks=5, encoder_ticks=4))
+    params = replace(base_params, nominal=nominal)
+    base = SensorSuite(base_params).frames(truth, 11)
+    slow = SensorSuite(params).frames(truth, 11)
+    k = np.arange(len(truth))
+    read = k % 5 == 0
+    for name in ("gyro_outer_adc", "gyro_inner_adc"):
+        np.testing.assert_array_equal(slow[name][read], base[name][read])
+        held = np.maximum.accumulate(np.where(read, k, 0))
+        np.testing.assert_array_equal(slow[name], slow[name][held])
+        assert (new_readings(slow, name) == read).all()
+        assert (new_readings(slow, name.replace("_adc", "_filtered")) == read).all()
+    enc = k % 4 == 0
+    for name in ("hip_counts", "ankle_outer_counts", "hip_rate_counts_s"):
+        np.testing.assert_array_equal(slow[name][enc], base[name][enc])
+        assert (new_readings(slow, name) == enc).all()
+    for name in ("accel_z_adc", "contact_outer_raw", "contact_inner", "hip_torque_cmd_nm"):
+        np.testing.assert_array_equal(slow[name], base[name])
+        assert new_readings(slow, name).all()
+    assert (base["fresh"] == ALL_FRESH).all()
+    assert slow["fresh"][1] == ALL_FRESH & ~(FRESH_BITS["gyro_outer_adc"] | FRESH_BITS["gyro_inner_adc"]
+                                            | FRESH_BITS["gyro_outer_filtered"] | FRESH_BITS["gyro_inner_filtered"]
+                                            | FRESH_BITS["hip_counts"] | FRESH_BITS["ankle_outer_counts"]
+                                            | FRESH_BITS["ankle_inner_counts"] | FRESH_BITS["hip_rate_counts_s"]
+                                            | FRESH_BITS["ankle_outer_rate_counts_s"]
+                                            | FRESH_BITS["ankle_inner_rate_counts_s"])
+    stream = SensorSuite(params).stream(11)
+    streamed = np.array([stream.step(r) for r in truth], dtype=FRAME_DTYPE)
+    assert streamed.tobytes() == slow.tobytes()
+
+
+def test_sampling_periods_must_be_positive_ints():
+    from ranger_est.errors import ParameterError
+    from ranger_est.sensors import SamplingNominal
+
+    for bad in (0, 1.5, True):
+        with pytest.raises(ParameterError, match="gyro_ticks must be an int >= 1"):
+            SamplingNominal(gyro_ticks=bad)

@@ -17,7 +17,7 @@ import numpy as np
 import orjson
 
 from ..errors import LogError
-from .schema import FIELD_TABLES, NONFINITE_KEY
+from .schema import FIELD_TABLES, NONFINITE_KEY, OPTIONAL_DEFAULTS
 
 _dumps = orjson.dumps
 
@@ -58,8 +58,10 @@ class RecordCodec:
         self.names = tuple(f.name for f in fields)
         self.dtype = np.dtype([(f.name, f.dtype) for f in fields])
         self.float_names = tuple(f.name for f in fields if f.dtype.startswith("f"))
+        self.defaults = dict(OPTIONAL_DEFAULTS.get(kind, {}))
         self.required = tuple(
-            f.name for f in fields if f.name == time_field or not f.dtype.startswith("f")
+            f.name for f in fields
+            if (f.name == time_field or not f.dtype.startswith("f")) and f.name not in self.defaults
         )
         self._int_range = {
             f.name: integer_range(f.dtype, f.name) for f in fields if not f.dtype.startswith("f")
@@ -149,6 +151,9 @@ class RecordCodec:
                     column = [d[name] for d in docs]
                 except KeyError:
                     raise LogError(self._missing(docs, where)) from None
+            elif name in self.defaults:
+                default = self.defaults[name]
+                column = [d.get(name, default) for d in docs]
             else:
                 column = [d.get(name) for d in docs]
             self._check_types(name, column, docs, where)
@@ -170,7 +175,8 @@ class RecordCodec:
     def _check_types(self, name: str, column: list, docs: list, where: str) -> None:
         """Raise naming the first value of a column that its schema type does not allow."""
         is_float = name in self.float_names
-        allowed = _NUMERIC_TYPES if name in self.required else _NUMERIC_TYPES | {type(None)}
+        optional_float = is_float and name not in self.required
+        allowed = _NUMERIC_TYPES | {type(None)} if optional_float else _NUMERIC_TYPES
         if not set(map(type, column)) <= allowed:
             i = next(i for i, v in enumerate(column) if type(v) not in allowed)
             self._bad_value(name, i, column[i], docs, where, "a number" if is_float else "an integer")

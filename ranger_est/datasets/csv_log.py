@@ -9,6 +9,10 @@ Layout of the file:
 * one row per tick. Integers are written as integers; floats in their shortest round-trip
   form (``repr``); NaN as an empty cell; infinities as ``inf`` / ``-inf``.
 
+On import the ``fresh`` column (the bit mask of the readings new at a tick,
+:data:`ranger_est.records.FRESH_BITS`) may be left out, or a cell of it empty: every finite
+reading of such a row is new (:data:`ranger_est.records.ALL_FRESH`).
+
 Telemetry channels without a frame field (``/ranger/extra/...``) are not part of the CSV.
 """
 
@@ -25,7 +29,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import LogError
-from ..records import FRAME_DTYPE, FRAME_FIELDS, TRUTH_DTYPE, TRUTH_FIELDS, Field
+from ..records import ALL_FRESH, FRAME_DTYPE, FRAME_FIELDS, TRUTH_DTYPE, TRUTH_FIELDS, Field
 from .atomic import atomic_output
 from .codec import integer_range
 from .log_reader import LogReader
@@ -93,6 +97,8 @@ def export_csv(
 
 
 def _parse(value: str, field: Field, where: str):
+    if field.name == "fresh" and value == "":
+        return ALL_FRESH
     if field.dtype.startswith("f"):
         if value == "":
             return math.nan
@@ -171,8 +177,9 @@ def _csv_problem(exc: Exception) -> str:
 def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bool = False) -> dict:
     """Convert a CSV of frames (and optional ``truth.*`` columns) to an MCAP log.
 
-    Every frame field must have a column (empty cells are NaN); truth columns are all present
-    or all absent; unknown columns are an error, so a misspelt name is never ignored.
+    Every frame field must have a column (empty cells are NaN), but ``fresh`` (absent or empty:
+    every finite reading new); truth columns are all present or all absent; unknown columns are
+    an error, so a misspelt name is never ignored.
     Returns counts: ticks, truth.
     """
     metadata_doc, metadata_line, header, rows = _read_rows(csv_path)
@@ -184,7 +191,7 @@ def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bo
         raise LogError(f"{csv_path}: unknown column(s) {', '.join(unknown)}")
     if len(set(header)) != len(header):
         raise LogError(f"{csv_path}: a column is named twice")
-    missing = [n for n in frame_names if n not in header]
+    missing = [n for n in frame_names if n not in header and n != "fresh"]
     if missing:
         raise LogError(f"{csv_path}: missing frame column(s) {', '.join(missing)}")
     truth_present = [n for n in truth_names if TRUTH_PREFIX + n in header]
@@ -192,7 +199,7 @@ def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bo
         absent = [TRUTH_PREFIX + n for n in truth_names if n not in truth_present]
         raise LogError(f"{csv_path}: truth columns are partial; missing {', '.join(absent)}")
     with_truth = bool(truth_present)
-    frame_cols = [(header.index(f.name), f) for f in FRAME_FIELDS]
+    frame_cols = [(header.index(f.name) if f.name in header else None, f) for f in FRAME_FIELDS]
     truth_cols = [(header.index(TRUTH_PREFIX + f.name), f) for f in TRUTH_FIELDS] if with_truth else []
     metadata = _metadata_from(metadata_doc, metadata_line, csv_path)
     ticks = 0
@@ -202,7 +209,8 @@ def import_csv(csv_path: str | os.PathLike, out: str | os.PathLike, *, force: bo
             if len(cells) != len(header):
                 raise LogError(f"{csv_path}:{line_no}: {len(cells)} cells, the header has {len(header)}")
             where = f"{csv_path}:{line_no}"
-            block_frames.append(tuple(_parse(cells[i], f, f"{where} {f.name}") for i, f in frame_cols))
+            block_frames.append(tuple(_parse(cells[i] if i is not None else "", f, f"{where} {f.name}")
+                                      for i, f in frame_cols))
             if with_truth:
                 if not any(cells[i] for i, _ in truth_cols):
                     raise LogError(f"{where}: the truth cells are empty (a tick whose truth was lost)")

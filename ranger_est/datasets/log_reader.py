@@ -139,11 +139,12 @@ class LogReader:
             self._read_leading_records(f)
             if self.metadata is None:
                 self._find_metadata(f)
+        version = self.metadata.schema_version if self.metadata is not None else 1
         for cid, topic in self._metadata_topics.items():
             if cid not in self.channels:
                 kind = topic_kind(topic)
-                name = schema_name(kind) if kind else ""
-                self.channels[cid] = ChannelInfo(topic, kind, name, 1 if kind else None)
+                name = schema_name(kind, version) if kind else ""
+                self.channels[cid] = ChannelInfo(topic, kind, name, version if kind else None)
         self._report = SalvageReport(damaged=list(self._opening_damage))
         if not self.channels:
             self._channels_from_first_chunk()

@@ -17,7 +17,8 @@ range; anything else is an error naming the line.
 
 **Frames.** A frame field that no reading filled at that timestamp is NaN: nothing is held or
 interpolated (the two feet of a pair are the exception: their sum uses the partner's most recent
-reading). A logged 0 of a mapped channel stands for an idle channel and is not a reading
+reading). A frame's ``fresh`` mask has the bits of exactly the fields a reading filled at its
+timestamp (:data:`ranger_est.records.FRESH_BITS`; a pair's sum is new when either foot was read). A logged 0 of a mapped channel stands for an idle channel and is not a reading
 (``idle_zeros``), nor is a NaN (``nan_values``); an infinite value is kept (``dataset info``
 counts it, ``replay`` treats it as absent). Every channel without a frame field is kept, value as logged, on
 ``/ranger/extra/NAME`` (an id missing from the table keeps its number as its name).
@@ -42,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import LogError
-from ..records import FRAME_FIELDS, empty_frames
+from ..records import FRAME_FIELDS, FRESH_BITS, empty_frames
 from ..sensors.profiles import HardwareProfile, hardware_profile
 from .daq_tables import (
     BUILTIN_CHANNELS,
@@ -340,7 +341,7 @@ def import_daq(
     with LogWriter(out, metadata, extra_channels=extra, force=force) as log:
         _write_frames(log, data, order, field_of, converters, name_of, plausibility, filled, counts)
     if counts["ticks"]:
-        filled.add("t_ms")
+        filled.update(("t_ms", "fresh"))
     mapped = {table[c].name: f for c, f in sorted(field_of.items())}
     return {
         "ticks": counts["ticks"],
@@ -396,6 +397,7 @@ def _write_frames(log, data, order, field_of, converters, name_of, plausibility,
             current_t, frame_fields = t, set()
             block[n] = empty_frames(1)[0]
             block["t_ms"][n] = t
+            block["fresh"][n] = 0
         field_name = field_of[cid]
         if field_name in _PAIRS:
             pair_last[cid] = v
@@ -407,6 +409,7 @@ def _write_frames(log, data, order, field_of, converters, name_of, plausibility,
         if field_name in frame_fields and field_name not in _PAIRS:
             counts["superseded"] += 1
         block[field_name][n] = converted
+        block["fresh"][n] |= FRESH_BITS[field_name]
         filled.add(field_name)
         frame_fields.add(field_name)
     if frame_fields:

@@ -24,13 +24,13 @@ from collections import Counter
 import numpy as np
 
 from ..fusion.inputs import input_fields, max_input_interval_ms
-from ..records import FRAME_FIELDS
+from ..records import FRESH_FIELDS, new_readings
 from .topics import EXTRA_PREFIX
 
 #: Prefix of the telemetry channels that carry the robot's own estimator outputs.
 ROBOT_ESTIMATE_PREFIX = "EST_"
 
-_FLOAT_FIELDS = tuple(f.name for f in FRAME_FIELDS if f.dtype.startswith("f"))
+_FLOAT_FIELDS = FRESH_FIELDS
 
 
 def _median_of(counter: Counter) -> float | None:
@@ -47,7 +47,9 @@ def _median_of(counter: Counter) -> float | None:
 
 
 class ReadingIntervals:
-    """Streaming intervals between the finite readings of every frame field, and the contacts.
+    """Streaming intervals between the new readings of every frame field (fresh bit set and
+    finite, :func:`ranger_est.records.new_readings`; a held value is no reading), and the
+    contacts.
 
     Parameters
     ----------
@@ -68,7 +70,7 @@ class ReadingIntervals:
         """Add a block of accepted frames (time order)."""
         t = frames["t_ms"].astype(np.int64)
         for name in _FLOAT_FIELDS:
-            finite = np.isfinite(frames[name])
+            finite = new_readings(frames, name)
             if not finite.any():
                 continue
             times = t[finite]
@@ -80,9 +82,9 @@ class ReadingIntervals:
             self.readings[name] += int(times.size)
             self.last_ms[name] = int(times[-1])
         for leg in ("outer", "inner"):
-            bit, raw = frames[f"contact_{leg}"], frames[f"contact_{leg}_raw"]
-            self._bit[leg].add(bit[np.isfinite(bit)] > 0.5)
-            self._raw[leg].add(raw[np.isfinite(raw)] > self.threshold)
+            bit, raw = f"contact_{leg}", f"contact_{leg}_raw"
+            self._bit[leg].add(frames[bit][new_readings(frames, bit)] > 0.5)
+            self._raw[leg].add(frames[raw][new_readings(frames, raw)] > self.threshold)
 
     def median_ms(self, name: str) -> float | None:
         """Median interval between readings of a frame field, ms (None below two readings)."""

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model.feet import WalkerGeometry
-from ..records import FRAME_DTYPE
+from ..records import FRAME_DTYPE, with_freshness
 from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s
 from ..sensors.gyro import gyro_codes_to_rate_rad_s
 from ..sensors.parameters import NominalConstants
@@ -227,7 +227,7 @@ class LegacyRun(NamedTuple):
 
 
 def _as_frames(frames: np.ndarray) -> np.ndarray:
-    frames = np.asarray(frames)
+    frames = with_freshness(frames)
     if frames.dtype == FRAME_DTYPE and frames.ndim == 1 and frames.flags.c_contiguous:
         return frames
     if frames.dtype.names is None or frames.ndim != 1:

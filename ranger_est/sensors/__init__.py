@@ -25,6 +25,7 @@ from .parameters import (
     HipDriveNominal,
     NominalConstants,
     OutOfPlaneMotion,
+    SamplingNominal,
     SensorSuiteParameters,
 )
 from .suite import (
@@ -60,6 +61,7 @@ __all__ = [
     "HipDriveNominal",
     "NominalConstants",
     "OutOfPlaneMotion",
+    "SamplingNominal",
     "SensorRealization",
     "SensorRun",
     "SensorStream",

@@ -25,6 +25,7 @@ from numba.extending import overload, register_jitable
 
 from ..jit import kernel
 from ..layout import layout
+from ..records import FRESH_BITS
 from .accelerometer import accel_code, misaligned, specific_force
 from .adc import clip, round_half_up
 from .contact import contact_bit, contact_raw
@@ -77,12 +78,16 @@ JOINT_INT_STRIDE = 4
 F_GYRO, F_ACCEL, F_CONTACT = range(3)
 CH_GYRO_OUTER, CH_GYRO_INNER, CH_ACCEL_Z, CH_ACCEL_X, CH_CONTACT_OUTER, CH_CONTACT_INNER = range(6)
 N_FILTER_CHANNELS = 6
+# Sensor groups read at their own rates (SamplingNominal), in the order of READ_EVERY.
+R_GYRO, R_ACCEL, R_ENCODER, R_CONTACT = range(4)
 INT_CONSTANTS = layout("SensorIntConstants", (
     ("JOINTS", N_JOINTS * JOINT_INT_STRIDE, "per joint j at 4 j: INITIAL_COUNTS .. TICKS_PER_LOOP"),
     ("CHANNEL_KIND", N_FILTER_CHANNELS, "filter kind of each channel (F_*)"),
     ("CHANNEL_ACTIVE", N_FILTER_CHANNELS, "1 where the channel is present"),
+    ("READ_EVERY", 4, "ticks between reads of the gyros, accelerometer, encoders, contacts (R_*)"),
 ))
 CHANNEL_KIND, CHANNEL_ACTIVE = INT_CONSTANTS.CHANNEL_KIND, INT_CONSTANTS.CHANNEL_ACTIVE
+READ_EVERY = INT_CONSTANTS.READ_EVERY
 N_INT_CONSTANTS = INT_CONSTANTS.SIZE
 CHANNEL_KINDS = (F_GYRO, F_GYRO, F_ACCEL, F_ACCEL, F_CONTACT, F_CONTACT)
 # Real state ``sf``: sensor state, then per-tick scratch (filter inputs/outputs, joint inputs and
@@ -104,10 +109,13 @@ REAL_STATE = layout("SensorRealState", (
     ("COUNTER", N_JOINTS, "counter output per joint (scratch)"),
     ("COUNTER_RATE", N_JOINTS, "counter rate output per joint (scratch)"),
     ("JOINT_GAP", N_JOINTS, "motor-side offset imposed by an external actuator model, NaN if none"),
+    ("HELD_INPUT", N_FILTER_CHANNELS, "last read raw code of each filter channel (held between reads)"),
+    ("HELD_COUNTER", N_JOINTS, "last read counter per joint"),
+    ("HELD_RATE", N_JOINTS, "last read counter rate per joint"),
 ))
 (S_BIAS_GYRO_OUTER, S_BIAS_GYRO_INNER, S_BIAS_ACCEL_Z, S_BIAS_ACCEL_X, S_OOP, S_MOTOR, S_C_PREV,
  S_RATE, S_FILTER_IN, S_FILTER_OUT, S_JOINT_ANGLE, S_JOINT_TORQUE, S_JOINT_COMMAND, S_COUNTER,
- S_COUNTER_RATE, S_JOINT_GAP, N_REAL_STATE) = REAL_STATE
+ S_COUNTER_RATE, S_JOINT_GAP, S_HELD_INPUT, S_HELD_COUNTER, S_HELD_RATE, N_REAL_STATE) = REAL_STATE
 # Integer state ``si``
 INT_STATE = layout("SensorIntState", (
     ("TICK", 1, "ticks done"),
@@ -137,8 +145,22 @@ WRITTEN_FRAME_FIELDS = (
     "ankle_outer_counts", "ankle_inner_counts", "hip_rate_counts_s", "ankle_outer_rate_counts_s",
     "ankle_inner_rate_counts_s", "contact_outer_raw", "contact_inner_raw", "contact_outer",
     "contact_inner", "hip_pwm", "hip_torque_cmd_nm", "ankle_outer_torque_cmd_nm",
-    "ankle_inner_torque_cmd_nm", "robot_mode",
+    "ankle_inner_torque_cmd_nm", "robot_mode", "fresh",
 )
+
+#: ``fresh`` bits of each sensor group's frame fields (a raw reading and its filtered value).
+FRESH_GYRO = (FRESH_BITS["gyro_outer_adc"] | FRESH_BITS["gyro_inner_adc"] | FRESH_BITS["gyro_outer_filtered"]
+              | FRESH_BITS["gyro_inner_filtered"])
+FRESH_ACCEL = (FRESH_BITS["accel_z_adc"] | FRESH_BITS["accel_z_filtered"] | FRESH_BITS["accel_x_adc"]
+               | FRESH_BITS["accel_x_filtered"])
+FRESH_ENCODER = (FRESH_BITS["hip_counts"] | FRESH_BITS["ankle_outer_counts"] | FRESH_BITS["ankle_inner_counts"]
+                 | FRESH_BITS["hip_rate_counts_s"] | FRESH_BITS["ankle_outer_rate_counts_s"]
+                 | FRESH_BITS["ankle_inner_rate_counts_s"])
+FRESH_CONTACT = (FRESH_BITS["contact_outer_raw"] | FRESH_BITS["contact_inner_raw"] | FRESH_BITS["contact_outer"]
+                 | FRESH_BITS["contact_inner"])
+#: The commands and the robot mode are set every tick.
+FRESH_COMMANDS = (FRESH_BITS["hip_pwm"] | FRESH_BITS["hip_torque_cmd_nm"] | FRESH_BITS["ankle_outer_torque_cmd_nm"]
+                  | FRESH_BITS["ankle_inner_torque_cmd_nm"] | FRESH_BITS["robot_mode"])
 
 # Columns of the per-tick noise rows.
 Z_OOP = CHANNEL["out_of_plane_drive"]
@@ -210,6 +232,9 @@ def pack_constants(params, realization) -> Constants:
     ki[CHANNEL_KIND: CHANNEL_KIND + N_FILTER_CHANNELS] = CHANNEL_KINDS
     ki[CHANNEL_ACTIVE: CHANNEL_ACTIVE + N_FILTER_CHANNELS] = 1
     ki[CHANNEL_ACTIVE + CH_ACCEL_X] = 1 if a_nom.x_axis_enabled else 0
+    sampling = nom.sampling
+    ki[READ_EVERY: READ_EVERY + 4] = (sampling.gyro_ticks, sampling.accelerometer_ticks,
+                                      sampling.encoder_ticks, sampling.contact_ticks)
     f = nom.filters
     filters = pack_filters([DigitalFilter.butterworth(f.order, cut, fs)
                             for cut in (f.gyro_cutoff_hz, f.accelerometer_cutoff_hz, f.contact_cutoff_hz)])
@@ -246,6 +271,15 @@ def _external_hip_gap_compiled(command):
             return lambda command: command.hip_backlash_rad
         return lambda command: np.nan
     return None
+
+
+@register_jitable(inline="always")
+def _hold_inputs(sf, channel, read):
+    """A filter channel's raw input: this tick's code when ``read``, else the last one read."""
+    if read:
+        sf[S_HELD_INPUT + channel] = sf[S_FILTER_IN + channel]
+    else:
+        sf[S_FILTER_IN + channel] = sf[S_HELD_INPUT + channel]
 
 
 @register_jitable(inline="always")
@@ -401,6 +435,18 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
         tr["load_inner_n"], tr["heel_contact_inner"] != 0, kf[c + CONTACT_NOISE] * noise[kz, Z_CONTACT_INNER],
         kf[c + UNLOADED], kf[c + PER_NEWTON], kf[c + HEEL_GAIN], kf[c + RAW_MAX])
 
+    # Sensors read at a lower rate (SamplingNominal) hold their last reading between reads.
+    read_gyro = k % ki[READ_EVERY + R_GYRO] == 0
+    read_accel = k % ki[READ_EVERY + R_ACCEL] == 0
+    read_encoder = k % ki[READ_EVERY + R_ENCODER] == 0
+    read_contact = k % ki[READ_EVERY + R_CONTACT] == 0
+    _hold_inputs(sf, CH_GYRO_OUTER, read_gyro)
+    _hold_inputs(sf, CH_GYRO_INNER, read_gyro)
+    _hold_inputs(sf, CH_ACCEL_Z, read_accel)
+    _hold_inputs(sf, CH_ACCEL_X, read_accel)
+    _hold_inputs(sf, CH_CONTACT_OUTER, read_contact)
+    _hold_inputs(sf, CH_CONTACT_INNER, read_contact)
+
     # Firmware filters of all six channels (the X axis only if fitted), primed at tick 0.
     df2t_channels(fc, ki, CHANNEL_KIND, CHANNEL_ACTIVE, fz, sf, S_FILTER_IN, S_FILTER_OUT, k == 0)
 
@@ -419,6 +465,12 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
     _encoders(k, kf, ki, sf, si)
     for j in range(3):
         hidden[kh, H_MOTOR + j] = sf[S_MOTOR + j]
+        if read_encoder:
+            sf[S_HELD_COUNTER + j] = sf[S_COUNTER + j]
+            sf[S_HELD_RATE + j] = sf[S_COUNTER_RATE + j]
+        else:
+            sf[S_COUNTER + j] = sf[S_HELD_COUNTER + j]
+            sf[S_COUNTER_RATE + j] = sf[S_HELD_RATE + j]
 
     fr["gyro_outer_adc"] = sf[S_FILTER_IN + CH_GYRO_OUTER]
     fr["gyro_outer_filtered"] = sf[S_FILTER_OUT + CH_GYRO_OUTER]
@@ -448,6 +500,16 @@ def tick(truth, kt, commands, kc, commands_from_truth, noise, kz, frames, ko, hi
     fr["ankle_outer_torque_cmd_nm"] = ankle_outer_cmd
     fr["ankle_inner_torque_cmd_nm"] = ankle_inner_cmd
     fr["robot_mode"] = robot_mode
+    fresh = FRESH_COMMANDS
+    if read_gyro:
+        fresh |= FRESH_GYRO
+    if read_accel:
+        fresh |= FRESH_ACCEL
+    if read_encoder:
+        fresh |= FRESH_ENCODER
+    if read_contact:
+        fresh |= FRESH_CONTACT
+    fr["fresh"] = np.uint32(fresh)
     si[I_TICK] = k + 1
 
 

@@ -326,6 +326,35 @@ class HipDriveNominal:
 
 
 @dataclass(frozen=True)
+class SamplingNominal:
+    """How often the firmware reads each sensor, in loop ticks (1: every tick).
+
+    A sensor read every ``n`` ticks is read at ticks 0, n, 2n, ...; in between, its frame fields
+    hold the last reading with their ``fresh`` bits clear (:data:`ranger_est.records.FRESH_BITS`:
+    a held value is not a measurement). The firmware filters run every tick on the held reading,
+    and a filtered field is new exactly when its raw reading is.
+
+    Attributes
+    ----------
+    gyro_ticks, accelerometer_ticks, encoder_ticks, contact_ticks : int
+        Ticks between two reads of the gyros, the accelerometer axes, the three encoders
+        (counters and rates) and the foot-contact sensors. Default 1: every sensor is read in
+        each pass of the loop (the firmware's ``ReadSensors()``, C-2.2).
+    """
+
+    gyro_ticks: int = 1
+    accelerometer_ticks: int = 1
+    encoder_ticks: int = 1
+    contact_ticks: int = 1
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            _check(self, f.name, isinstance(value, int) and not isinstance(value, bool) and value >= 1,
+                   "an int >= 1")
+
+
+@dataclass(frozen=True)
 class NominalConstants:
     """Everything an estimator is allowed to know about the sensors.
 
@@ -343,6 +372,8 @@ class NominalConstants:
         Both ankle encoders (outer ``TMRB0``, inner ``TMRA2``).
     contact : ContactNominal
     hip_drive : HipDriveNominal
+    sampling : SamplingNominal
+        How often each sensor is read (default: every tick).
     """
 
     loop_rate_hz: float = 1000.0
@@ -353,6 +384,7 @@ class NominalConstants:
     ankle_encoder: EncoderNominal = EncoderNominal(gear_ratio=34.0, initial_counts=-25000)
     contact: ContactNominal = ContactNominal()
     hip_drive: HipDriveNominal = HipDriveNominal()
+    sampling: SamplingNominal = SamplingNominal()
 
     def __post_init__(self) -> None:
         _check_positive(self, "loop_rate_hz")
