@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ranger_est.fusion import frontend as F
-from ranger_est.records import ROBOT_MODES, empty_frames
+from ranger_est.records import FRESH_BITS, ROBOT_MODES, empty_frames
 from ranger_est.sensors import (
     NominalConstants,
     SensorSuite,
@@ -98,6 +98,30 @@ def test_nan_readings_are_flagged_and_absent_axes_expected():
     assert F.FrontEnd(SensorSuiteParameters().with_x_axis()).expected_mask & F.B_ACCEL_X
 
 
+def test_held_readings_are_no_measurement_and_not_missing():
+    """A reading whose fresh bit is clear converts to NaN but is not flagged missing; contacts,
+    the torque command and the mode pass through held; the hip counter's unwrapping skips it."""
+    frames = empty_frames(4)
+    frames["t_ms"] = [0, 1, 2, 3]
+    for name in ("gyro_outer_adc", "gyro_inner_adc", "accel_z_adc", "contact_outer", "hip_torque_cmd_nm"):
+        frames[name] = 2000.0
+    frames["hip_counts"] = [32000, 32000, -32000, -31990]  # held at tick 1; wraps by tick 2
+    held = FRESH_BITS["gyro_outer_adc"] | FRESH_BITS["hip_counts"] | FRESH_BITS["contact_outer"] \
+        | FRESH_BITS["hip_torque_cmd_nm"]
+    frames["fresh"][1] &= np.uint32(~held & 0xFFFFFFFF)
+    Z = F.FrontEnd(SensorSuiteParameters()).convert(frames)
+    masks = Z[:, F.M_MISSING].astype(int)
+    assert np.isnan(Z[1, F.M_GYRO_OUTER]) and np.isnan(Z[1, F.M_HIP])
+    assert not masks[1] & (F.B_GYRO_OUTER | F.B_HIP | F.B_CONTACT_OUTER | F.B_TORQUE)
+    assert Z[1, F.M_GYRO_INNER] == Z[0, F.M_GYRO_INNER] and Z[1, F.M_CONTACT_OUTER] == 2000.0
+    assert Z[1, F.M_TORQUE] == 2000.0
+    nom = NominalConstants()
+    step = counts_to_rad(1.0, nom.hip_encoder) - counts_to_rad(0.0, nom.hip_encoder)
+    # 32000 -> -32000 wraps forward by 65536 - 64000 = 1536 counts, then 10 more.
+    assert Z[2, F.M_HIP] - Z[0, F.M_HIP] == pytest.approx(1536 * step, rel=1e-9)
+    assert Z[3, F.M_HIP] - Z[0, F.M_HIP] == pytest.approx(1546 * step, rel=1e-9)
+
+
 def test_hip_torque_falls_back_to_the_pwm_command():
     frames = empty_frames(2)
     frames["hip_pwm"] = [75.0, -40.0]
@@ -150,3 +174,35 @@ def test_a_new_calibration_block_restarts_the_average():
     z[F.M_MODE], z[F.M_GYRO_OUTER] = 1, np.nan
     assert cal.update(z) and cal.samples == 2  # a NaN frame is skipped
     assert not F.GyroCalibration().calibrated
+
+
+@pytest.mark.parametrize("name", ["complementary", "ekf"])
+def test_estimators_take_only_new_readings(name):
+    """A gyro read every 5 ticks and the encoders every 4 (SamplingNominal): the estimator's
+    states equal those on the same frames with the held values NaN (absent) instead, and a held
+    tick is flagged input_missing exactly when a tick of the same run read every tick is."""
+    from dataclasses import replace
+
+    from ranger_est.fusion.base import EstimatorContext
+    from ranger_est.fusion.registry import create
+    from ranger_est.model import RobotParameters
+    from ranger_est.records import ALL_FRESH, FRESH_FIELDS, new_readings
+    from ranger_est.sensors import SamplingNominal
+
+    truth = generate_balance_truth(2.0, np.random.default_rng(5))
+    base = SensorSuiteParameters()
+    params = replace(base, nominal=replace(base.nominal, sampling=SamplingNominal(gyro_ticks=5, encoder_ticks=4)))
+    frames = SensorSuite(params).frames(truth, 9)
+    assert not new_readings(frames, "gyro_outer_adc")[1:5].any()
+    absent = frames.copy()
+    for field in FRESH_FIELDS:
+        if field.startswith(("gyro", "hip", "ankle")):
+            absent[field][~new_readings(frames, field)] = np.nan
+    absent["fresh"] = ALL_FRESH
+    context = EstimatorContext(robot=RobotParameters(), sensors=params, mode="balance")
+    held = create(name, context).run(frames)
+    nan = create(name, context).run(absent)
+    np.testing.assert_array_equal(held.states, nan.states)
+    every_tick = create(name, context).run(SensorSuite(base).frames(truth, 9))
+    np.testing.assert_array_equal(held["input_missing"], every_tick["input_missing"])
+    assert (nan["input_missing"] >= held["input_missing"]).all() and nan["input_missing"][1:5].all()

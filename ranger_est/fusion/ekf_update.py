@@ -63,6 +63,10 @@ def torque_sign(torque):
     return 0.0
 
 
+# The front-end channel of each reading row (Y_GYRO_OUTER .. Y_ACCEL_X).
+_ROW_CHANNEL = (fe.B_GYRO_OUTER, fe.B_GYRO_INNER, fe.B_HIP, fe.B_ACCEL_Z, fe.B_ACCEL_X)
+
+
 @register_jitable
 def corrected_ankle(psi, torque_nm, cfg):
     """Ankle angle corrected for cable stretch and gearbox backlash with the commanded ankle
@@ -114,7 +118,8 @@ def double_stance_row(z, ankle_outer_torque_nm, ankle_inner_torque_nm, cfg):
 @register_jitable
 def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A, crossing):
     """Measurement vector ``y``, prediction ``h``, Jacobian ``H``, noise variances ``r`` and the
-    rows present (``active``) this tick, in place. Returns True when a used reading is NaN.
+    rows present (``active``) this tick, in place. Returns True when a used reading is missing
+    (NaN although new: a held reading is absent, not missing).
     ``work_A`` (4, N_DYNAMIC) is scratch.
 
     Gyro readings are corrected by the calibration offsets (rad/s). The hip row uses the
@@ -174,7 +179,8 @@ def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A, c
             used = use_accel_x
         if used:
             if math.isnan(y[i]):
-                missing = True
+                # A held reading (not new this tick, frontend) is absent but not missing.
+                missing = missing or (int(z[fe.M_MISSING]) & _ROW_CHANNEL[i]) != 0
             else:
                 active[i] = True
     active[Y_DOUBLE_STANCE] = not math.isnan(ds_z)

@@ -16,8 +16,12 @@ sensor conversions are made once, with the *nominal* constants of the
   :func:`ranger_est.sensors.encoder.rate_counts_to_rad_s`;
 * contact bits (1.0 / 0.0), commanded hip torque (N m; from the hip PWM and the nominal drive
   gain when only the PWM is logged), robot mode (``records.ROBOT_MODES``; NaN when not logged);
+* only new readings: a reading whose frame ``fresh`` bit is clear (a value held from an earlier
+  read, :data:`ranger_est.records.FRESH_BITS`) converts to NaN, so an estimator never counts it
+  as a measurement; the contact bits (a state the estimators switch on), the commanded torque
+  and the robot mode (inputs in effect until the next command) pass through held;
 * a bit mask ``missing`` with one bit per channel (:data:`CHANNEL_BITS`) set where the reading
-  is NaN. A channel the hardware lacks by design (the X axis with ``x_axis_enabled`` off) is NaN
+  is NaN although new (a held reading is not missing). A channel the hardware lacks by design (the X axis with ``x_axis_enabled`` off) is NaN
   but not flagged (:attr:`FrontEnd.expected_mask`).
 
 All conversions are affine in the code. The front-end evaluates each helper once, at code 0 and
@@ -39,7 +43,7 @@ import numpy as np
 from numba.extending import register_jitable
 
 from ..jit import kernel
-from ..records import FRAME_DTYPE, ROBOT_MODES
+from ..records import FRAME_DTYPE, FRESH_BITS, ROBOT_MODES, with_freshness
 from ..sensors.accelerometer import accel_codes_to_specific_force
 from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s, wrap_counter
 from ..sensors.gyro import gyro_codes_to_rate_rad_s
@@ -82,6 +86,16 @@ CHANNEL_BITS = {
 (B_GYRO_OUTER, B_GYRO_INNER, B_GYRO_OUTER_F, B_GYRO_INNER_F, B_ACCEL_Z, B_ACCEL_X, B_ACCEL_Z_F,
  B_ACCEL_X_F, B_HIP, B_HIP_RATE, B_ANKLE_OUTER, B_ANKLE_INNER, B_ANKLE_OUTER_RATE,
  B_ANKLE_INNER_RATE, B_CONTACT_OUTER, B_CONTACT_INNER, B_TORQUE) = (1 << i for i in range(M_MODE - 1))
+
+# Frame ``fresh`` bit of the reading behind each measured channel (CHANNEL_BITS order, up to the
+# contacts: a contact bit is a state the estimators switch on, and passes through held, like the
+# torque command, an input in effect until the next command).
+(F_GYRO_OUTER, F_GYRO_INNER, F_GYRO_OUTER_F, F_GYRO_INNER_F, F_ACCEL_Z, F_ACCEL_X, F_ACCEL_Z_F,
+ F_ACCEL_X_F, F_HIP, F_HIP_RATE, F_ANKLE_OUTER, F_ANKLE_INNER, F_ANKLE_OUTER_RATE,
+ F_ANKLE_INNER_RATE) = FRESH_OF_CHANNEL = tuple(FRESH_BITS[name] for name in (
+    "gyro_outer_adc", "gyro_inner_adc", "gyro_outer_filtered", "gyro_inner_filtered", "accel_z_adc",
+    "accel_x_adc", "accel_z_filtered", "accel_x_filtered", "hip_counts", "hip_rate_counts_s",
+    "ankle_outer_counts", "ankle_inner_counts", "ankle_outer_rate_counts_s", "ankle_inner_rate_counts_s"))
 
 #: robot_mode values used here (records.ROBOT_MODES).
 MODE_CAL_GYROS = float(ROBOT_MODES["cal_gyros"])
@@ -157,6 +171,12 @@ def _unwrap(U, j, raw, bits):
     return U[j, U_UNWRAPPED]
 
 
+@register_jitable(inline="always")
+def _new(value, fresh, bit):
+    """A frame reading when its ``fresh`` bit is set, else NaN (a held value is no reading)."""
+    return value if fresh & bit != 0 else math.nan
+
+
 @register_jitable
 def _apply_affine(code, intercept, slope):
     return intercept + slope * code
@@ -176,25 +196,31 @@ def convert_tick(fr, C, U, out):
     out : (N_MEASUREMENTS,) array
         Written in place; ``out[M_MISSING]`` holds the NaN bit mask as a float.
     """
+    fresh = int(fr["fresh"])
     out[M_T] = fr["t_ms"] / 1000.0
-    out[M_GYRO_OUTER] = _apply_affine(fr["gyro_outer_adc"], C[C_GYRO_0], C[C_GYRO_1])
-    out[M_GYRO_INNER] = _apply_affine(fr["gyro_inner_adc"], C[C_GYRO_0], C[C_GYRO_1])
-    out[M_GYRO_OUTER_F] = _apply_affine(fr["gyro_outer_filtered"], C[C_GYRO_0], C[C_GYRO_1])
-    out[M_GYRO_INNER_F] = _apply_affine(fr["gyro_inner_filtered"], C[C_GYRO_0], C[C_GYRO_1])
-    out[M_ACCEL_Z] = _apply_affine(fr["accel_z_adc"], C[C_ACCEL_Z_0], C[C_ACCEL_Z_1])
-    out[M_ACCEL_X] = _apply_affine(fr["accel_x_adc"], C[C_ACCEL_X_0], C[C_ACCEL_X_1])
-    out[M_ACCEL_Z_F] = _apply_affine(fr["accel_z_filtered"], C[C_ACCEL_Z_0], C[C_ACCEL_Z_1])
-    out[M_ACCEL_X_F] = _apply_affine(fr["accel_x_filtered"], C[C_ACCEL_X_0], C[C_ACCEL_X_1])
+    out[M_GYRO_OUTER] = _apply_affine(_new(fr["gyro_outer_adc"], fresh, F_GYRO_OUTER), C[C_GYRO_0], C[C_GYRO_1])
+    out[M_GYRO_INNER] = _apply_affine(_new(fr["gyro_inner_adc"], fresh, F_GYRO_INNER), C[C_GYRO_0], C[C_GYRO_1])
+    out[M_GYRO_OUTER_F] = _apply_affine(_new(fr["gyro_outer_filtered"], fresh, F_GYRO_OUTER_F),
+                                        C[C_GYRO_0], C[C_GYRO_1])
+    out[M_GYRO_INNER_F] = _apply_affine(_new(fr["gyro_inner_filtered"], fresh, F_GYRO_INNER_F),
+                                        C[C_GYRO_0], C[C_GYRO_1])
+    out[M_ACCEL_Z] = _apply_affine(_new(fr["accel_z_adc"], fresh, F_ACCEL_Z), C[C_ACCEL_Z_0], C[C_ACCEL_Z_1])
+    out[M_ACCEL_X] = _apply_affine(_new(fr["accel_x_adc"], fresh, F_ACCEL_X), C[C_ACCEL_X_0], C[C_ACCEL_X_1])
+    out[M_ACCEL_Z_F] = _apply_affine(_new(fr["accel_z_filtered"], fresh, F_ACCEL_Z_F),
+                                     C[C_ACCEL_Z_0], C[C_ACCEL_Z_1])
+    out[M_ACCEL_X_F] = _apply_affine(_new(fr["accel_x_filtered"], fresh, F_ACCEL_X_F),
+                                     C[C_ACCEL_X_0], C[C_ACCEL_X_1])
     hip_bits = int(C[C_HIP_BITS])
     ankle_bits = int(C[C_ANKLE_BITS])
-    out[M_HIP] = _apply_affine(_unwrap(U, 0, fr["hip_counts"], hip_bits), C[C_HIP_0], C[C_HIP_1])
-    out[M_HIP_RATE] = C[C_HIP_RATE] * fr["hip_rate_counts_s"]
-    out[M_ANKLE_OUTER] = _apply_affine(_unwrap(U, 1, fr["ankle_outer_counts"], ankle_bits),
-                                        C[C_ANKLE_0], C[C_ANKLE_1])
-    out[M_ANKLE_INNER] = _apply_affine(_unwrap(U, 2, fr["ankle_inner_counts"], ankle_bits),
-                                        C[C_ANKLE_0], C[C_ANKLE_1])
-    out[M_ANKLE_OUTER_RATE] = C[C_ANKLE_RATE] * fr["ankle_outer_rate_counts_s"]
-    out[M_ANKLE_INNER_RATE] = C[C_ANKLE_RATE] * fr["ankle_inner_rate_counts_s"]
+    out[M_HIP] = _apply_affine(_unwrap(U, 0, _new(fr["hip_counts"], fresh, F_HIP), hip_bits),
+                               C[C_HIP_0], C[C_HIP_1])
+    out[M_HIP_RATE] = C[C_HIP_RATE] * _new(fr["hip_rate_counts_s"], fresh, F_HIP_RATE)
+    out[M_ANKLE_OUTER] = _apply_affine(_unwrap(U, 1, _new(fr["ankle_outer_counts"], fresh, F_ANKLE_OUTER),
+                                               ankle_bits), C[C_ANKLE_0], C[C_ANKLE_1])
+    out[M_ANKLE_INNER] = _apply_affine(_unwrap(U, 2, _new(fr["ankle_inner_counts"], fresh, F_ANKLE_INNER),
+                                               ankle_bits), C[C_ANKLE_0], C[C_ANKLE_1])
+    out[M_ANKLE_OUTER_RATE] = C[C_ANKLE_RATE] * _new(fr["ankle_outer_rate_counts_s"], fresh, F_ANKLE_OUTER_RATE)
+    out[M_ANKLE_INNER_RATE] = C[C_ANKLE_RATE] * _new(fr["ankle_inner_rate_counts_s"], fresh, F_ANKLE_INNER_RATE)
     out[M_CONTACT_OUTER] = fr["contact_outer"]
     out[M_CONTACT_INNER] = fr["contact_inner"]
     torque = fr["hip_torque_cmd_nm"]
@@ -204,7 +230,8 @@ def convert_tick(fr, C, U, out):
     out[M_MODE] = fr["robot_mode"]
     mask = 0
     for i in range(1, M_MODE):
-        if math.isnan(out[i]):
+        # A held reading (fresh bit clear) is NaN here too, but it is not missing.
+        if math.isnan(out[i]) and (i >= M_CONTACT_OUTER or fresh & FRESH_OF_CHANNEL[i - 1] != 0):
             mask |= 1 << (i - 1)
     out[M_MISSING] = float(mask)
 
@@ -230,7 +257,7 @@ def as_records(values: np.ndarray) -> np.ndarray:
 
 
 def _as_frames(frames) -> np.ndarray:
-    frames = np.asarray(frames)
+    frames = with_freshness(frames)
     if frames.dtype != FRAME_DTYPE:
         if frames.dtype.names is None:
             raise ValueError("frames must be a structured array of records.FRAME_DTYPE")
