@@ -141,6 +141,8 @@ def test_bad_input_policy_drops_flags_and_never_passes_infinities(tmp_path):
     assert result.ticks == 398
     assert result.input["duplicate_timestamps"] == 1 and result.input["out_of_order_timestamps"] == 1
     assert result.input["gaps"] == 1 and result.input["ticks_flagged_input_missing"] == 3
+    step = int(t[199] - t[198])
+    assert result.as_json()["time_gaps"] == {"count": 1, "max_gap_ms": 100 + step, "threshold_ms": 20.0}
     seen = np.array(SEEN)
     assert len(seen) == 398 and np.all(np.diff(seen["t_ms"]) > 0)
     assert not np.isinf(seen["hip_counts"]).any() and np.isnan(seen["hip_counts"]).sum() == 1

@@ -163,8 +163,13 @@ class ReplayResult:
     def as_json(self) -> dict:
         """The ``--json`` document: ``{"ticks": N, "estimators": {NAME: {scores}}}``, plus
         ``too_sparse`` (name -> reason) and ``log_shows`` when the log is too sparse for an
-        estimator."""
+        estimator, and ``time_gaps`` (count, longest, threshold, ms) when the clock jumped: the
+        first frame after a gap is flagged ``input_missing`` in every estimate, and the EKF
+        restarts its motion states after one longer than its ``max_gap_s`` (``reset_applied``)."""
         doc = {"ticks": self.ticks, "estimators": {n: dict(s) for n, s in self.scores.items()}}
+        if self.input.get("gaps"):
+            doc["time_gaps"] = {"count": self.input["gaps"], "max_gap_ms": self.input["max_gap_ms"],
+                                "threshold_ms": self.input["gap_threshold_ms"]}
         if self.too_sparse:
             doc["too_sparse"] = self.too_sparse
             doc["log_shows"] = self.log_shows

@@ -64,6 +64,7 @@ _OUTPUT_BLOCK = 4096
 # The tick pieces compiled one by one for the filterpy path (same code as the fused kernel).
 _update_stance = kernel(kern.update_stance)
 _tick_begin = kernel(kern.tick_begin)
+_restart_motion = kernel(kern.restart_motion)
 _initialize = kernel(kern.initialize)
 _measurements = kernel(kern.measurements)
 _gate = kernel(kern.gate)
@@ -245,23 +246,34 @@ class ExtendedKalmanEstimator(Estimator):
             _initialize(z, G, cfg, self.noise, kf.x, kf.P)
             if recording:
                 rec.link[ri], rec.F[ri] = False, np.eye(nd)
-        else:
-            _process_noise(dt, self.kind, self.noise, kf.Q, _hip_torque_variance(S, cfg, self.noise))
-            kf.predict(u=(torque_prev, dt))
+        elif action == kern.RESTART:
+            _restart_hip_adaptation(S, cfg, self.noise)
+            _restart_motion(z, G, cfg, self.noise, kf.x, kf.P, dt, np.empty(models.N_STATE),
+                            np.empty((models.N_STATE, models.N_STATE)), np.empty((models.N_STATE, models.N_STATE)))
             if recording:
-                rec.link[ri], rec.F[ri] = True, kf.F[:nd, :nd]
+                rec.link[ri], rec.F[ri] = False, np.eye(nd)
+        else:
+            n_steps = kern.substeps(dt, cfg)
+            _process_noise(dt / n_steps, self.kind, self.noise, kf.Q, _hip_torque_variance(S, cfg, self.noise))
+            for _ in range(n_steps):
+                kf.predict(u=(torque_prev, dt / n_steps))
+            if recording:
+                # A gap predicted in sub-steps does not link to the previous tick.
+                rec.link[ri], rec.F[ri] = n_steps == 1, kf.F[:nd, :nd]
         if recording:
             rec.x_prior[ri], rec.P_prior[ri] = kf.x, kf.P
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                                 self._work_A, _backlash_crossing(S, cfg))
         n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
         self._filterpy_update(y, h, H, r, active)
-        _adapt_hip_torque(S, cfg, kf.x, dt)
+        if action != kern.RESTART:
+            _adapt_hip_torque(S, cfg, kf.x, dt)
         if recording:
             rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
         self.x[:] = kf.x
         self.P[:] = kf.P
-        _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, missing, action == kern.INITIALIZE)
+        _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, missing,
+                        action in (kern.INITIALIZE, kern.RESTART))
 
     def _filterpy_update(self, y, h, H, r, active) -> None:
         """filterpy's joint update with the accepted rows (none: no update)."""

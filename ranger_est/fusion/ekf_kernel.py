@@ -42,6 +42,7 @@ from .ekf_memory import (
     CFG_HIP_ADAPT_RATE,
     CFG_HIP_VAR_MIN,
     CFG_KIND,
+    CFG_MAX_GAP_S,
     CFG_Q_BIAS_INNER,
     CFG_Q_BIAS_OUTER,
     CFG_REPEAT_TICKS,
@@ -108,7 +109,7 @@ from .ekf_models import (
 from .ekf_update import double_stance_row, gate, hold_rows, measurements, torque_sign, update
 
 #: Actions of :func:`tick_begin`.
-HOLD, INITIALIZE, RUN = 0, 1, 2
+HOLD, INITIALIZE, RUN, RESTART = 0, 1, 2, 3
 
 @register_jitable
 def update_stance(S, contact_outer, contact_inner, phi_enc):
@@ -195,7 +196,8 @@ def tick_begin(z, G, S, cfg):
     -------
     action : int
         HOLD (robot held in cal_gyros: the filter waits and re-initializes afterwards),
-        INITIALIZE or RUN.
+        INITIALIZE, RUN, or RESTART (the clock jumped by more than ``max_gap_s``:
+        :func:`restart_motion`).
     dt : float
         Time since the previous frame, s (the nominal tick if the clock did not advance).
     torque_prev : float
@@ -226,6 +228,8 @@ def tick_begin(z, G, S, cfg):
     if S[S_INITIALIZED] == 0.0:
         S[S_INITIALIZED] = 1.0
         return INITIALIZE, dt, torque_prev
+    if dt > cfg[CFG_MAX_GAP_S]:
+        return RESTART, dt, torque_prev
     return RUN, dt, torque_prev
 
 
@@ -268,6 +272,34 @@ def backlash_crossing(S, cfg):
     """Whether the motor may still be crossing the backlash: the commanded torque took its side
     less than ``CFG_CROSSING_S`` ago (the hip row then carries the play's variance)."""
     return S[S_SIDE_AGE_S] < cfg[CFG_CROSSING_S]
+
+
+@register_jitable
+def substeps(dt, cfg):
+    """Prediction steps over a tick of ``dt`` s: 1 up to twice the nominal tick, else one per
+    nominal tick (rounded up), so that a gap is predicted as the ticks it lost."""
+    nominal = cfg[CFG_DT_S]
+    if dt <= 2.0 * nominal:
+        return 1
+    return int(math.ceil(dt / nominal - 1e-9))
+
+
+@register_jitable
+def restart_motion(z, G, cfg, N, x, P, dt, keep_x, keep_P, Q):
+    """After a gap longer than ``max_gap_s``: the motion block (theta, rates, phi, torque) from
+    the prior of a fresh start (:func:`initialize`), the sensor states (biases, offsets,
+    backlash, scales) kept with their covariance plus the process noise of ``dt`` s, in place.
+    ``keep_x`` (N_STATE,), ``keep_P`` and ``Q`` (N_STATE, N_STATE) are scratch."""
+    for i in range(N_STATE):
+        keep_x[i] = x[i]
+        for j in range(N_STATE):
+            keep_P[i, j] = P[i, j]
+    initialize(z, G, cfg, N, x, P)
+    process_noise(dt, int(cfg[CFG_KIND]), N, Q, 0.0)  # only the sensor block of Q is used
+    for i in range(N_DYNAMIC, N_STATE):
+        x[i] = keep_x[i]
+        for j in range(N_DYNAMIC, N_STATE):
+            P[i, j] = keep_P[i, j] + Q[i, j]
 
 
 @register_jitable
@@ -430,23 +462,31 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
     if action == INITIALIZE:
         restart_hip_adaptation(S, cfg, N)
         initialize(z, G, cfg, N, x, P)
+    elif action == RESTART:
+        restart_hip_adaptation(S, cfg, N)
+        restart_motion(z, G, cfg, N, x, P, dt, xn, W.matrix, Q)
     else:
         kind = int(cfg[CFG_KIND])
-        process_noise(dt, kind, N, Q, hip_torque_variance(S, cfg, N))
-        transition(x, torque_prev, dt, kind, Rb, N, xn, F, W.A)
-        for i in range(N_STATE):
-            x[i] = xn[i]
-        predict(P, F, Q, W.matrix)
+        n_steps = substeps(dt, cfg)
+        step = dt / n_steps
+        process_noise(step, kind, N, Q, hip_torque_variance(S, cfg, N))
+        for _ in range(n_steps):
+            transition(x, torque_prev, step, kind, Rb, N, xn, F, W.A)
+            for i in range(N_STATE):
+                x[i] = xn[i]
+            predict(P, F, Q, W.matrix)
     if recording:
-        record_prior(rec, ri, x, P, F, action != INITIALIZE)
+        # A tick predicted in sub-steps (a gap) or restarted does not link to the previous one.
+        record_prior(rec, ri, x, P, F, action == RUN and substeps(dt, cfg) == 1)
     missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A,
                            backlash_crossing(S, cfg))
     n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
     update(x, P, y, h, H, r, active, W)
-    adapt_hip_torque(S, cfg, x, dt)
+    if action != RESTART:
+        adapt_hip_torque(S, cfg, x, dt)
     if recording:
         record_posterior(rec, ri, x, P)
-    write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE)
+    write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE or action == RESTART)
 
 
 @kernel

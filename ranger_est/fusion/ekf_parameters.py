@@ -141,6 +141,15 @@ class EKFParameters:
     gate_threshold : float
         Innovation gate on nu^2 / S per row (assumption: 25, i.e. 5 sigma; a chi-square(1) tail
         of 6e-7, about one false rejection per gyro in 10 minutes at 1 kHz).
+    max_gap_s : float
+        Longest time between two frames that the filter predicts across, s; a longer gap
+        restarts the motion states (theta, rates, phi, disturbance torque) from the prior of a
+        fresh start, keeping the sensor states (gyro biases and scales, accelerometer offsets,
+        backlash) with their covariance grown over the gap, and sets ``reset_applied``. A gap
+        up to this long is predicted in steps of at most the nominal tick. Assumption: 0.1 s,
+        a third of the upright pendulum's time constant sqrt(l / g) ~ 0.3 s: beyond it the
+        linearized prediction of the unstable balance model is no longer a fair guess (a 2 s
+        gap grows an error e^(2 / 0.3) ~ 800 fold), docs/fusion.md.
     theta0_rad : float
         Prior mean of theta at a start, rad (assumption: 0, upright).
     theta_std_rad : float or None
@@ -194,6 +203,7 @@ class EKFParameters:
     double_stance_settle_s: float = 0.01
     double_stance_repeat_s: float = 0.2
     gate_threshold: float = 25.0
+    max_gap_s: float = 0.1
     theta0_rad: float = 0.0
     theta_std_rad: float | None = None
     rate_std_rad_s: float = 0.05
@@ -210,7 +220,7 @@ class EKFParameters:
             if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
                 raise ParameterError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
         for name in ("gate_threshold", "disturbance_torque_bandwidth_hz", "hip_torque_error_bandwidth_hz",
-                     "hip_torque_adapt_gain"):
+                     "hip_torque_adapt_gain", "max_gap_s"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -270,6 +280,7 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     cfg[mem.CFG_HIP_ADAPT_GAIN2] = params.hip_torque_adapt_gain**2
     cfg[mem.CFG_HIP_VAR_MIN] = params.hip_torque_error_min_std_nm**2
     cfg[mem.CFG_CROSSING_S] = params.backlash_crossing_s
+    cfg[mem.CFG_MAX_GAP_S] = params.max_gap_s
     return cfg
 
 
