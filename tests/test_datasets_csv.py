@@ -9,8 +9,8 @@ from synthetic_logs import make_dataset
 from ranger_est.cli.main import main
 from ranger_est.datasets.csv_log import export_csv, import_csv
 from ranger_est.datasets.dataset import read_dataset, write_dataset
-from ranger_est.errors import LogError
 from ranger_est.datasets.schema import SCHEMA_VERSION
+from ranger_est.errors import LogError
 from ranger_est.records import ALL_FRESH, FRAME_FIELDS, FRESH_BITS
 
 

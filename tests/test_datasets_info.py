@@ -5,11 +5,11 @@ import json
 import numpy as np
 from synthetic_logs import make_dataset
 
-from ranger_est.datasets.schema import SCHEMA_VERSION
 from ranger_est.cli.main import main
 from ranger_est.datasets.dataset import write_dataset
 from ranger_est.datasets.info import log_info
 from ranger_est.datasets.quality import InputMonitor, InputPolicy
+from ranger_est.datasets.schema import SCHEMA_VERSION
 
 
 def _bad_log(tmp_path):

@@ -12,7 +12,15 @@ from ranger_est.datasets.metadata import LogMetadata, from_jsonable, to_jsonable
 from ranger_est.errors import LogError
 from ranger_est.fusion.base import ESTIMATE_FIELDS
 from ranger_est.model import RobotParameters
-from ranger_est.records import ALL_FRESH, FRAME_FIELDS, FRESH_BITS, FRESH_FIELDS, TRUTH_FIELDS, empty_frames, empty_truth
+from ranger_est.records import (
+    ALL_FRESH,
+    FRAME_FIELDS,
+    FRESH_BITS,
+    FRESH_FIELDS,
+    TRUTH_FIELDS,
+    empty_frames,
+    empty_truth,
+)
 
 
 def _validator(kind):
