@@ -76,12 +76,18 @@ def test_a_short_gap_is_predicted_as_the_ticks_it_lost(balance):
     absent["hip_torque_cmd_nm"][lost] = frames["hip_torque_cmd_nm"][before]
     absent["hip_pwm"][lost] = frames["hip_pwm"][before]
     context = estimator_context(balance.metadata)
-    gap = ExtendedKalmanEstimator(context).run(frames[~lost])
-    ref = ExtendedKalmanEstimator(context).run(absent)
+    # Without the hip-torque variance adaptation (a running mean updated once per tick, so once
+    # for the whole gap) the two agree to rounding; with it, to 1e-4.
+    fixed = EKFParameters(hip_torque_adapt_s=0.0)
+    gap = ExtendedKalmanEstimator(context, fixed).run(frames[~lost])
+    ref = ExtendedKalmanEstimator(context, fixed).run(absent)
     assert not gap["reset_applied"][before + 1:].any()
     np.testing.assert_allclose(gap.states, ref.states[~lost], rtol=0, atol=1e-9)
+    adapted = ExtendedKalmanEstimator(context).run(frames[~lost])
+    np.testing.assert_allclose(adapted.states, ExtendedKalmanEstimator(context).run(absent).states[~lost],
+                               rtol=0, atol=1e-4)
     filterpy = ExtendedKalmanEstimator(context, EKFParameters(backend="filterpy")).run(frames[~lost][:8200])
-    np.testing.assert_allclose(filterpy.states, gap.states[:8200], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(filterpy.states, adapted.states[:8200], rtol=0, atol=1e-9)
 
 
 def test_max_gap_is_a_checked_setting():
