@@ -10,6 +10,8 @@ from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
 from ranger_est.control.lqr import PAPER_FINAL_DESIGN
+from ranger_est.datasets import scenarios
+from ranger_est.datasets.replay import estimator_context
 from ranger_est.fusion import create, ekf_kernel, ekf_memory, ekf_models
 from ranger_est.fusion import frontend as fe
 from ranger_est.fusion.base import Estimates, EstimatorContext
@@ -156,6 +158,26 @@ def test_balance_ten_minutes_no_growth():
     legacy = create("legacy", CONTEXT).run(run.frames)
     lerr = np.abs(legacy["theta"] - x[:, 0])
     assert np.mean(lerr[-60000:]) > 5 * np.mean(lerr[start - 1000:start])
+
+
+def test_balance_dataset_accuracy_at_10_s_and_10_minutes():
+    # The benchmark's figure (benchmarks/bench_complementary.py, balance_figures): |delta theta|
+    # of the EKF with its defaults on the standard `balance` dataset (`ranger-est dataset generate
+    # balance`, 10 minutes), at 10 s and at the end, averaged over its seeds 0-9. The bound is the
+    # issue's: 5e-4 rad at both (measured: 2.9e-4 and 3.6e-4 rad, every seed's ten-minute mean
+    # at most 4.1e-4; without the hip torque error state, hip_torque_error_std_nm = 0, 2.5e-4 and
+    # 3.0e-4 as before it: the state's price offline, docs/closed_loop.md).
+    at_10_s, at_end, after_10_s = [], [], []
+    for seed in range(10):
+        ds = scenarios.generate("balance", seed, 600.0)
+        context = estimator_context(ds.metadata)
+        err = np.abs(create("ekf", context).run(ds.frames)["theta"] - ds.truth["theta_outer"])
+        at_10_s.append(err[10000])
+        at_end.append(err[-1])
+        after_10_s.append(np.mean(err[10000:]))
+    assert len(err) == 600001
+    assert np.mean(at_10_s) <= 5e-4 and np.mean(at_end) <= 5e-4
+    assert max(after_10_s) <= 5e-4  # every seed, on average over its ten minutes
 
 
 def test_gyro_biases_converge_to_the_simulated_ones(case):
