@@ -41,6 +41,30 @@ ESTIMATE_FIELDS: tuple[tuple[str, str, str], ...] = (
 )
 ESTIMATE_DTYPE = np.dtype([(name, dt) for name, dt, _ in ESTIMATE_FIELDS])
 
+#: Measurement rows whose innovations an estimator may report (the EKF's rows,
+#: ``ekf_models.MEASUREMENT_ROWS``), with the unit suffix of the innovation and of its variance.
+INNOVATION_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("gyro_outer", "rad_s", "rad2_s2"),
+    ("gyro_inner", "rad_s", "rad2_s2"),
+    ("hip_encoder", "rad", "rad2"),
+    ("accel_z", "m_s2", "m2_s4"),
+    ("accel_x", "m_s2", "m2_s4"),
+    ("double_stance", "rad", "rad2"),
+)
+
+#: Per-tick innovations (optional, beside the estimate record; NaN for a row not used this tick,
+#: gated or missing): per row of :data:`INNOVATION_ROWS` the innovation ``z - h(x_prior)`` and
+#: its variance ``H P_prior H^T + r`` on the prior, then ``nis``, the normalised innovation
+#: squared ``nu^T S^-1 nu`` of the rows used jointly (chi-square with as many degrees of freedom
+#: as rows used, for a consistent filter).
+INNOVATION_FIELDS: tuple[tuple[str, str, str], ...] = tuple(
+    field
+    for row, unit, var_unit in INNOVATION_ROWS
+    for field in ((f"innov_{row}_{unit}", "f8", unit.replace("_", "/", 1)),
+                  (f"innov_var_{row}_{var_unit}", "f8", var_unit.replace("_", "/", 1)))
+) + (("nis", "f8", "dimensionless"),)
+INNOVATION_DTYPE = np.dtype([(name, dt) for name, dt, _ in INNOVATION_FIELDS])
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -52,10 +76,13 @@ class Estimate:
         One record of :data:`ESTIMATE_DTYPE` (angles rad, rates rad/s, model convention).
     covariance : ndarray, shape (4, 4), or None
         Covariance of [theta, theta_dot, phi, phi_dot] where the estimator has one.
+    innovation : numpy.void or None
+        One record of :data:`INNOVATION_DTYPE` where the estimator reports innovations.
     """
 
     record: np.void
     covariance: np.ndarray | None = None
+    innovation: np.void | None = None
 
     def __getitem__(self, name: str):
         return self.record[name]
@@ -74,10 +101,12 @@ class Estimates:
     ----------
     records : ndarray of :data:`ESTIMATE_DTYPE`, shape (n_ticks,)
     covariance : ndarray, shape (n_ticks, 4, 4), or None
+    innovations : ndarray of :data:`INNOVATION_DTYPE`, shape (n_ticks,), or None
     """
 
     records: np.ndarray
     covariance: np.ndarray | None = None
+    innovations: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.records)
@@ -95,9 +124,11 @@ class Estimates:
         """Stack a list of per-tick estimates (the plain path that ``run`` must equal)."""
         records = np.array([s.record for s in steps], dtype=ESTIMATE_DTYPE)
         covs = [s.covariance for s in steps]
-        if steps and all(c is not None for c in covs):
-            return cls(records, np.stack(covs))
-        return cls(records, None)
+        cov = np.stack(covs) if steps and all(c is not None for c in covs) else None
+        innov = [s.innovation for s in steps]
+        if steps and all(v is not None for v in innov):
+            return cls(records, cov, np.array(innov, dtype=INNOVATION_DTYPE))
+        return cls(records, cov)
 
 
 def empty_estimates(n_ticks: int) -> np.ndarray:

@@ -43,12 +43,14 @@ from . import frontend as fe
 from .base import (
     ESTIMATE_DTYPE,
     ESTIMATE_FIELDS,
+    INNOVATION_DTYPE,
     CompiledStep,
     Estimate,
     Estimates,
     Estimator,
     EstimatorContext,
 )
+from .ekf_innovations import write_innovations
 from .ekf_parameters import (
     PROCESS_MODELS,
     EKFParameters,
@@ -61,6 +63,11 @@ from .smoother import SmoothingLayout, TransitionRecorder, empty_records
 #: Estimate records and covariances allocated at a time by ``step``.
 _OUTPUT_BLOCK = 4096
 
+
+def _innovation_block() -> np.ndarray:
+    """Innovation rows of ``step`` (``_OUTPUT_BLOCK`` x INNOVATION_FIELDS, floats viewed as records)."""
+    return np.empty((_OUTPUT_BLOCK, mem.N_OUT - mem.O_INNOVATIONS))
+
 # The tick pieces compiled one by one for the filterpy path (same code as the fused kernel).
 _update_stance = kernel(kern.update_stance)
 _tick_begin = kernel(kern.tick_begin)
@@ -68,6 +75,7 @@ _restart_motion = kernel(kern.restart_motion)
 _initialize = kernel(kern.initialize)
 _measurements = kernel(kern.measurements)
 _gate = kernel(kern.gate)
+_write_innovations = kernel(write_innovations)
 _write_estimate = kernel(kern.write_estimate)
 _transition = kernel(models.transition)
 _double_stance_event = kernel(kern.double_stance_event)
@@ -143,6 +151,7 @@ class ExtendedKalmanEstimator(Estimator):
         self._active = np.zeros(models.N_ROWS, dtype=np.bool_)
         self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
         self._covs = np.empty((_OUTPUT_BLOCK, 4, 4))
+        self._innovations = _innovation_block()
         self._next = 0
         self._work_A = np.empty((4, models.N_DYNAMIC))
         self._filterpy: ModelEKF | None = None
@@ -229,11 +238,14 @@ class ExtendedKalmanEstimator(Estimator):
             if recording:
                 rec.link[ri], rec.x_prior[ri], rec.P_prior[ri], rec.F[ri] = False, kf.x, kf.P, np.eye(nd)
             n_gated = 0
+            out[mem.O_INNOVATIONS:] = math.nan
             if not math.isnan(ds_z):
                 _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                               self._work_A, False)
                 _hold_rows(active)
                 n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
+                _write_innovations(out, kf.P, H, r, y, h, active, np.empty((models.N_ROWS, models.N_ROWS)),
+                                   np.empty(models.N_ROWS))
                 self._filterpy_update(y, h, H, r, active)
             if recording:
                 rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
@@ -265,6 +277,8 @@ class ExtendedKalmanEstimator(Estimator):
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                                 self._work_A, _backlash_crossing(S, cfg))
         n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
+        _write_innovations(out, kf.P, H, r, y, h, active, np.empty((models.N_ROWS, models.N_ROWS)),
+                           np.empty(models.N_ROWS))
         self._filterpy_update(y, h, H, r, active)
         if action != kern.RESTART:
             _adapt_hip_torque(S, cfg, kf.x, dt)
@@ -295,6 +309,7 @@ class ExtendedKalmanEstimator(Estimator):
         if self._next == _OUTPUT_BLOCK:
             self._records = np.empty(_OUTPUT_BLOCK, dtype=ESTIMATE_DTYPE)
             self._covs = np.empty((_OUTPUT_BLOCK, 4, 4))
+            self._innovations = _innovation_block()
             self._next = 0
         i = self._next
         self._next += 1
@@ -308,10 +323,12 @@ class ExtendedKalmanEstimator(Estimator):
                                                                    float(self.repeat_ticks))
             ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
             self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
-            records[i] = tuple(self._out.tolist())
+            records[i] = tuple(self._out[:mem.N_RECORD].tolist())
         if self._recorder is not None:
             self._recorder.advance()
-        return Estimate(records[i], covs[i])
+        innovations = self._innovations
+        innovations[i] = self._out[mem.O_INNOVATIONS:]
+        return Estimate(records[i], covs[i], innovations.view(INNOVATION_DTYPE)[i, 0])
 
     def kernel(self) -> CompiledStep | None:
         """The per-tick kernel with this object's state (:func:`.ekf_kernel.loop_step`); None for
@@ -354,7 +371,8 @@ class ExtendedKalmanEstimator(Estimator):
         records = np.empty(n, dtype=ESTIMATE_DTYPE)
         for i, (name, _, _) in enumerate(ESTIMATE_FIELDS):
             records[name] = out[:, i]
-        return Estimates(records, cov)
+        innovations = np.ascontiguousarray(out[:, mem.O_INNOVATIONS:]).view(INNOVATION_DTYPE).reshape(n)
+        return Estimates(records, cov, innovations)
 
     @property
     def state_covariance(self) -> np.ndarray:

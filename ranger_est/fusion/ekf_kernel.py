@@ -8,7 +8,9 @@ One tick (:func:`filter_tick`) is
    :func:`predict` (``P = F P F^T + Q``);
 3. :func:`measurements`: the measurement vector, predicted values, Jacobian and noise of the rows
    present this tick (NaN readings skip their row and flag ``input_missing``);
-4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior;
+4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior,
+   then the accepted rows' innovations, variances and NIS into the output row
+   (:func:`.ekf_innovations.write_innovations`);
 5. :func:`update`: the joint update of the accepted rows, Joseph form, evaluated row by row
    (equal to filterpy's joint update for rows linearized at the prior; no allocation: the
    kernel reuses scratch kept in the filter memory, :func:`workspace_views`);
@@ -33,6 +35,7 @@ from numba.extending import register_jitable
 
 from ..jit import kernel
 from . import frontend as fe
+from .ekf_innovations import clear_innovations, write_innovations
 from .ekf_memory import (
     CFG_BACKLASH0,
     CFG_CROSSING_S,
@@ -449,10 +452,12 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
         if recording:
             record_prior(rec, ri, x, P, W.F, False)
         n_gated = 0
+        clear_innovations(out)
         if not math.isnan(ds_z):
             measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A, False)
             hold_rows(active)
             n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
+            write_innovations(out, P, H, r, y, h, active, W.matrix, W.vectors[0])
             update(x, P, y, h, H, r, active, W)
         if recording:
             record_posterior(rec, ri, x, P)
@@ -481,6 +486,7 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
     missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A,
                            backlash_crossing(S, cfg))
     n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
+    write_innovations(out, P, H, r, y, h, active, W.matrix, W.vectors[0])
     update(x, P, y, h, H, r, active, W)
     if action != RESTART:
         adapt_hip_torque(S, cfg, x, dt)

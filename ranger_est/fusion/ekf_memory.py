@@ -35,7 +35,11 @@ N_SCALARS = 11
 # Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
 (O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,
  O_BIAS_OUTER, O_BIAS_INNER, O_GATED, O_MISSING, O_RESET) = range(13)
-N_OUT = 13
+#: Columns of the estimate record; the innovation columns follow (:mod:`.ekf_innovations`,
+#: INNOVATION_FIELDS order: innovation and variance per measurement row, then NIS).
+N_RECORD = 13
+O_INNOVATIONS = N_RECORD
+N_OUT = N_RECORD + 2 * N_ROWS + 1
 
 
 #: Layout of the float scratch buffer: (name, shape) in order (:func:`workspace_views`).

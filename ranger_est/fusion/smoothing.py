@@ -10,13 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ParameterError
-from .base import ESTIMATE_FIELDS, Estimates, Estimator
+from .base import Estimates, Estimator
 from .smoother import SmoothingLayout, TransitionRecorder
-
-#: Float fields of the filter's own measurement bookkeeping, NaN in a smoothed record (a
-#: smoothed estimate has no innovations of its own).
-_FILTER_ONLY = tuple(name for name, dtype, _ in ESTIMATE_FIELDS
-                     if dtype == "f8" and (name.startswith("innov") or name == "nis"))
 
 
 def smoothed_estimates(layout: SmoothingLayout, filtered: Estimates, x_post: np.ndarray,
@@ -26,7 +21,8 @@ def smoothed_estimates(layout: SmoothingLayout, filtered: Estimates, x_post: np.
     Each field the layout names moves by the smoothing correction ``xs - x_post`` of its state;
     the stance and swing leg angles move with theta, and with phi for the leg that is the inner
     one (stance label 1: the stance leg is theta + phi); flags and labels stay the filter's. The
-    covariance is the smoothed one of [theta, theta_dot, phi, phi_dot].
+    covariance is the smoothed one of [theta, theta_dot, phi, phi_dot]; a smoothed estimate has
+    no innovations of its own.
 
     Parameters
     ----------
@@ -47,8 +43,6 @@ def smoothed_estimates(layout: SmoothingLayout, filtered: Estimates, x_post: np.
     inner = records["stance"] == 1
     records["stance_leg_angle"] = records["stance_leg_angle"] + d_theta + np.where(inner, d_phi, 0.0)
     records["swing_leg_angle"] = records["swing_leg_angle"] + d_theta + np.where(inner, 0.0, d_phi)
-    for name in _FILTER_ONLY:
-        records[name] = np.nan
     cs = layout.covariance_states
     return Estimates(records, np.ascontiguousarray(Ps[:, cs][:, :, cs]))
 
