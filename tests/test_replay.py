@@ -184,9 +184,12 @@ def test_cli_json_is_exactly_the_documented_document(log, tmp_path, capsys):
                  "--quiet"]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
-    assert set(doc) == {"ticks", "estimators"} and doc["ticks"] == N
-    assert list(doc["estimators"]) == ["truth", "test_constant"]
+    assert set(doc) == {"ticks", "estimators", "consistency"} and doc["ticks"] == N
+    assert list(doc["estimators"]) == ["truth", "test_constant"] == list(doc["consistency"])
     assert list(doc["estimators"]["test_constant"]) == list(SCORE_NAMES)
+    # Neither reports innovations; the constant's covariance gives a NEES, far outside its band.
+    assert doc["consistency"]["test_constant"]["nis_in_band_fraction"] is None
+    assert doc["consistency"]["test_constant"]["flags"] == ["nees_outside_band"]
     assert captured.err == ""  # --quiet: no progress lines on stderr
     assert main(["replay", str(path), "--estimators", "truth", "--out", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err

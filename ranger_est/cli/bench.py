@@ -75,6 +75,12 @@ def _bench(args: argparse.Namespace) -> int:
     shows = report.results["log"]["log_shows"] if too_sparse else None
     if shows:
         print_log_shows(shows)
+    for name, c in ((report.results.get("log") or {}).get("consistency") or {}).items():
+        if c["flags"]:
+            fractions = {k: "-" if c[k] is None else f"{c[k]:.3g}"
+                         for k in ("nis_in_band_fraction", "nees_in_band_fraction")}
+            print(f"flagged: {name}: {', '.join(c['flags'])} (NIS in band {fractions['nis_in_band_fraction']}, "
+                  f"NEES in band {fractions['nees_in_band_fraction']})")
     for path in paths:
         print(path)
     return 0

@@ -31,11 +31,12 @@ import numpy as np
 from .. import __version__
 from ..errors import LogError, ParameterError
 from ..fusion import registry
-from ..fusion.base import ESTIMATE_FIELDS, EstimatorContext
+from ..fusion.base import ESTIMATE_FIELDS, INNOVATION_DTYPE, EstimatorContext
 from ..model.parameters import RobotParameters
 from ..model.truth_record import model_state
 from ..sensors.parameters import SensorSuiteParameters
 from .codec import codec
+from .consistency import ConsistencyScore, outside_hold
 from .log_reader import LogReader
 from .log_writer import LogWriter, estimate_values
 from .metadata import LogMetadata
@@ -145,6 +146,10 @@ class ReplayResult:
     log_shows : dict or None
         When the log is too sparse for some estimator, what it does show: ``contacts``
         (per leg pair and ``steps``) and ``robot_estimates`` (the ``EST_*`` channels).
+    consistency : dict
+        Per estimator, :meth:`~ranger_est.datasets.consistency.ConsistencyScore.summary`: NIS
+        against its chi-square band, innovation whiteness per row, gating, NEES where the log
+        has truth, and flags.
     """
 
     ticks: int
@@ -154,6 +159,7 @@ class ReplayResult:
     salvage: dict | None = None
     sparse: dict[str, dict] = field(default_factory=dict)
     log_shows: dict | None = None
+    consistency: dict[str, dict] = field(default_factory=dict)
 
     @property
     def too_sparse(self) -> dict[str, str]:
@@ -161,12 +167,15 @@ class ReplayResult:
         return {n: v["reason"] for n, v in self.sparse.items() if v["too_sparse"]}
 
     def as_json(self) -> dict:
-        """The ``--json`` document: ``{"ticks": N, "estimators": {NAME: {scores}}}``, plus
-        ``too_sparse`` (name -> reason) and ``log_shows`` when the log is too sparse for an
-        estimator, and ``time_gaps`` (count, longest, threshold, ms) when the clock jumped: the
-        first frame after a gap is flagged ``input_missing`` in every estimate, and the EKF
-        restarts its motion states after one longer than its ``max_gap_s`` (``reset_applied``)."""
-        doc = {"ticks": self.ticks, "estimators": {n: dict(s) for n, s in self.scores.items()}}
+        """The ``--json`` document: ``{"ticks": N, "estimators": {NAME: {scores}}, "consistency":
+        {NAME: {...}}}`` (:class:`~.consistency.ConsistencyScore`: ``nis_in_band_fraction``,
+        ``nees_in_band_fraction``, whiteness, gating, flags), plus ``too_sparse`` (name ->
+        reason) and ``log_shows`` when the log is too sparse for an estimator, and ``time_gaps``
+        (count, longest, threshold, ms) when the clock jumped: the first frame after a gap is
+        flagged ``input_missing`` in every estimate, and the EKF restarts its motion states after
+        one longer than its ``max_gap_s`` (``reset_applied``)."""
+        doc = {"ticks": self.ticks, "estimators": {n: dict(s) for n, s in self.scores.items()},
+               "consistency": self.consistency}
         if self.input.get("gaps"):
             doc["time_gaps"] = {"count": self.input["gaps"], "max_gap_ms": self.input["max_gap_ms"],
                                 "threshold_ms": self.input["gap_threshold_ms"]}
@@ -183,6 +192,7 @@ class ReplayResult:
             "input": self.input,
             "estimates": self.estimates,
             "salvage": self.salvage,
+            "consistency": self.consistency,
             **({"sparse": self.sparse, "log_shows": self.log_shows} if self.too_sparse else {}),
         }
 
@@ -295,6 +305,7 @@ def _replay(reader, log, estimators, out, models, smoothing, context, force, sal
     monitor = InputMonitor(policy)
     intervals = ReadingIntervals(_contact_threshold(context))
     scores = {name: ErrorScore() for name in written}
+    consistency = {name: ConsistencyScore() for name in written}
     counts = {name: {"written": 0, "skipped_no_truth": 0} for name in written}
     total_blocks = _expected_blocks(reader, block_size)
     with LogWriter(
@@ -318,10 +329,11 @@ def _replay(reader, log, estimators, out, models, smoothing, context, force, sal
             intervals.add(verdict.frames[verdict.accept])
             if t0_ms is None and len(block.frames):
                 t0_ms = int(block.frames["t_ms"][0])
-            _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, smoothing)
+            _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, smoothing, consistency)
         for topic in smoothing.values():
             est_ch, err_ch = channels[topic.smoothed]
-            counts[topic.smoothed]["written"] = topic.finish(writer, est_ch, err_ch, scores[topic.smoothed])
+            counts[topic.smoothed]["written"] = topic.finish(writer, est_ch, err_ch, scores[topic.smoothed],
+                                                             consistency[topic.smoothed])
             counts[topic.smoothed]["prior_not_positive_definite"] = topic.prior_not_positive_definite
         for name in written:
             counts[name]["nonfinite_state"] = scores[name].nonfinite_estimates
@@ -337,6 +349,7 @@ def _replay(reader, log, estimators, out, models, smoothing, context, force, sal
             },
             input=monitor.summary(),
             estimates=counts,
+            consistency={name: consistency[name].summary() for name in written},
             salvage=reader.salvage_report.as_dict() if salvage else None,
             sparse=sparse,
             log_shows=log_shows,
@@ -372,8 +385,9 @@ def _expected_blocks(reader: LogReader, block_size: int) -> int:
     return -(-n // block_size)
 
 
-def _estimate_rows(model, frames, truth, ticks: np.ndarray) -> list[tuple]:
-    """Logged field values of the estimates for the given ticks of a block.
+def _estimate_rows(model, frames, truth, ticks: np.ndarray) -> tuple[list[tuple], np.ndarray | None]:
+    """Logged field values of the estimates for the given ticks of a block, and their
+    innovations (None when the estimator reports none).
 
     A ``stateless`` estimator is run on the block at once (equal to the step loop by its
     declaration); any other is stepped tick by tick.
@@ -383,24 +397,42 @@ def _estimate_rows(model, frames, truth, ticks: np.ndarray) -> list[tuple]:
         estimates = model.run(frames[ticks], truth[ticks]) if needs_truth else model.run(frames[ticks])
         rows = estimates.records.tolist()
         if estimates.covariance is None:
-            return [row + _NO_COVARIANCE for row in rows]
+            return [row + _NO_COVARIANCE for row in rows], estimates.innovations
         upper = estimates.covariance[:, _UPPER[0], _UPPER[1]].tolist()
-        return [row + tuple(c) for row, c in zip(rows, upper, strict=True)]
+        return [row + tuple(c) for row, c in zip(rows, upper, strict=True)], estimates.innovations
     step = model.step
     if needs_truth:
-        return [estimate_values(step(frames[i], truth[i])) for i in ticks.tolist()]
-    return [estimate_values(step(frames[i])) for i in ticks.tolist()]
+        steps = [step(frames[i], truth[i]) for i in ticks.tolist()]
+    else:
+        steps = [step(frames[i]) for i in ticks.tolist()]
+    innovations = None
+    if steps[0].innovation is not None:
+        innovations = np.array([e.innovation for e in steps], dtype=INNOVATION_DTYPE)
+    return [estimate_values(e) for e in steps], innovations
 
 
 _NO_COVARIANCE = (math.nan,) * 10
 _UPPER = np.triu_indices(4)
+_COVARIANCE_START = len(ESTIMATE_FIELDS)
+_GATED_INDEX = _FIELD_INDEX["gated"]
 
 
-def _truth_columns(ticks, with_truth, x_true, angles_true, elapsed_s) -> np.ndarray:
+def _covariances(values: np.ndarray) -> np.ndarray:
+    """The 4 x 4 covariances of logged rows (``values``: rows as floats, the upper triangle
+    after the record's fields)."""
+    P = np.empty((len(values), 4, 4))
+    upper = values[:, _COVARIANCE_START:_COVARIANCE_START + 10]
+    P[:, _UPPER[0], _UPPER[1]] = upper
+    P[:, _UPPER[1], _UPPER[0]] = upper
+    return P
+
+
+def _truth_columns(ticks, with_truth, x_true, angles_true, elapsed_s, counted) -> np.ndarray:
     """The smoothing spool's truth columns (:data:`.smoothed_replay.TRUTH_COLUMNS`) of ``ticks``."""
     columns = np.full((len(ticks), TRUTH_COLUMNS), np.nan)
     columns[:, 0] = 0.0
     columns[:, 7] = elapsed_s
+    columns[:, 8] = counted
     if x_true is not None:
         columns[:, 0] = with_truth
         columns[:, 1:5] = x_true[ticks]
@@ -408,7 +440,7 @@ def _truth_columns(ticks, with_truth, x_true, angles_true, elapsed_s) -> np.ndar
     return columns
 
 
-def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, smoothing) -> None:
+def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, smoothing, consistency) -> None:
     frames = verdict.frames
     accepted = np.flatnonzero(verdict.accept)
     if len(accepted) == 0:
@@ -436,7 +468,7 @@ def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, 
             counts[name]["skipped_no_truth"] += len(accepted) - len(ticks)
         if len(ticks) == 0:
             continue
-        rows = _estimate_rows(model, frames, truth, ticks)
+        rows, innovations = _estimate_rows(model, frames, truth, ticks)
         flag = verdict.input_missing[ticks].tolist()
         rows = [
             r[:_MISSING_INDEX] + (1,) + r[_MISSING_INDEX + 1 :] if f and not r[_MISSING_INDEX] else r
@@ -449,13 +481,19 @@ def _run_block(block, verdict, t0_ms, models, channels, writer, scores, counts, 
         if name in smoothing:
             with_truth = block.truth_ok[ticks] if truth is not None else None
             smoothing[name].add(rows, _truth_columns(ticks, with_truth, x_true, angles_true,
-                                                     (t_ms[ticks] - t0_ms) / 1000.0))
+                                                     (t_ms[ticks] - t0_ms) / 1000.0,
+                                                     outside_hold(frames["robot_mode"][ticks])))
+        all_values = np.array(rows, dtype=float)
+        gated = all_values[:, _GATED_INDEX]
         if truth is None:
+            consistency[name].add_block(gated, innovations)
             continue
         with_truth = block.truth_ok[ticks]
-        values = np.array(rows, dtype=float)[with_truth]
+        values = all_values[with_truth]
         scored = ticks[with_truth]
         err = values[:, _STATE_INDEX] - x_true[scored]
+        counted = outside_hold(frames["robot_mode"][scored])
+        consistency[name].add_block(gated, innovations, err[counted], _covariances(values[counted]))
         angle_err = values[:, _ANGLE_INDEX] - angles_true[scored]
         err_rows = [
             (t,) + tuple(e)

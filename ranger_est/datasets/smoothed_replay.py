@@ -29,8 +29,9 @@ from .schema import COVARIANCE_FIELDS
 SMOOTHED_SUFFIX = "-smoothed"
 
 #: Per-tick truth columns spooled for scoring: truth present (1/0), theta, theta_dot, phi,
-#: phi_dot, stance and swing leg angles (rad, rad/s), seconds since the log's first frame.
-TRUTH_COLUMNS = 8
+#: phi_dot, stance and swing leg angles (rad, rad/s), seconds since the log's first frame, and
+#: whether the tick counts for NEES (1/0, :func:`.consistency.outside_hold`).
+TRUTH_COLUMNS = 9
 
 _UPPER = np.triu_indices(4)
 
@@ -96,9 +97,11 @@ class SmoothedTopic:
         np.ascontiguousarray(truth_columns, dtype=np.float64).tofile(self._truth)
         self.ticks += len(rows)
 
-    def finish(self, writer, estimate_channel: int, error_channel: int | None, score) -> int:
+    def finish(self, writer, estimate_channel: int, error_channel: int | None, score, consistency) -> int:
         """Smooth, write the smoothed topic (and its errors) and add them to ``score``
-        (:class:`~ranger_est.datasets.replay.ErrorScore`). Returns the ticks written."""
+        (:class:`~ranger_est.datasets.replay.ErrorScore`) and ``consistency``
+        (:class:`~ranger_est.datasets.consistency.ConsistencyScore`: NEES only, a smoothed
+        estimate has no innovations). Returns the ticks written."""
         self.model.record_transitions(None)
         recorder = self.recorder
         recorder.close()
@@ -112,7 +115,7 @@ class SmoothedTopic:
                 filtered = self._read(self._rows, self._dtype, start, len(xs))
                 out.seek(start * size)
                 self._smoothed_rows(filtered, chunk.x_post, xs, Ps).tofile(out)
-            self._write_forward(out, writer, estimate_channel, error_channel, score)
+            self._write_forward(out, writer, estimate_channel, error_channel, score, consistency)
         self.discard()
         return self.ticks
 
@@ -131,10 +134,11 @@ class SmoothedTopic:
             rows[field.name] = upper[:, j]
         return rows
 
-    def _write_forward(self, out, writer, estimate_channel, error_channel, score) -> None:
+    def _write_forward(self, out, writer, estimate_channel, error_channel, score, consistency) -> None:
         step = self.recorder.chunk_ticks
         state = [self._codec.names.index(n) for n in ("theta", "theta_dot", "phi", "phi_dot")]
         angles = [self._codec.names.index(n) for n in ("stance_leg_angle", "swing_leg_angle")]
+        covariance_columns = [self._codec.names.index(f.name) for f in COVARIANCE_FIELDS]
         error_codec = codec("error")
         add = writer.add
         for start in range(0, self.ticks, step):
@@ -147,11 +151,13 @@ class SmoothedTopic:
             for t, payload in zip(t_ms.tolist(), self._codec.encode_rows(values), strict=True):
                 add(estimate_channel, t, payload)
             if error_channel is None:
+                consistency.add_block(rows["gated"])
                 continue
             with_truth = truth[:, 0] > 0.5
-            if not with_truth.any():
-                continue
             as_float = np.array(values, dtype=float)[with_truth]
+            covariance = np.empty((len(as_float), 4, 4))
+            covariance[:, _UPPER[0], _UPPER[1]] = as_float[:, covariance_columns]
+            covariance[:, _UPPER[1], _UPPER[0]] = as_float[:, covariance_columns]
             err = as_float[:, state] - truth[with_truth, 1:5]
             angle_err = as_float[:, angles] - truth[with_truth, 5:7]
             err_rows = [(t,) + tuple(e) for t, e in zip(t_ms[with_truth].tolist(),
@@ -159,6 +165,8 @@ class SmoothedTopic:
             for row, payload in zip(err_rows, error_codec.encode_rows(err_rows), strict=True):
                 add(error_channel, row[0], payload)
             score.add_block(err, truth[with_truth, 7])
+            counted = truth[with_truth, 8] > 0.5
+            consistency.add_block(rows["gated"], None, err[counted], covariance[counted])
 
     @staticmethod
     def _read(file, dtype, start: int, count: int) -> np.ndarray:

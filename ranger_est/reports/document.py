@@ -13,6 +13,7 @@ import math
 
 from .. import strict_json
 from ..sensors.gyro_noise import PAPER_TABLE3, PAPER_TABLE4
+from .consistency_section import consistency_blocks
 from .report import LEGACY, BenchSettings
 from .scoring import ANGLES, mark_key
 from .summary import (
@@ -325,6 +326,7 @@ def log_document(results: dict, settings: BenchSettings) -> list:
     else:
         b.extend(_no_truth_blocks(results, settings))
         b.extend(_failed_blocks(est))
+    b.extend(consistency_blocks(log.get("consistency") or {}))
     b.extend(_provenance_blocks(results))
     return b
 

@@ -20,6 +20,7 @@ from ..datasets.sparse import ReadingIntervals, sparsity
 from ..fusion import registry
 from . import figures
 from .bench import dataset_figures, dataset_provenance, report_header
+from .consistency_section import log_consistency
 from .document import log_document
 from .report import BenchSettings, Report
 from .scoring import (
@@ -132,6 +133,7 @@ def bench_log(
             pngs["estimates_log.png"] = figures.png_bytes(fig)
         results["log"]["highpass_window_ticks"] = window
     results["log"]["estimators"] = {n: per_estimator[n] for n in names if n in per_estimator}
+    results["log"]["consistency"] = log_consistency(runs, frames["robot_mode"], truth)
     results["log"]["skipped"] = skipped
     results["figures"] = sorted(pngs)
     results["legacy_figures"] = None
