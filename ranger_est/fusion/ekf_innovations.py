@@ -18,15 +18,17 @@ import math
 
 from numba.extending import register_jitable
 
-from .ekf_memory import O_INNOVATIONS
-from .ekf_models import N_ROWS, N_STATE
+# Modules, not their constants, so that the compiled cache is stamped with them (``jit.kernel``
+# follows imported modules and functions; an int imported by name carries no module).
+from . import ekf_memory as mem
+from . import ekf_models as models
 
 
 @register_jitable
 def clear_innovations(out):
     """No row used this tick: the innovation columns of the output row are NaN."""
-    for c in range(2 * N_ROWS + 1):
-        out[O_INNOVATIONS + c] = math.nan
+    for c in range(2 * models.N_ROWS + 1):
+        out[mem.O_INNOVATIONS + c] = math.nan
 
 
 @register_jitable
@@ -39,7 +41,7 @@ def write_innovations(out, P, H, r, y, h, active, S, v):
     """
     clear_innovations(out)
     used = 0
-    for a in range(N_ROWS):
+    for a in range(models.N_ROWS):
         if not active[a]:
             continue
         used += 1
@@ -50,20 +52,20 @@ def write_innovations(out, P, H, r, y, h, active, S, v):
                 continue
             hb = H[b]
             acc = 0.0
-            for p in range(N_STATE):
+            for p in range(models.N_STATE):
                 if ha[p] == 0.0:
                     continue
                 t = 0.0
-                for q in range(N_STATE):
+                for q in range(models.N_STATE):
                     t += P[p, q] * hb[q]
                 acc += ha[p] * t
             S[a, b] = acc + (r[a] if a == b else 0.0)
-        out[O_INNOVATIONS + 2 * a] = y[a] - h[a]
-        out[O_INNOVATIONS + 2 * a + 1] = S[a, a]
+        out[mem.O_INNOVATIONS + 2 * a] = y[a] - h[a]
+        out[mem.O_INNOVATIONS + 2 * a + 1] = S[a, a]
     if used == 0:
         return
     # Cholesky S = L L^T in place over the used rows, then NIS = |L^-1 nu|^2.
-    for a in range(N_ROWS):
+    for a in range(models.N_ROWS):
         if not active[a]:
             continue
         for b in range(a + 1):
@@ -80,7 +82,7 @@ def write_innovations(out, P, H, r, y, h, active, S, v):
             else:
                 S[a, b] = s / S[b, b]
     nis = 0.0
-    for a in range(N_ROWS):
+    for a in range(models.N_ROWS):
         if not active[a]:
             continue
         s = y[a] - h[a]
@@ -89,4 +91,4 @@ def write_innovations(out, P, H, r, y, h, active, S, v):
                 s -= S[a, q] * v[q]
         v[a] = s / S[a, a]
         nis += v[a] * v[a]
-    out[O_INNOVATIONS + 2 * N_ROWS] = nis
+    out[mem.O_INNOVATIONS + 2 * models.N_ROWS] = nis
