@@ -10,7 +10,7 @@ from ranger_est.datasets import schema as S
 from ranger_est.datasets.codec import codec
 from ranger_est.datasets.metadata import LogMetadata, from_jsonable, to_jsonable
 from ranger_est.errors import LogError
-from ranger_est.fusion.base import ESTIMATE_FIELDS
+from ranger_est.fusion.base import ESTIMATE_FIELDS, INNOVATION_FIELDS
 from ranger_est.model import RobotParameters
 from ranger_est.records import (
     ALL_FRESH,
@@ -46,7 +46,14 @@ def test_field_tables_are_the_source_of_the_schemas():
     assert list(S.load_schema("frame")["properties"])[:-1] == [f.name for f in FRAME_FIELDS]
     assert list(S.load_schema("truth")["properties"])[:-1] == [f.name for f in TRUTH_FIELDS]
     names = [n for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
-    assert list(S.load_schema("estimate")["properties"])[:-1] == names
+    innovations = [n for n, _, _ in INNOVATION_FIELDS]
+    assert list(S.load_schema("estimate")["properties"])[:-1] == names + innovations
+    # Version 1 estimates have no innovations; a v1 estimate reads with them NaN.
+    assert list(S.load_schema("estimate", 1)["properties"])[:-1] == names
+    back = codec("estimate").decode([b'{"t_ms": 3, "stance": 0, "gated": 0, "input_missing": 0, '
+                                     b'"reset_applied": 0, "theta": 0.1}'], "test")
+    assert back["theta"][0] == 0.1 and np.isnan(back["nis"][0])
+    assert "nis" not in S.load_schema("estimate")["required"]
     assert S.load_schema("frame")["required"] == ["t_ms"]
 
 

@@ -52,6 +52,11 @@ def test_streamed_smoothing_equals_the_in_memory_smoothing(log, replayed):
     np.testing.assert_allclose(streamed["cov_theta_phi_dot"], smoothed.covariance[:, 0, 3], rtol=1e-9, atol=1e-18)
     np.testing.assert_array_equal(streamed["t_ms"], data.frames["t_ms"])
     np.testing.assert_array_equal(streamed["reset_applied"], plain["reset_applied"])
+    # The filtered topic carries the EKF's innovations (schema v2); the smoothed one has none.
+    for name in filtered.innovations.dtype.names:
+        np.testing.assert_array_equal(plain[name], filtered.innovations[name], err_msg=name)
+        assert np.isnan(streamed[name]).all(), name
+    assert np.isfinite(plain["nis"]).mean() > 0.7
     assert result.estimates["ekf-smoothed"]["prior_not_positive_definite"] == 0
 
 

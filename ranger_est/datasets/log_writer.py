@@ -18,7 +18,7 @@ from mcap.writer import CompressionType, Writer
 
 from .. import __version__
 from ..errors import ParameterError
-from ..fusion.base import Estimate
+from ..fusion.base import INNOVATION_FIELDS, Estimate
 from .atomic import atomic_output
 from .codec import MAX_T_MS, codec
 from .metadata import METADATA_NAME, LogMetadata, to_jsonable
@@ -39,11 +39,15 @@ def _log_time_ns(t_ms: int) -> int:
 
 
 def estimate_values(estimate: Estimate) -> tuple:
-    """Field values of an estimate message: the record, then the covariance upper triangle."""
+    """Field values of an estimate message: the record, the covariance upper triangle, then the
+    innovations (NaN where the estimator has none)."""
     cov = estimate.covariance
-    if cov is None:
-        return estimate.record.item() + (np.nan,) * 10
-    return estimate.record.item() + tuple(np.asarray(cov)[np.triu_indices(4)].tolist())
+    upper = (np.nan,) * 10 if cov is None else tuple(np.asarray(cov)[np.triu_indices(4)].tolist())
+    innovation = _NO_INNOVATIONS if estimate.innovation is None else estimate.innovation.item()
+    return estimate.record.item() + upper + innovation
+
+
+_NO_INNOVATIONS = (np.nan,) * len(INNOVATION_FIELDS)
 
 
 class LogWriter:

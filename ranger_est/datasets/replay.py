@@ -396,10 +396,11 @@ def _estimate_rows(model, frames, truth, ticks: np.ndarray) -> tuple[list[tuple]
     if getattr(model, "stateless", False):
         estimates = model.run(frames[ticks], truth[ticks]) if needs_truth else model.run(frames[ticks])
         rows = estimates.records.tolist()
-        if estimates.covariance is None:
-            return [row + _NO_COVARIANCE for row in rows], estimates.innovations
-        upper = estimates.covariance[:, _UPPER[0], _UPPER[1]].tolist()
-        return [row + tuple(c) for row, c in zip(rows, upper, strict=True)], estimates.innovations
+        n = len(rows)
+        upper = ([_NO_COVARIANCE] * n if estimates.covariance is None
+                 else [tuple(c) for c in estimates.covariance[:, _UPPER[0], _UPPER[1]].tolist()])
+        innov = [_NO_INNOVATIONS] * n if estimates.innovations is None else estimates.innovations.tolist()
+        return [r + c + v for r, c, v in zip(rows, upper, innov, strict=True)], estimates.innovations
     step = model.step
     if needs_truth:
         steps = [step(frames[i], truth[i]) for i in ticks.tolist()]
@@ -412,6 +413,7 @@ def _estimate_rows(model, frames, truth, ticks: np.ndarray) -> tuple[list[tuple]
 
 
 _NO_COVARIANCE = (math.nan,) * 10
+_NO_INNOVATIONS = (math.nan,) * len(INNOVATION_DTYPE.names)
 _UPPER = np.triu_indices(4)
 _COVARIANCE_START = len(ESTIMATE_FIELDS)
 _GATED_INDEX = _FIELD_INDEX["gated"]

@@ -32,7 +32,9 @@ Versions:
 * **1**: the first.
 * **2**: frames carry ``fresh``, the bit mask of the readings new at their tick
   (:data:`ranger_est.records.FRESH_BITS`); a version-1 frame reads with every finite reading
-  new (:data:`ranger_est.records.ALL_FRESH`, the default of the omitted field).
+  new (:data:`ranger_est.records.ALL_FRESH`, the default of the omitted field). Estimates may
+  carry an estimator's innovations (:data:`INNOVATION_LOG_FIELDS`: per measurement row used
+  the innovation and its variance, and the NIS; optional floats, absent in version 1).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ import json
 from functools import cache
 from pathlib import Path
 
-from ..fusion.base import ESTIMATE_FIELDS
+from ..fusion.base import ESTIMATE_FIELDS, INNOVATION_FIELDS, INNOVATION_ROWS
 from ..records import ALL_FRESH, FRAME_FIELDS, TRUTH_FIELDS, Field
 
 #: Version of the log schema written by this library (schema names end in ``.v2``).
@@ -87,11 +89,22 @@ _ESTIMATE_DESCRIPTIONS = {
 # The flag fields' "unit" in ESTIMATE_FIELDS is prose; the schema states a unit word instead.
 _FLAG_UNITS = {"stance": "enum", "gated": "count", "input_missing": "bool", "reset_applied": "bool"}
 
+#: The innovations of :data:`ranger_est.fusion.base.INNOVATION_FIELDS` as logged: optional
+#: floats, omitted (NaN) for a row not used at the tick and by estimators without innovations.
+INNOVATION_LOG_FIELDS: tuple[Field, ...] = tuple(
+    Field(name, dtype, unit, f"innovation z - h(x_prior) of the {row} row; omitted when the row was not used"
+          if k % 2 == 0 else f"variance H P_prior H^T + r of the {row} row's innovation")
+    for k, ((name, dtype, unit), row) in enumerate(zip(INNOVATION_FIELDS[:-1],
+                                                      [r for r, _, _ in INNOVATION_ROWS for _ in (0, 1)],
+                                                      strict=True))
+) + (Field("nis", "f8", "1", "normalised innovation squared of the rows used this tick (chi-square with as "
+                             "many degrees of freedom as rows used)"),)
+
 #: Estimate fields as logged: the estimator record plus the covariance upper triangle.
 ESTIMATE_LOG_FIELDS: tuple[Field, ...] = tuple(
     Field(name, dtype, _FLAG_UNITS.get(name, unit), _ESTIMATE_DESCRIPTIONS.get(name, name))
     for name, dtype, unit in ESTIMATE_FIELDS
-) + COVARIANCE_FIELDS
+) + COVARIANCE_FIELDS + INNOVATION_LOG_FIELDS
 
 #: Estimate minus truth, per tick (model convention; written only when the log has truth).
 ERROR_FIELDS: tuple[Field, ...] = (

@@ -23,7 +23,7 @@ from ..fusion.base import ESTIMATE_DTYPE, Estimates
 from ..fusion.smoother import DEFAULT_CHUNK_TICKS, TransitionRecorder
 from ..fusion.smoothing import smoothed_estimates
 from .codec import codec
-from .schema import COVARIANCE_FIELDS
+from .schema import COVARIANCE_FIELDS, INNOVATION_LOG_FIELDS
 
 #: Suffix of a smoothed estimator's topic name: ``/ranger/estimate/ekf-smoothed``.
 SMOOTHED_SUFFIX = "-smoothed"
@@ -132,6 +132,8 @@ class SmoothedTopic:
         upper = smoothed.covariance[:, _UPPER[0], _UPPER[1]]
         for j, field in enumerate(COVARIANCE_FIELDS):
             rows[field.name] = upper[:, j]
+        for field in INNOVATION_LOG_FIELDS:  # a smoothed estimate has no innovations of its own
+            rows[field.name] = np.nan
         return rows
 
     def _write_forward(self, out, writer, estimate_channel, error_channel, score, consistency) -> None:
