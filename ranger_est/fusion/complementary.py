@@ -47,6 +47,7 @@ from . import frontend as fe
 from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .complementary_parameters import ComplementaryParameters, omega, pack_parameters, used_mask
 from .registry import register
+from .rest import N_REST, rest_reset
 
 __all__ = ["ComplementaryFilter", "ComplementaryParameters", "ErrorBudget", "error_budget", "pi_gains"]
 
@@ -126,6 +127,7 @@ class ComplementaryFilter(Estimator):
         self._S[cl.S_DS_LAST_ERROR] = np.nan
         self._S[cl.S_GAIN_OUTER] = 1.0
         self._S[cl.S_GAIN_INNER] = 1.0
+        rest_reset(self._S[cl.S_REST:cl.S_REST + N_REST])
         self._F = np.zeros((cl.N_CHANNELS, self._FC.shape[1] - 1))
         self._G = np.zeros(fe.N_CALIBRATION)
 

@@ -61,6 +61,7 @@ from .complementary_layout import (
     P_PEND_KP,
     P_RATE_SOURCE,
     P_REACQUIRE_MS,
+    P_REST,
     P_SOLE_R,
     P_TOE,
     P_TORQUE_LIMIT,
@@ -92,6 +93,7 @@ from .complementary_layout import (
     S_PREV_YW_INNER,
     S_PREV_YW_OUTER,
     S_PRIMED,
+    S_REST,
     S_ROT_OUTER,
     S_STANCE,
     S_THETA,
@@ -109,6 +111,7 @@ from .complementary_references import (
     pose_theta,
     reference_update,
 )
+from .rest import N_REST, N_REST_SETTINGS, rest_offset, rest_reset, rest_update
 
 
 @register_jitable
@@ -331,6 +334,19 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
                                                                       torque, phi_meas)
     # Gyro calibration at rest (C-1.1.2, C-4: offsets in rad/s), in every mode's bookkeeping.
     fe.calibration_update(G, float(mode), Z[fe.M_GYRO_OUTER], Z[fe.M_GYRO_INNER])
+    # Rest without a calibration mode (.rest): the gyro offsets from the rest's readings, and
+    # the angles held (a robot at rest does not turn; its gyro noise is not integrated). The
+    # calibration mode zeroes the gyros itself; detection starts afresh after it.
+    R = S[S_REST:S_REST + N_REST]
+    turn_w_o, turn_w_i = w_o, w_i
+    if mode == MODE_CAL_GYROS:
+        rest_reset(R)
+    elif rest_update(R, P[P_REST:P_REST + N_REST_SETTINGS], Z):
+        if not math.isnan(rest_offset(R, 0)):
+            S[S_BIAS_OUTER] = rest_offset(R, 0)
+        if not math.isnan(rest_offset(R, 1)):
+            S[S_BIAS_INNER] = rest_offset(R, 1)
+        turn_w_o, turn_w_i = S[S_BIAS_OUTER], S[S_BIAS_INNER]
     if mode == MODE_CAL_GYROS:
         if G[fe.G_COUNT] > 0.0:
             S[S_BIAS_OUTER] = G[fe.G_MEAN_OUTER]
@@ -349,8 +365,8 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
             S[S_PEND_OK_MS] = float(t_ms)
         if loaded_o or loaded_i:
             # Integrate only while a foot is on the ground (C-4).
-            turn_o = dt * S[S_GAIN_OUTER] * (w_o - S[S_BIAS_OUTER])
-            rate_i_raw = S[S_GAIN_INNER] * (w_i - S[S_BIAS_INNER])
+            turn_o = dt * S[S_GAIN_OUTER] * (turn_w_o - S[S_BIAS_OUTER])
+            rate_i_raw = S[S_GAIN_INNER] * (turn_w_i - S[S_BIAS_INNER])
             S[S_THETA] += turn_o
             S[S_PHI] += dt * rate_i_raw - turn_o
             S[S_ROT_OUTER] += turn_o

@@ -12,6 +12,7 @@ import math
 from numba.extending import register_jitable
 
 from ..records import ROBOT_MODES
+from .rest import N_REST, N_REST_SETTINGS
 
 MODE_STANDBY = ROBOT_MODES["standby"]
 MODE_CAL_GYROS = ROBOT_MODES["cal_gyros"]
@@ -37,7 +38,9 @@ STANCE_OUTER, STANCE_INNER = 0, 1
  P_M22, P_LB, P_GB,
  P_L1, P_L2, P_SOLE_R, P_HEEL, P_TOE,
  P_USE_MOMENTUM, P_C0, P_GA, P_MOM_KP, P_MOM_KB) = range(60)
-N_PARAMS = 60
+#: The rest detector's settings (:func:`ranger_est.fusion.rest.rest_update`) from P_REST on.
+P_REST = 60
+N_PARAMS = P_REST + N_REST_SETTINGS
 
 # ---------------------------------------------------------------------------------------------
 # Filter state (slots of S)
@@ -50,7 +53,9 @@ N_PARAMS = 60
  S_DS_ACTIVE, S_DS_DONE, S_DS_T0_MS, S_DS_N, S_DS_SUM, S_DS_HAVE_EVENT, S_DS_LAST_MS,
  S_DS_LAST_ERROR, S_GAIN_OUTER, S_GAIN_INNER, S_ROT_OUTER, S_POWER_INNER,
  S_ACC_OK_MS, S_PEND_OK_MS, S_X_TILT_OFFSET) = range(36)
-N_STATE = 36
+#: The rest detector's state (:data:`ranger_est.fusion.rest.N_REST`) from S_REST on.
+S_REST = 36
+N_STATE = S_REST + N_REST
 
 # Rows of the prefilter coefficients FC: numerator b, denominator a (a[0] = 1), and the state of
 # the steady state for a unit input (``sensors.filters.DigitalFilter``: b, a, zi_unit).

@@ -14,6 +14,7 @@ from ..model.feet import WalkerGeometry
 from ..model.parameters import RobotParameters
 from . import complementary_layout as cl
 from . import frontend as fe
+from .rest import RestDetection, rest_options
 
 pi_gains = cl.pi_gains
 
@@ -163,6 +164,10 @@ class ComplementaryParameters:
         Commanded torque is clipped to this for the pendulum reference, N m (paper 4.2: 5).
     geometry : WalkerGeometry
         Legs and feet of the double-stance solver (hardware facts).
+    rest : RestDetection
+        Rest detection (:mod:`ranger_est.fusion.rest`): at rest, outside ``cal_gyros``, the gyro
+        biases are the rest's mean rates and the angles hold; the rate estimates still carry
+        the gyro readings. Options ``rest`` (bool) and ``rest_<field>``.
     """
 
     accel_crossover_hz: float = 0.3
@@ -208,8 +213,11 @@ class ComplementaryParameters:
     hip_friction_rate_rad_s: float = 0.05
     hip_torque_limit_nm: float = 5.0
     geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
+    rest: RestDetection = field(default_factory=RestDetection)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.rest, RestDetection):
+            raise ParameterError(f"ComplementaryParameters.rest must be a RestDetection, got {type(self.rest).__name__}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type in ("bool",) and not isinstance(value, bool):
@@ -253,7 +261,10 @@ class ComplementaryParameters:
 
     @classmethod
     def from_options(cls, options: dict) -> ComplementaryParameters:
-        """Build from ``EstimatorContext.options``; an unknown key is an error naming it."""
+        """Build from ``EstimatorContext.options``; an unknown key is an error naming it
+        (``rest`` and ``rest_<field>``: :func:`ranger_est.fusion.rest.rest_options`)."""
+        options, rest = rest_options(options, RestDetection().enabled)
+        options["rest"] = rest
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(options) - known)
         if unknown:
@@ -330,6 +341,7 @@ def pack_parameters(nominal, params: ComplementaryParameters, robot: RobotParame
     geo = params.geometry
     P[cl.P_L1], P[cl.P_L2], P[cl.P_SOLE_R] = geo.l1, geo.l2, geo.sole_radius_m
     P[cl.P_HEEL], P[cl.P_TOE] = geo.heel_angle_rad, geo.toe_angle_rad
+    P[cl.P_REST:] = params.rest.pack()
     return P
 
 

@@ -58,6 +58,7 @@ from .ekf_parameters import (
     pack_settings,
 )
 from .registry import register
+from .rest import N_REST, rest_reset
 from .smoother import SmoothingLayout, TransitionRecorder, empty_records
 
 #: Estimate records and covariances allocated at a time by ``step``.
@@ -72,6 +73,7 @@ def _innovation_block() -> np.ndarray:
 _update_stance = kernel(kern.update_stance)
 _tick_begin = kernel(kern.tick_begin)
 _restart_motion = kernel(kern.restart_motion)
+_at_rest = kernel(kern.at_rest)
 _initialize = kernel(kern.initialize)
 _measurements = kernel(kern.measurements)
 _gate = kernel(kern.gate)
@@ -204,6 +206,7 @@ class ExtendedKalmanEstimator(Estimator):
         self.scalars[mem.S_TORQUE_PREV] = math.nan
         self.scalars[mem.S_DS_Z] = math.nan
         self.scalars[mem.S_DS_SLOPE] = math.nan
+        rest_reset(self.scalars[mem.S_REST:mem.S_REST + N_REST])
         if self.params.backend == "filterpy":
             self._filterpy = ModelEKF(self.kind, self.robot_constants, self.noise)
 
@@ -282,6 +285,7 @@ class ExtendedKalmanEstimator(Estimator):
         self._filterpy_update(y, h, H, r, active)
         if action != kern.RESTART:
             _adapt_hip_torque(S, cfg, kf.x, dt)
+        _at_rest(z, S, cfg, kf.x, kf.P, np.empty(models.N_STATE))
         if recording:
             rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
         self.x[:] = kf.x

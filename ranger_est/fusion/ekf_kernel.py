@@ -49,6 +49,7 @@ from .ekf_memory import (
     CFG_Q_BIAS_INNER,
     CFG_Q_BIAS_OUTER,
     CFG_REPEAT_TICKS,
+    CFG_REST,
     CFG_SD_ACCEL_OFFSET,
     CFG_SD_BACKLASH,
     CFG_SD_BIAS,
@@ -77,6 +78,7 @@ from .ekf_memory import (
     S_DS_Z,
     S_HIP_MEAN_SQUARE,
     S_INITIALIZED,
+    S_REST,
     S_SIDE_AGE_S,
     S_STANCE,
     S_T_PREV,
@@ -110,6 +112,7 @@ from .ekf_models import (
     transition,
 )
 from .ekf_update import double_stance_row, gate, hold_rows, measurements, torque_sign, update
+from .rest import N_REST, N_REST_SETTINGS, RC_ZERO_RATE_STD, rest_update, zero_rate_update
 
 #: Actions of :func:`tick_begin`.
 HOLD, INITIALIZE, RUN, RESTART = 0, 1, 2, 3
@@ -275,6 +278,18 @@ def backlash_crossing(S, cfg):
     """Whether the motor may still be crossing the backlash: the commanded torque took its side
     less than ``CFG_CROSSING_S`` ago (the hip row then carries the play's variance)."""
     return S[S_SIDE_AGE_S] < cfg[CFG_CROSSING_S]
+
+
+@register_jitable
+def at_rest(z, S, cfg, x, P, column):
+    """The rest detector on this tick's readings and, at rest, the zero-rate updates of
+    theta_dot and phi_dot (:mod:`.rest`), in place; ``column`` (N_STATE,) is scratch."""
+    R = S[S_REST:S_REST + N_REST]
+    rc = cfg[CFG_REST:CFG_REST + N_REST_SETTINGS]
+    if rest_update(R, rc, z):
+        variance = rc[RC_ZERO_RATE_STD] ** 2
+        zero_rate_update(x, P, X_THETA_DOT, variance, column)
+        zero_rate_update(x, P, X_PHI_DOT, variance, column)
 
 
 @register_jitable
@@ -490,6 +505,7 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
     update(x, P, y, h, H, r, active, W)
     if action != RESTART:
         adapt_hip_torque(S, cfg, x, dt)
+    at_rest(z, S, cfg, x, P, xn)
     if recording:
         record_posterior(rec, ri, x, P)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE or action == RESTART)

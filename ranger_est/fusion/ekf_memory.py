@@ -16,6 +16,7 @@ from numba.extending import register_jitable
 
 from . import frontend as fe
 from .ekf_models import N_DYNAMIC, N_PROCESS, N_ROBOT, N_ROWS, N_STATE
+from .rest import N_REST, N_REST_SETTINGS
 
 # Packed filter settings ``cfg`` (:func:`ranger_est.fusion.ekf_parameters.pack_settings`), named CFG_ so that
 # no setting reads like the Kalman gain K.
@@ -25,12 +26,16 @@ from .ekf_models import N_DYNAMIC, N_PROCESS, N_ROBOT, N_ROWS, N_STATE
  CFG_SD_BACKLASH, CFG_SETTLE_TICKS, CFG_SD_SCALE, CFG_REPEAT_TICKS, CFG_ANKLE_COMPLIANCE,
  CFG_ANKLE_HALF_BACKLASH, CFG_FOOT_L1, CFG_FOOT_L2, CFG_FOOT_RADIUS, CFG_FOOT_HEEL, CFG_FOOT_TOE,
  CFG_HIP_ADAPT_RATE, CFG_HIP_ADAPT_GAIN2, CFG_HIP_VAR_MIN, CFG_CROSSING_S, CFG_MAX_GAP_S) = range(37)
-N_SETTINGS = 37
+#: The rest detector's settings (:func:`ranger_est.fusion.rest.rest_update`) from CFG_REST on.
+CFG_REST = 37
+N_SETTINGS = CFG_REST + N_REST_SETTINGS
 
 # Scalar filter state.
 (S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
  S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE, S_HIP_MEAN_SQUARE, S_TORQUE_SIDE, S_SIDE_AGE_S) = range(11)
-N_SCALARS = 11
+#: The rest detector's state (:data:`ranger_est.fusion.rest.N_REST`) from S_REST on.
+S_REST = 11
+N_SCALARS = S_REST + N_REST
 
 # Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
 (O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,

@@ -14,6 +14,7 @@ from ..model.feet import WalkerGeometry
 from ..sensors.parameters import G_STANDARD
 from . import ekf_memory as mem
 from . import ekf_models as models
+from .rest import RestDetection, rest_options
 
 #: Process models by name.
 PROCESS_MODELS = {"dynamic": models.DYNAMIC, "kinematic": models.KINEMATIC}
@@ -150,6 +151,10 @@ class EKFParameters:
         a third of the upright pendulum's time constant sqrt(l / g) ~ 0.3 s: beyond it the
         linearized prediction of the unstable balance model is no longer a fair guess (a 2 s
         gap grows an error e^(2 / 0.3) ~ 800 fold), docs/fusion.md.
+    rest : RestDetection
+        Rest detection (:mod:`ranger_est.fusion.rest`): at rest the filter takes theta_dot = 0
+        and phi_dot = 0 as measurements, so it learns the gyro offsets in its bias states and
+        theta stops integrating them. Options ``rest`` (bool) and ``rest_<field>``.
     theta0_rad : float
         Prior mean of theta at a start, rad (assumption: 0, upright).
     theta_std_rad : float or None
@@ -204,6 +209,7 @@ class EKFParameters:
     double_stance_repeat_s: float = 0.2
     gate_threshold: float = 25.0
     max_gap_s: float = 0.1
+    rest: RestDetection = field(default_factory=RestDetection)
     theta0_rad: float = 0.0
     theta_std_rad: float | None = None
     rate_std_rad_s: float = 0.05
@@ -219,6 +225,8 @@ class EKFParameters:
             value = getattr(self, f.name)
             if isinstance(value, float) and f.name != "theta0_rad" and not (math.isfinite(value) and value >= 0.0):
                 raise ParameterError(f"EKFParameters.{f.name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.rest, RestDetection):
+            raise ParameterError(f"EKFParameters.rest must be a RestDetection, got {type(self.rest).__name__}")
         for name in ("gate_threshold", "disturbance_torque_bandwidth_hz", "hip_torque_error_bandwidth_hz",
                      "hip_torque_adapt_gain", "max_gap_s"):
             if not getattr(self, name) > 0.0:
@@ -227,6 +235,8 @@ class EKFParameters:
     @classmethod
     def from_options(cls, options: dict) -> EKFParameters:
         """Parameters from ``EstimatorContext.options``; unknown names are refused."""
+        options, rest = rest_options(options, RestDetection().enabled)
+        options["rest"] = rest
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(options) - known)
         if unknown:
@@ -281,6 +291,7 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     cfg[mem.CFG_HIP_VAR_MIN] = params.hip_torque_error_min_std_nm**2
     cfg[mem.CFG_CROSSING_S] = params.backlash_crossing_s
     cfg[mem.CFG_MAX_GAP_S] = params.max_gap_s
+    cfg[mem.CFG_REST:] = params.rest.pack()
     return cfg
 
 

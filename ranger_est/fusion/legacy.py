@@ -44,6 +44,7 @@ from . import legacy_kernel as lk
 from . import legacy_variables as lv
 from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .encoder_calibration import EncoderCalibrationSchedule, initial_counts
+from .legacy_input import at_input_ticks, firmware_input, needs_firmware_input
 from .legacy_variables import LEGACY_DTYPE, LEGACY_FIELDS, LEGACY_NAMES, legacy_to_model
 from .registry import register
 
@@ -321,23 +322,29 @@ class LegacyEstimator(Estimator):
         return self._block, slot
 
     def run(self, frames: np.ndarray) -> Estimates:
-        """Reset, then every frame through the compiled kernel; equals the :meth:`step` loop."""
-        frames = _as_frames(frames)
-        self.reset()
-        est = np.empty(len(frames), dtype=ESTIMATE_DTYPE)
-        lk.run_kernel(frames, est, self._trace, 0, self._P, self._V, self._W, self._I)
-        self._trace[0] = self._V
-        return Estimates(est)
+        """Reset, then every frame through the compiled kernel; equals the :meth:`step` loop.
 
-    def run_variables(self, frames: np.ndarray) -> LegacyRun:
-        """As :meth:`run`, keeping every tick's legacy variables."""
+        A log sparser than the loop, or without filtered gyros, runs on the loop grid the
+        firmware saw (:mod:`.legacy_input`) and reports at its own frames."""
+        return self.run_variables(frames, keep=False).estimates
+
+    def run_variables(self, frames: np.ndarray, *, keep: bool = True) -> LegacyRun:
+        """As :meth:`run`, keeping every tick's legacy variables (``keep``; else none)."""
         frames = _as_frames(frames)
+        index = None
+        if needs_firmware_input(frames, self.nominal):
+            t_ms = frames["t_ms"].copy()
+            frames, index = firmware_input(frames, self.nominal)
         self.reset()
         est = np.empty(len(frames), dtype=ESTIMATE_DTYPE)
-        trace = np.empty((len(frames), lv.N_VARS))
-        lk.run_kernel(frames, est, trace, 1, self._P, self._V, self._W, self._I)
+        trace = np.empty((len(frames) if keep else 1, lv.N_VARS))
+        lk.run_kernel(frames, est, trace, 1 if keep else 0, self._P, self._V, self._W, self._I)
         self._trace[0] = self._V
-        return LegacyRun(Estimates(est), trace.view(LEGACY_DTYPE).reshape(len(frames)))
+        variables = trace.view(LEGACY_DTYPE).reshape(len(trace)) if keep else None
+        if index is not None:
+            est = at_input_ticks(est, index, t_ms)
+            variables = variables[index] if keep else None
+        return LegacyRun(Estimates(est), variables)
 
     def kernel(self) -> CompiledStep:
         """The per-tick kernel with this object's state (:func:`.legacy_kernel.loop_step`)."""

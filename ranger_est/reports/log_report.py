@@ -18,6 +18,8 @@ from ..datasets.quality import InputMonitor
 from ..datasets.replay import estimator_context, robot_estimates
 from ..datasets.sparse import ReadingIntervals, sparsity
 from ..fusion import registry
+from ..fusion.frontend import M_GYRO_INNER, M_GYRO_OUTER, FrontEnd
+from ..records import new_readings
 from . import figures
 from .bench import dataset_figures, dataset_provenance, report_header
 from .consistency_section import log_consistency
@@ -27,11 +29,30 @@ from .scoring import (
     TrialScores,
     agreement,
     no_truth_summary,
+    rate_noise_at_readings,
     resolve_estimators,
     run_estimator,
     state_errors,
 )
 from .standard_datasets import frame_times_s
+
+
+def rate_readings(frames: np.ndarray, context) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The ticks with a new reading behind each rate estimate, and the raw gyro rates.
+
+    theta_dot comes from the outer gyro (raw or firmware-filtered code), phi_dot from the inner
+    gyro or the hip encoder (:func:`ranger_est.records.new_readings`). The raw rates are the
+    gyros' new readings in rad/s (nominal zero, model convention), NaN between readings.
+    """
+    def new(*names):
+        return np.logical_or.reduce([new_readings(frames, n) for n in names])
+
+    readings = {"theta_dot": new("gyro_outer_adc", "gyro_outer_filtered"),
+                "phi_dot": new("gyro_inner_adc", "gyro_inner_filtered", "hip_counts", "hip_rate_counts_s")}
+    z = FrontEnd(context.sensors).convert(frames)
+    raw = {"gyro_outer_rad_s": z[:, M_GYRO_OUTER], "gyro_inner_rad_s": z[:, M_GYRO_INNER]}
+    return readings, {k: v for k, v in raw.items() if np.isfinite(v).sum() > 3}
+
 
 #: The settings a log report uses (trials, datasets and the closed loop do not apply to a log).
 _LOG_SETTINGS = ("estimators", "drift_marks_s", "settle_s", "noise_window_s", "noise_fractions")
@@ -121,8 +142,13 @@ def bench_log(
     else:
         tick_s = float(np.median(np.diff(t_s)))
         window = max(3, int(round(highpass_window_s / tick_s)) | 1)
+        readings, raw = rate_readings(frames, context)
         for name, est in runs.items():
-            per_estimator[name] = no_truth_summary(t_s, est, window, settings)
+            per_estimator[name] = no_truth_summary(t_s, est, highpass_window_s, settings, readings)
+        results["log"]["raw_rate_noise_highpass"] = {
+            name: rate_noise_at_readings(t_s, rate, np.isfinite(rate), highpass_window_s, settings)
+            for name, rate in raw.items()
+        }
         results["agreement"] = agreement(runs)
         if runs:
             k = figures.plot_stride(len(t_s))

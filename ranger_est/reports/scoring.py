@@ -182,17 +182,38 @@ def mark_key(mark_s: float) -> str:
     return f"{mark_s:g}s"
 
 
-def no_truth_summary(t_s, est: Estimates, window: int, settings: BenchSettings) -> dict:
-    """What one log's estimates show without truth: high-passed rate noise (centred moving mean
-    over ``window`` ticks removed), reset corrections, gating and missing input (``docs/reports.md``)."""
+def rate_noise_at_readings(t_s, rate, readings, window_s: float, settings: BenchSettings) -> dict:
+    """High-passed noise of a rate series over the ticks with a new reading of its source only.
+
+    A rate held between readings (a channel slower than the loop) would count each reading many
+    times and its holds as zero noise; so the series is taken at its ``readings`` ticks and the
+    centred moving mean spans ``window_s`` of them at their median interval (at least 3, odd):
+    on a log with a reading every tick this is the moving mean over ``window_s`` of ticks.
+    Returns ``p60_rad_s``, ``p90_rad_s``, ``samples`` and ``window_samples``.
+    """
+    t = np.asarray(t_s, dtype=float)[readings]
+    x = np.asarray(rate, dtype=float)[readings]
+    interval = float(np.median(np.diff(t))) if t.size > 1 else math.nan
+    window = max(3, int(round(window_s / interval)) | 1) if interval > 0.0 else 3
+    resid = metrics.high_pass_residual(x, window)
+    lo, hi = metrics.abs_quantiles(resid, settings.noise_fractions)
+    return {"p60_rad_s": float(lo), "p90_rad_s": float(hi), "samples": int(np.isfinite(resid).sum()),
+            "window_samples": window}
+
+
+def no_truth_summary(t_s, est: Estimates, window_s: float, settings: BenchSettings,
+                     readings: dict[str, np.ndarray] | None = None) -> dict:
+    """What one log's estimates show without truth: high-passed rate noise over the ticks with
+    a new reading of each rate's source (:func:`rate_noise_at_readings`; ``readings`` maps
+    ``theta_dot`` / ``phi_dot`` to (n,) bool, default every tick), reset corrections, gating and
+    missing input (``docs/reports.md``)."""
     finite = np.isfinite(est["theta"]) & np.isfinite(est["phi"])
     start = metrics.integration_start_s(t_s, finite)
     after = t_s >= start if math.isfinite(start) else np.zeros(len(t_s), bool)
     noise = {}
     for r in RATES:
-        resid = metrics.high_pass_residual(np.where(after, est[r], np.nan), window)
-        lo, hi = metrics.abs_quantiles(resid, settings.noise_fractions)
-        noise[r] = {"p60_rad_s": float(lo), "p90_rad_s": float(hi), "samples": int(np.isfinite(resid).sum())}
+        at = after & (readings[r] if readings is not None else True)
+        noise[r] = rate_noise_at_readings(t_s, est[r], at, window_s, settings)
     innovations = {}
     reset = est["reset_applied"].astype(bool)
     for angle, rate in (("theta", "theta_dot"), ("stance_leg_angle", None), ("swing_leg_angle", None)):

@@ -1,0 +1,149 @@
+"""A real robot at rest without a calibration mode (issue 12): rest detection with online gyro
+offsets (complementary filter, EKF), the legacy estimator on the firmware's loop grid with its
+filtered gyro computed from the raw one, and rate noise counted over new readings only.
+
+The log is synthetic (tests/daq_telemetry.py): the 2015 robot idle, feet unloaded, outer gyro
+offset -0.0106 rad/s, each channel read about every 185 ms, ~22 s.
+"""
+
+import numpy as np
+import pytest
+import scipy.signal
+from daq_telemetry import GYRO_NOISE_RAD_S, GYRO_OFFSET_RAD_S, rest_telemetry
+
+from ranger_est.datasets.dataset import read_dataset
+from ranger_est.datasets.ranger_daq import import_daq
+from ranger_est.datasets.replay import estimator_context
+from ranger_est.errors import ParameterError
+from ranger_est.fusion import frontend as fe
+from ranger_est.fusion import rest
+from ranger_est.fusion.registry import create
+from ranger_est.reports.log_report import bench_log
+from ranger_est.sensors.gyro import gyro_codes_to_rate_rad_s
+
+
+@pytest.fixture(scope="module")
+def rest_log(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rest")
+    text = rest_telemetry(seed=3).write(d / "rest.txt")
+    import_daq(text, d / "rest.mcap")
+    return d / "rest.mcap", read_dataset(d / "rest.mcap")
+
+
+def _run(data, name, **options):
+    context = estimator_context(data.metadata, options)
+    return create(name, context).run(data.frames)
+
+
+def _drift_after_2s(data, est):
+    t = (data.frames["t_ms"] - data.frames["t_ms"][0]) / 1000.0
+    k = int(np.argmax(t >= 2.0))
+    return float(np.max(np.abs(est["theta"][k:] - est["theta"][k])))
+
+
+@pytest.mark.parametrize("name", ["complementary", "ekf"])
+def test_theta_holds_at_rest_without_a_calibration_mode(rest_log, name):
+    """Target: within 5 mrad of the value at 2 s for the whole log (before: the EKF drifted
+    219 mrad; measured now: complementary 0.0, EKF 0.9 mrad)."""
+    _, data = rest_log
+    est = _run(data, name)
+    assert _drift_after_2s(data, est) < 5e-3
+    # The offset is learnt: the outer gyro bias estimate at the end is the simulated offset
+    # to within 3 standard errors of the ~100 readings of the last rest blocks.
+    assert est["gyro_bias_outer_rad_s"][-1] == pytest.approx(GYRO_OFFSET_RAD_S, abs=3 * GYRO_NOISE_RAD_S / np.sqrt(100))
+
+
+def test_without_rest_detection_the_ekf_integrates_the_offset(rest_log):
+    """The mechanism: with rest detection off, the EKF's theta drifts at about the offset, as
+    issue 12 measured (0.229 rad in 22 s)."""
+    _, data = rest_log
+    drift = _drift_after_2s(data, _run(data, "ekf", rest=False))
+    seconds = (data.frames["t_ms"][-1] - data.frames["t_ms"][0]) / 1000.0 - 2.0
+    assert drift == pytest.approx(abs(GYRO_OFFSET_RAD_S) * seconds, rel=0.2)
+
+
+def test_legacy_computes_the_firmware_filtered_gyro_and_integrates_it(rest_log):
+    """The legacy estimator on a log without filtered gyros: its theta is not identically 0 and
+    follows the paper's integration of the firmware filter (20 Hz 2nd-order Butterworth at the
+    500 Hz loop, here scipy's lfilter on the held raw code, an independent evaluation) at every
+    loop tick, sampled at the log's frames."""
+    _, data = rest_log
+    est = _run(data, "legacy")
+    theta = est["theta"]
+    assert np.ptp(theta) > 0.1  # the paper's estimator integrates the uncalibrated offset
+    context = estimator_context(data.metadata)
+    nominal = context.sensors.nominal
+    tick_ms = 1000.0 / nominal.loop_rate_hz
+    t = data.frames["t_ms"].astype(float)
+    grid_t = np.arange(t[0], t[-1] + tick_ms / 2, tick_ms)
+    raw = data.frames["gyro_outer_adc"]
+    have = np.isfinite(raw)
+    last = np.searchsorted(t[have], grid_t, side="right") - 1
+    first = int(np.argmax(last >= 0))
+    held = raw[have][last[first:]]
+    b, a = scipy.signal.butter(nominal.filters.order, nominal.filters.gyro_cutoff_hz, fs=nominal.loop_rate_hz)
+    filtered = scipy.signal.lfilter(b, a, held, zi=scipy.signal.lfilter_zi(b, a) * held[0])[0]
+    rate = gyro_codes_to_rate_rad_s(filtered, nominal.gyro)
+    # theta integrates the outer leg's rate each loop tick (C-2.2.2, Euler), offset not zeroed.
+    angle = np.cumsum(rate) * tick_ms / 1000.0
+    at = np.ceil((t - t[0]) / tick_ms - 1e-9).astype(int) - first  # seen at the next loop tick
+    ok = at >= 0
+    expected = angle[at[ok]] - angle[at[ok][0]]
+    got = theta[ok] - theta[ok][0]
+    np.testing.assert_allclose(got, expected, atol=2e-4)
+    assert np.isfinite(est["theta_dot"][ok]).all()
+
+
+def test_bench_log_rate_noise_counts_new_readings_only(rest_log):
+    """Target: the rate noise of an estimator whose rate is the gyro's (complementary, legacy)
+    within +-30 % of the raw channel's own 60 / 90 % bounds (before: 3-5x understated)."""
+    path, _ = rest_log
+    rep = bench_log(path, ["complementary", "legacy", "ekf"])
+    log = rep.results["log"]
+    raw = log["raw_rate_noise_highpass"]["gyro_outer_rad_s"]
+    assert raw["samples"] > 100 and raw["window_samples"] == 3
+    for name in ("complementary", "legacy"):
+        noise = log["estimators"][name]["rate_noise_highpass"]["theta_dot"]
+        for key in ("p60_rad_s", "p90_rad_s"):
+            assert noise[key] == pytest.approx(raw[key], rel=0.3), (name, key)
+    # Independent check of the raw bound: white noise minus the mean of 3 has sd sqrt(2/3) sigma;
+    # |x| 90 % bound 1.645 sd (seeded, ~115 samples: 15 % tolerance).
+    assert raw["p90_rad_s"] == pytest.approx(1.645 * np.sqrt(2 / 3) * GYRO_NOISE_RAD_S, rel=0.15)
+
+
+def _z(t, w_o, hip=0.1, w_i=np.nan):
+    z = np.full(fe.N_MEASUREMENTS, np.nan)
+    z[fe.M_T], z[fe.M_GYRO_OUTER], z[fe.M_GYRO_INNER], z[fe.M_HIP] = t, w_o, w_i, hip
+    return z
+
+
+def test_rest_detector_blocks_offsets_and_motion():
+    """Two still blocks start a rest whose offset is the mean of their readings (numpy's mean);
+    a hip that moves ends it at once; a block whose rate moved more than the step does too."""
+    rc = rest.RestDetection(block_s=1.0).pack()
+    R = np.zeros(rest.N_REST)
+    rest.rest_reset(R)
+    rng = np.random.default_rng(1)
+    w = -0.01 + 0.005 * rng.standard_normal(40)
+    t = np.arange(40) * 0.1  # 10 readings per 1 s block
+    flags = [rest.rest_update(R, rc, _z(t[k], w[k])) for k in range(25)]
+    assert not any(flags[:20]) and all(flags[20:25])  # judged at the end of the second block
+    assert rest.rest_offset(R, 0) == pytest.approx(np.mean(w[:20]), abs=1e-15)
+    assert np.isnan(rest.rest_offset(R, 1))
+    assert not rest.rest_update(R, rc, _z(2.6, w[26], hip=0.1 + 0.004))  # hip moved 4 mrad
+    R2 = np.zeros(rest.N_REST)
+    rest.rest_reset(R2)
+    ramp = [rest.rest_update(R2, rc, _z(t[k], 0.02 * (k // 10))) for k in range(40)]
+    assert not any(ramp)  # the mean steps by 0.02 rad/s a block: a slow rotation, not rest
+    assert not rest.rest_update(np.zeros(rest.N_REST), rest.RestDetection.off().pack(), _z(0.0, 0.0))
+
+
+def test_rest_options_are_checked():
+    _, settings = rest.rest_options({"rest_block_s": 2.0}, True)
+    assert settings.block_s == 2.0 and settings.enabled
+    with pytest.raises(ParameterError, match="unknown rest option 'rest_blok_s'"):
+        rest.rest_options({"rest_blok_s": 2.0}, True)
+    with pytest.raises(ParameterError, match="gyro_std_max_rad_s must be a finite number > 0"):
+        rest.RestDetection(gyro_std_max_rad_s=0.0)
+    with pytest.raises(ParameterError, match="enabled must be a bool"):
+        rest.rest_options({"rest": 1}, True)
