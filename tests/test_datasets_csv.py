@@ -142,3 +142,43 @@ def test_cli_export_import_and_salvage(log, tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["truncated"] and report["messages_recovered"] > 0 and not report["lost_exact"]
     assert len(read_dataset(fixed)) == report["ticks_written"]
+
+
+def test_export_writes_estimate_and_error_topics(tmp_path, capsys):
+    """A replay's estimate and error topics as CSV beside the frames' (the units in the header);
+    the cells read back equal the log's values; an unknown topic or an existing output is a
+    one-line error and writes nothing."""
+    import csv
+
+    from ranger_est.datasets.log_reader import LogReader
+    from ranger_est.datasets.replay import replay
+
+    log = tmp_path / "log.mcap"
+    write_dataset(log, make_dataset(300, seed=4))
+    out = tmp_path / "replayed.mcap"
+    replay(log, ["truth"], out)
+    assert main(["dataset", "export", str(out), "--format", "csv", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert sorted(doc["topics"]) == ["/ranger/error/truth", "/ranger/estimate/truth"]
+    path = tmp_path / "replayed.estimate.truth.csv"
+    assert doc["topics"]["/ranger/estimate/truth"] == {"out": str(path), "rows": 300}
+    lines = path.read_text().splitlines()
+    assert lines[0] == f"# ranger_est topic /ranger/estimate/truth, schema ranger_est.estimate.v{SCHEMA_VERSION}"
+    rows = list(csv.reader(lines[1:]))
+    assert rows[0][:3] == ["t_ms", "theta_rad", "theta_dot_rad_s"] and len(rows) == 301
+    est = LogReader(out).read_topic("/ranger/estimate/truth")
+    k = rows[0].index("theta_rad")
+    np.testing.assert_array_equal([float(r[k]) for r in rows[1:]], est["theta_rad"])
+    assert [int(r[0]) for r in rows[1:]] == est["t_ms"].tolist()
+    assert (tmp_path / "replayed.error.truth.csv").read_text().splitlines()[1].startswith("t_ms,theta_rad,")
+    # An existing output: refused before anything is written; --force replaces.
+    assert main(["dataset", "export", str(out), "--format", "csv"]) != 0
+    assert "already exists" in capsys.readouterr().err
+    assert main(["dataset", "export", str(out), "--format", "csv", "--force",
+                 "--topics", "/ranger/estimate/truth"]) == 0
+    assert "300 rows of /ranger/estimate/truth" in capsys.readouterr().out
+    assert main(["dataset", "export", str(log), "--format", "csv", "--topics", "/ranger/estimate/nope",
+                 "--out", str(tmp_path / "x.csv")]) != 0
+    err = capsys.readouterr().err
+    assert "no topic '/ranger/estimate/nope'" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.estimate.nope.csv").exists()

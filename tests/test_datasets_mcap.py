@@ -237,7 +237,7 @@ def test_estimates_and_extra_readings_round_trip(tmp_path):
         w.write_extra("UI_ROLL", 11, -0.5)
     reader = LogReader(path)
     est = reader.read_topic("/ranger/estimate/ekf")
-    assert est["t_ms"].tolist() == [10, 12] and est["theta"].tolist() == [0.1, -0.2]
+    assert est["t_ms"].tolist() == [10, 12] and est["theta_rad"].tolist() == [0.1, -0.2]
     assert est["gated"].tolist() == [0, 3] and np.isnan(est["gyro_bias_outer_rad_s"]).all()
     assert est["cov_theta_phi"][0] == cov[0, 2] and est["cov_phi_dot_phi_dot"][0] == cov[3, 3]
     assert np.isnan(est["cov_theta_theta"][1])

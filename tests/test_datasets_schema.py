@@ -45,14 +45,15 @@ def test_schemas_are_valid_draft_2020_12(kind):
 def test_field_tables_are_the_source_of_the_schemas():
     assert list(S.load_schema("frame")["properties"])[:-1] == [f.name for f in FRAME_FIELDS]
     assert list(S.load_schema("truth")["properties"])[:-1] == [f.name for f in TRUTH_FIELDS]
-    names = [n for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
+    v1_names = [n for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
+    names = [S.ESTIMATE_UNIT_NAMES.get(n, n) for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
     innovations = [n for n, _, _ in INNOVATION_FIELDS]
     assert list(S.load_schema("estimate")["properties"])[:-1] == names + innovations
     # Version 1 estimates have no innovations; a v1 estimate reads with them NaN.
-    assert list(S.load_schema("estimate", 1)["properties"])[:-1] == names
+    assert list(S.load_schema("estimate", 1)["properties"])[:-1] == v1_names
     back = codec("estimate").decode([b'{"t_ms": 3, "stance": 0, "gated": 0, "input_missing": 0, '
                                      b'"reset_applied": 0, "theta": 0.1}'], "test")
-    assert back["theta"][0] == 0.1 and np.isnan(back["nis"][0])
+    assert back["theta_rad"][0] == 0.1 and np.isnan(back["nis"][0])
     assert "nis" not in S.load_schema("estimate")["required"]
     assert S.load_schema("frame")["required"] == ["t_ms"]
 
@@ -124,7 +125,7 @@ def test_truth_and_estimate_messages_validate():
         validator.validate(json.loads(p))
     assert codec("truth").decode(codec("truth").encode(truth), "t").tobytes() == truth.tobytes()
     est = np.zeros(3, dtype=codec("estimate").dtype)
-    est["theta"] = [0.1, np.nan, 0.3]
+    est["theta_rad"] = [0.1, np.nan, 0.3]
     validator = _validator("estimate")
     for p in codec("estimate").encode(est):
         validator.validate(json.loads(p))
@@ -205,3 +206,19 @@ def _public(path):
 
     module, _, name = path.rpartition(".")
     return getattr(importlib.import_module(module), name)
+
+
+def test_estimate_fields_carry_units_and_version_1_names_still_read():
+    names = [f.name for f in S.ESTIMATE_LOG_FIELDS]
+    assert names[:7] == ["t_ms", "theta_rad", "theta_dot_rad_s", "phi_rad", "phi_dot_rad_s",
+                         "stance_leg_angle_rad", "swing_leg_angle_rad"]
+    assert "theta" not in S.load_schema("estimate")["properties"]
+    assert "theta" in S.load_schema("estimate", 1)["properties"]  # the frozen v1 file
+    v1 = {"t_ms": 7, "theta": 0.25, "phi_dot": -1.5, "stance": 1, "gated": 0, "input_missing": 0,
+          "reset_applied": 0, "nonfinite": "theta_dot=-inf"}
+    jsonschema.validate(v1, S.load_schema("estimate", 1))
+    back = codec("estimate").decode([json.dumps(v1).encode()], "test")
+    assert back["theta_rad"][0] == 0.25 and back["phi_dot_rad_s"][0] == -1.5
+    assert back["theta_dot_rad_s"][0] == -np.inf and np.isnan(back["phi_rad"][0])
+    v2 = codec("estimate").encode(back)[0]
+    assert json.loads(v2)["theta_rad"] == 0.25 and "theta" not in json.loads(v2)

@@ -72,7 +72,7 @@ def test_truth_replay_writes_exact_estimates_and_zero_errors(log, tmp_path):
     reader = LogReader(out)
     est = reader.read_topic("/ranger/estimate/truth")
     np.testing.assert_array_equal(
-        np.stack([est[n] for n in ("theta", "theta_dot", "phi", "phi_dot")], axis=-1),
+        np.stack([est[n] for n in ("theta_rad", "theta_dot_rad_s", "phi_rad", "phi_dot_rad_s")], axis=-1),
         model_state(data.truth),
     )
     np.testing.assert_array_equal(est["t_ms"], data.frames["t_ms"])
@@ -150,7 +150,7 @@ def test_bad_input_policy_drops_flags_and_never_passes_infinities(tmp_path):
     flagged = est["t_ms"][est["input_missing"] == 1]
     np.testing.assert_array_equal(flagged, [t[120], t[130], t[200]])
     oracle = LogReader(tmp_path / "out.mcap").read_topic("/ranger/estimate/truth")
-    assert len(oracle) == 398 and np.isfinite(oracle["theta"]).all()
+    assert len(oracle) == 398 and np.isfinite(oracle["theta_rad"]).all()
 
 
 def test_existing_output_and_interrupted_run(log, tmp_path):

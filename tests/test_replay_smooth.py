@@ -12,12 +12,13 @@ from ranger_est.datasets.dataset import write_dataset
 from ranger_est.datasets.mcap_log import LogReader
 from ranger_est.datasets.replay import estimator_context, replay
 from ranger_est.datasets.scenarios import generate
+from ranger_est.datasets.schema import ESTIMATE_UNIT_NAMES
 from ranger_est.errors import ParameterError
 from ranger_est.fusion import registry
 from ranger_est.fusion.smoothing import smooth_run
 from ranger_est.model.truth_record import model_state
 
-STATE = ("theta", "theta_dot", "phi", "phi_dot")
+STATE = ("theta_rad", "theta_dot_rad_s", "phi_rad", "phi_dot_rad_s")  # as logged
 
 
 @pytest.fixture(scope="module")
@@ -45,9 +46,11 @@ def test_streamed_smoothing_equals_the_in_memory_smoothing(log, replayed):
     streamed = reader.read_topic("/ranger/estimate/ekf-smoothed")
     plain = reader.read_topic("/ranger/estimate/ekf")
     assert len(streamed) == len(data.frames) == result.estimates["ekf-smoothed"]["written"]
-    for name in STATE + ("stance_leg_angle", "swing_leg_angle", "gyro_bias_outer_rad_s"):
-        np.testing.assert_allclose(streamed[name], smoothed[name], rtol=0, atol=1e-12, err_msg=name)
-        np.testing.assert_allclose(plain[name], filtered[name], rtol=0, atol=1e-12, err_msg=name)
+    for name in ("theta", "theta_dot", "phi", "phi_dot", "stance_leg_angle", "swing_leg_angle",
+                 "gyro_bias_outer_rad_s"):
+        logged = ESTIMATE_UNIT_NAMES.get(name, name)  # the log's name carries the unit
+        np.testing.assert_allclose(streamed[logged], smoothed[name], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(plain[logged], filtered[name], rtol=0, atol=1e-12, err_msg=name)
     np.testing.assert_allclose(streamed["cov_theta_theta"], smoothed.covariance[:, 0, 0], rtol=1e-12, atol=0)
     np.testing.assert_allclose(streamed["cov_theta_phi_dot"], smoothed.covariance[:, 0, 3], rtol=1e-9, atol=1e-18)
     np.testing.assert_array_equal(streamed["t_ms"], data.frames["t_ms"])

@@ -71,7 +71,7 @@ def test_a_log_written_from_the_docs_replays_like_our_own(tmp_path):
         ea = LogReader(tmp_path / "a.mcap").read_topic(f"/ranger/estimate/{name}")
         eb = LogReader(tmp_path / "b.mcap").read_topic(f"/ranger/estimate/{name}")
         assert ea.tobytes() == eb.tobytes()
-        assert np.isfinite(ea["theta"]).any()
+        assert np.isfinite(ea["theta_rad"]).any()
 
 
 @pytest.mark.parametrize("bad, message", [

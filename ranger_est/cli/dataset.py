@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from ..datasets import csv_log, scenarios
+from ..datasets import csv_log, scenarios, topic_csv
+from ..datasets.atomic import check_output
 from ..datasets.dataset import write_dataset
 from ..datasets.info import log_info
+from ..datasets.log_reader import LogReader
 from ..datasets.overrides import parse_assignments
 from ..datasets.quality import InputPolicy
 from ..datasets.ranger_daq import DEFAULT_HARDWARE, import_daq
 from ..datasets.salvage import salvage_log
+from ..datasets.topics import FRAMES_TOPIC
 from ..sensors.profiles import PROFILES
 from .common import add_max_record_bytes, human_number, print_json
 
@@ -82,10 +85,13 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(handler=_example)
 
-    p = sub.add_parser("export", help="write a log's frames and truth as CSV")
+    p = sub.add_parser("export", help="write a log's frames and truth, estimates and errors as CSV")
     p.add_argument("file", help="an .mcap log")
     p.add_argument("--format", required=True, choices=("csv",), help="output format")
-    p.add_argument("--out", help="output path (default: FILE with the .csv suffix)")
+    p.add_argument("--out", help="output path of the frames CSV (default: FILE with the .csv suffix); "
+                                 "other topics go beside it as OUT-STEM.estimate.NAME.csv etc.")
+    p.add_argument("--topics", help="comma-separated topics to write (default: the frames, if any, and "
+                                    "every estimate and error topic)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--salvage", action="store_true", help="read past damaged chunks")
     add_max_record_bytes(p)
@@ -234,13 +240,30 @@ def _export(args: argparse.Namespace) -> int:
     out = args.out
     if out is None:
         out = args.file[:-5] + ".csv" if args.file.endswith(".mcap") else args.file + ".csv"
-    doc = csv_log.export_csv(args.file, out, force=args.force, salvage=args.salvage,
-                             max_record_bytes=args.max_record_bytes)
-    doc["out"] = out
+    reader = LogReader(args.file, salvage=args.salvage, max_record_bytes=args.max_record_bytes)
+    if args.topics is None:
+        topics = ([FRAMES_TOPIC] if FRAMES_TOPIC in reader.topics else []) + topic_csv.output_topics(reader)
+    else:
+        topics = [t.strip() for t in args.topics.split(",") if t.strip()]
+    if not topics:
+        raise ValueError(f"{args.file} has no frames, estimate or error topic; name one with --topics")
+    others = [t for t in topics if t != FRAMES_TOPIC]
+    for path in ([out] if FRAMES_TOPIC in topics else []) + [topic_csv.topic_path(out, t) for t in others]:
+        check_output(path, args.force)  # before anything is written
+    doc = {}
+    if FRAMES_TOPIC in topics:
+        doc = csv_log.export_csv(args.file, out, force=args.force, salvage=args.salvage,
+                                 max_record_bytes=args.max_record_bytes)
+        doc["out"] = out
+    doc["topics"] = topic_csv.export_topics(args.file, out, others, force=args.force, salvage=args.salvage,
+                                            max_record_bytes=args.max_record_bytes)
     if args.json:
         print_json(doc)
-    else:
+        return 0
+    if FRAMES_TOPIC in topics:
         extra = doc["extra_channels_not_exported"]
         print(f"wrote {out}: {doc['ticks']} ticks" + (" with truth" if doc["truth"] else "")
               + (f" ({extra} extra channel(s) are not part of the CSV)" if extra else ""))
+    for topic, written in doc["topics"].items():
+        print(f"wrote {written['out']}: {written['rows']} rows of {topic}")
     return 0

@@ -17,7 +17,7 @@ import numpy as np
 import orjson
 
 from ..errors import LogError
-from .schema import FIELD_TABLES, NONFINITE_KEY, OPTIONAL_DEFAULTS
+from .schema import FIELD_ALIASES, FIELD_TABLES, NONFINITE_KEY, OPTIONAL_DEFAULTS
 
 _dumps = orjson.dumps
 
@@ -59,6 +59,8 @@ class RecordCodec:
         self.dtype = np.dtype([(f.name, f.dtype) for f in fields])
         self.float_names = tuple(f.name for f in fields if f.dtype.startswith("f"))
         self.defaults = dict(OPTIONAL_DEFAULTS.get(kind, {}))
+        self.aliases = dict(FIELD_ALIASES.get(kind, {}))
+        self._by_alias = {old: new for new, old in self.aliases.items()}
         self.required = tuple(
             f.name for f in fields
             if (f.name == time_field or not f.dtype.startswith("f")) and f.name not in self.defaults
@@ -154,6 +156,9 @@ class RecordCodec:
             elif name in self.defaults:
                 default = self.defaults[name]
                 column = [d.get(name, default) for d in docs]
+            elif name in self.aliases:  # a version-1 message names the field without its unit
+                old = self.aliases[name]
+                column = [d[name] if name in d else d.get(old) for d in docs]
             else:
                 column = [d.get(name) for d in docs]
             self._check_types(name, column, docs, where)
@@ -204,6 +209,7 @@ class RecordCodec:
             raise LogError(f"{where}: {NONFINITE_KEY} of a {self.kind} message holds {marks!r:.40}, not a string")
         for mark in marks.split(";"):
             name, _, value = mark.partition("=")
+            name = self._by_alias.get(name, name)
             if name not in self.float_names or value not in ("+inf", "-inf"):
                 raise LogError(f"{where}: bad {NONFINITE_KEY} entry {mark!r} in a {self.kind} message")
             out[name][i] = np.inf if value == "+inf" else -np.inf

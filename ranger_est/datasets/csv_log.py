@@ -43,7 +43,8 @@ TRUTH_PREFIX = "truth."
 _METADATA_PREFIX = "# metadata: "
 
 
-def _cell(value) -> str:
+def cell_text(value) -> str:
+    """A CSV cell: floats in shortest round-trip form, NaN empty, infinities ``inf`` / ``-inf``."""
     if isinstance(value, float):
         if value != value:
             return ""
@@ -87,10 +88,10 @@ def export_csv(
                 ok = block.truth_ok.tolist()
                 empty = [""] * len(truth_names)
                 for fr, tr, good in zip(frames, truth, ok, strict=True):
-                    writer.writerow([_cell(v) for v in fr] + ([_cell(v) for v in tr] if good else empty))
+                    writer.writerow([cell_text(v) for v in fr] + ([cell_text(v) for v in tr] if good else empty))
             else:
                 for fr in frames:
-                    writer.writerow([_cell(v) for v in fr])
+                    writer.writerow([cell_text(v) for v in fr])
             ticks += len(frames)
     extra = sum(1 for t in reader.topics if t.startswith(EXTRA_PREFIX))
     return {"ticks": ticks, "truth": with_truth, "extra_channels_not_exported": extra}

@@ -35,6 +35,9 @@ Versions:
   new (:data:`ranger_est.records.ALL_FRESH`, the default of the omitted field). Estimates may
   carry an estimator's innovations (:data:`INNOVATION_LOG_FIELDS`: per measurement row used
   the innovation and its variance, and the NIS; optional floats, absent in version 1).
+  Estimate fields carry their units (``theta_rad``, ``theta_dot_rad_s``, ...:
+  :data:`ESTIMATE_UNIT_NAMES`); a version-1 estimate's names are read as aliases
+  (:data:`FIELD_ALIASES`).
 """
 
 from __future__ import annotations
@@ -100,11 +103,22 @@ INNOVATION_LOG_FIELDS: tuple[Field, ...] = tuple(
 ) + (Field("nis", "f8", "1", "normalised innovation squared of the rows used this tick (chi-square with as "
                              "many degrees of freedom as rows used)"),)
 
+#: The estimate fields named with their units at the log boundary (schema version 2; the
+#: estimator records, ``fusion.base.ESTIMATE_FIELDS``, keep the short names).
+ESTIMATE_UNIT_NAMES = {
+    "theta": "theta_rad", "theta_dot": "theta_dot_rad_s", "phi": "phi_rad", "phi_dot": "phi_dot_rad_s",
+    "stance_leg_angle": "stance_leg_angle_rad", "swing_leg_angle": "swing_leg_angle_rad",
+}
+
 #: Estimate fields as logged: the estimator record plus the covariance upper triangle.
 ESTIMATE_LOG_FIELDS: tuple[Field, ...] = tuple(
-    Field(name, dtype, _FLAG_UNITS.get(name, unit), _ESTIMATE_DESCRIPTIONS.get(name, name))
+    Field(ESTIMATE_UNIT_NAMES.get(name, name), dtype, _FLAG_UNITS.get(name, unit),
+          _ESTIMATE_DESCRIPTIONS.get(name, name))
     for name, dtype, unit in ESTIMATE_FIELDS
 ) + COVARIANCE_FIELDS + INNOVATION_LOG_FIELDS
+
+#: Names of earlier schema versions a reader still accepts, by kind: field -> its version-1 name.
+FIELD_ALIASES: dict[str, dict[str, str]] = {"estimate": {v: k for k, v in ESTIMATE_UNIT_NAMES.items()}}
 
 #: Estimate minus truth, per tick (model convention; written only when the log has truth).
 ERROR_FIELDS: tuple[Field, ...] = (

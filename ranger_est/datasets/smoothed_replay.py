@@ -23,7 +23,7 @@ from ..fusion.base import ESTIMATE_DTYPE, Estimates
 from ..fusion.smoother import DEFAULT_CHUNK_TICKS, TransitionRecorder
 from ..fusion.smoothing import smoothed_estimates
 from .codec import codec
-from .schema import COVARIANCE_FIELDS, INNOVATION_LOG_FIELDS
+from .schema import COVARIANCE_FIELDS, ESTIMATE_UNIT_NAMES, INNOVATION_LOG_FIELDS
 
 #: Suffix of a smoothed estimator's topic name: ``/ranger/estimate/ekf-smoothed``.
 SMOOTHED_SUFFIX = "-smoothed"
@@ -123,12 +123,12 @@ class SmoothedTopic:
                        Ps: np.ndarray) -> np.ndarray:
         """Logged rows of the smoothed estimates of a chunk (filtered rows as logged)."""
         records = np.empty(len(filtered), dtype=ESTIMATE_DTYPE)
-        for name in ESTIMATE_DTYPE.names:
-            records[name] = filtered[name]
+        for name in ESTIMATE_DTYPE.names:  # the logged names carry units (schema.ESTIMATE_UNIT_NAMES)
+            records[name] = filtered[ESTIMATE_UNIT_NAMES.get(name, name)]
         smoothed = smoothed_estimates(self.layout, Estimates(records, None), x_post, xs, Ps)
         rows = filtered.copy()
         for name in ESTIMATE_DTYPE.names:
-            rows[name] = smoothed.records[name]
+            rows[ESTIMATE_UNIT_NAMES.get(name, name)] = smoothed.records[name]
         upper = smoothed.covariance[:, _UPPER[0], _UPPER[1]]
         for j, field in enumerate(COVARIANCE_FIELDS):
             rows[field.name] = upper[:, j]
@@ -138,8 +138,8 @@ class SmoothedTopic:
 
     def _write_forward(self, out, writer, estimate_channel, error_channel, score, consistency) -> None:
         step = self.recorder.chunk_ticks
-        state = [self._codec.names.index(n) for n in ("theta", "theta_dot", "phi", "phi_dot")]
-        angles = [self._codec.names.index(n) for n in ("stance_leg_angle", "swing_leg_angle")]
+        state = [self._codec.names.index(n) for n in ("theta_rad", "theta_dot_rad_s", "phi_rad", "phi_dot_rad_s")]
+        angles = [self._codec.names.index(n) for n in ("stance_leg_angle_rad", "swing_leg_angle_rad")]
         covariance_columns = [self._codec.names.index(f.name) for f in COVARIANCE_FIELDS]
         error_codec = codec("error")
         add = writer.add
