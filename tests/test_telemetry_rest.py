@@ -94,6 +94,16 @@ def test_legacy_computes_the_firmware_filtered_gyro_and_integrates_it(rest_log):
     assert np.isfinite(est["theta_dot"][ok]).all()
 
 
+def test_legacy_rest_option_removes_the_offset_found_at_rest(rest_log):
+    """Option ``rest`` (off by default, the paper's behaviour): the drift after 2 s falls from
+    the offset's 0.2 rad to what the filtered gyro noise integrates (measured: 12 mrad, against 219)."""
+    _, data = rest_log
+    assert _drift_after_2s(data, _run(data, "legacy")) > 0.15
+    assert _drift_after_2s(data, _run(data, "legacy", rest=True)) < 0.03
+    with pytest.raises(ParameterError, match="LegacyParameters.rest must be a bool"):
+        _run(data, "legacy", rest="yes")
+
+
 def test_bench_log_rate_noise_counts_new_readings_only(rest_log):
     """Target: the rate noise of an estimator whose rate is the gyro's (complementary, legacy)
     within +-30 % of the raw channel's own 60 / 90 % bounds (before: 3-5x understated)."""

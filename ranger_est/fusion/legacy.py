@@ -44,9 +44,10 @@ from . import legacy_kernel as lk
 from . import legacy_variables as lv
 from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .encoder_calibration import EncoderCalibrationSchedule, initial_counts
-from .legacy_input import at_input_ticks, firmware_input, needs_firmware_input
+from .legacy_input import at_input_ticks, firmware_input, needs_firmware_input, rest_zeroed
 from .legacy_variables import LEGACY_DTYPE, LEGACY_FIELDS, LEGACY_NAMES, legacy_to_model
 from .registry import register
+from .rest import RestDetection
 
 __all__ = [
     "LEGACY_DTYPE",
@@ -104,6 +105,10 @@ class LegacyParameters:
         l1 and l2 of Eq. C-1/C-2 (hardware facts).
     calibration : EncoderCalibrationSchedule
         The C-3.1 routine's timing and commands.
+    rest : bool
+        Remove the gyro offsets found at rest without a calibration mode (:mod:`.rest`, with
+        its default settings) from the input (:func:`.legacy_input.rest_zeroed`). Default
+        False: the paper's estimator zeroes its gyros only in ``cal_gyros`` (C-4).
     """
 
     reset_gyro_delay_ms: int = 10
@@ -118,8 +123,11 @@ class LegacyParameters:
     balance_reference_theta_rad: float = 0.0
     geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
     calibration: EncoderCalibrationSchedule = field(default_factory=EncoderCalibrationSchedule)
+    rest: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.rest, bool):
+            raise ParameterError(f"LegacyParameters.rest must be a bool, got {self.rest!r}")
         if not (isinstance(self.reset_gyro_delay_ms, int) and self.reset_gyro_delay_ms >= 0):
             raise ParameterError(
                 f"LegacyParameters.reset_gyro_delay_ms must be an int >= 0, got {self.reset_gyro_delay_ms!r}"
@@ -302,7 +310,11 @@ class LegacyEstimator(Estimator):
         return self._trace.view(LEGACY_DTYPE)[0, 0].copy()
 
     def step(self, frame: np.void) -> Estimate:
-        """One tick: a raw frame (record of FRAME_DTYPE) in, the model-convention estimate out."""
+        """One tick: a raw frame (record of FRAME_DTYPE) in, the model-convention estimate out.
+
+        The frame is taken as the firmware reads it, one per loop tick: the batch input
+        preparation of :meth:`run` (the loop grid of a sparse log, the option ``rest``) is not
+        applied."""
         self._frame[0] = frame
         block, slot = self._output_slot()
         lk.tick_compiled(self._frame, 0, block, slot, self._trace, 0, 1, self._P, self._V, self._W, self._I)
@@ -335,6 +347,8 @@ class LegacyEstimator(Estimator):
         if needs_firmware_input(frames, self.nominal):
             t_ms = frames["t_ms"].copy()
             frames, index = firmware_input(frames, self.nominal)
+        if self.params.rest:
+            frames = rest_zeroed(frames, self.nominal, RestDetection())
         self.reset()
         est = np.empty(len(frames), dtype=ESTIMATE_DTYPE)
         trace = np.empty((len(frames) if keep else 1, lv.N_VARS))

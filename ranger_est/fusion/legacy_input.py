@@ -22,15 +22,23 @@ the firmware saw:
 The legacy estimator runs on the grid and reports at the input frames' ticks, with their times.
 A log with a frame every tick and filtered gyros is passed through unchanged (so the standard
 datasets' legacy results are those of the paper's firmware, bit for bit).
+
+:func:`rest_zeroed` is the legacy estimator's option ``rest`` (off by default, C-4): the gyro
+offsets found at rest (:mod:`.rest`) removed from its input.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from ..jit import kernel
 from ..records import ALL_FRESH, FRESH_FIELDS, empty_frames, new_readings
 from ..sensors.filters import DigitalFilter
 from ..sensors.parameters import NominalConstants
+from .frontend import C_GYRO_1, FrontEnd
+from .rest import N_REST, RestDetection, rest_offset, rest_reset, rest_update
 
 #: Longest step between two frames filled tick by tick, s: a longer one is a gap in the log (the
 #: grid resumes at the next frame), not a slow channel (assumption: 1 s, five times the 2015
@@ -119,3 +127,44 @@ def at_input_ticks(estimates: np.ndarray, index: np.ndarray, t_ms: np.ndarray) -
     return out
 
 
+
+
+@kernel
+def _rest_offsets(Z, rc, R, offsets):
+    """The rest detector over measurement rows ``Z``; ``offsets`` (n, 2) gets the latest rest
+    offsets (outer, inner, rad/s; NaN before the first rest), carried forward."""
+    last_o = math.nan
+    last_i = math.nan
+    for k in range(Z.shape[0]):
+        if rest_update(R, rc, Z[k]):
+            o = rest_offset(R, 0)
+            i = rest_offset(R, 1)
+            if not math.isnan(o):
+                last_o = o
+            if not math.isnan(i):
+                last_i = i
+        offsets[k, 0] = last_o
+        offsets[k, 1] = last_i
+
+
+def rest_zeroed(frames: np.ndarray, nominal: NominalConstants, settings: RestDetection) -> np.ndarray:
+    """The legacy option ``rest``: gyro codes with the latest rest offset removed.
+
+    The rest detector of :mod:`.rest` runs on the frames (loop grid, in SI units through the
+    front-end); from the end of each rest on, the gyro codes (raw and filtered) lose the offset
+    that rest measured, converted to codes by the nominal transduction, so the paper's
+    integration (unchanged) no longer integrates it. Not the paper's behaviour (C-4), hence
+    off by default. Returns a copy.
+    """
+    z = FrontEnd(nominal).convert(frames)
+    R = np.zeros(N_REST)
+    rest_reset(R)
+    offsets = np.empty((len(frames), 2))
+    _rest_offsets(z, settings.pack(), R, offsets)
+    rad_s_per_code = FrontEnd(nominal).constants[C_GYRO_1]
+    out = frames.copy()
+    for column, (raw, filtered) in enumerate(GYRO_FIELDS):
+        shift = np.nan_to_num(offsets[:, column] / rad_s_per_code)
+        out[raw] = frames[raw] - shift
+        out[filtered] = frames[filtered] - shift
+    return out
