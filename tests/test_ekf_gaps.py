@@ -40,7 +40,8 @@ def _rms_theta(data, est, a, b):
 def test_long_gaps_restart_flag_and_recover_nominal_accuracy(balance):
     """Before: 6.7 rad of error after the 2 s gap and 47 rad after the 5 s one, never recovered.
     Now: one restart per gap (reset_applied on the first tick after it), and from 1 s after the
-    gap the theta error is the gapless run's to within 0.5 mrad RMS (measured: 0.4 vs 0.4 mrad)."""
+    gap the theta error is the gapless run's to within 0.5 mrad RMS (measured: about 1.0 vs 0.9
+    and 0.8 vs 0.7 mrad)."""
     context = estimator_context(balance.metadata)
     gapped = _without(balance, GAPS)
     full = ExtendedKalmanEstimator(context).run(balance.frames)
