@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba.extending import register_jitable
 
 from ..errors import ParameterError
 from ..jit import PLANT_OPTIONS, inline, kernel
@@ -205,9 +206,14 @@ def _mass_terms(ph, P):
     return m11, m12, m11 * P[P_M22] - m12 * m12
 
 
-@inline
+@register_jitable(**PLANT_OPTIONS)
 def derivatives(th, thd, ph, phd, gap, gap_rate, mesh, motor_torque, P):
     """Time derivatives of the plant state and the torque the mesh transmits.
+
+    A compiled function of its own (with the plant kernels' options, its only callers), not
+    inlined into each of its five call sites: numba's IR inlining copied it, and everything it
+    inlines, at each site, about two thirds of the compile time of a closed-loop trial's kernels
+    (``benchmarks/bench_first_run.py``); LLVM still inlines the machine code where it pays.
 
     Parameters
     ----------
