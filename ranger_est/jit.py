@@ -21,13 +21,16 @@ with numba as usual and caches through a locator of this module, which
   installation into a read-only site-packages still caches. Where none is writable the kernel is
   compiled in memory each process.
 
-The import graph is read at decoration time from the module's globals (its imports are at the top
-of the file, as everywhere in this package); lazy imports inside functions are not compiled into
-kernels, so they need no stamp.
+The import graph is read at decoration time from the module's globals and from its source's
+import statements: a constant imported by name (``from .ekf_layout import N_STATE``) is an int
+with no module of its own, so only the ``from`` statement tells where it came from (and numba
+freezes its value into the machine code). Modules named only by lazy imports inside functions
+that have not been imported yet are skipped: nothing of them can be compiled into a kernel.
 """
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import os
@@ -82,12 +85,46 @@ def _top_package(module: types.ModuleType) -> str:
     return module.__name__.partition(".")[0]
 
 
+@functools.cache
+def _imported_names(path: str, mtime_ns: int, size: int, package: str) -> tuple[str, ...]:
+    """Absolute names of the modules the source ``path`` imports from or imports (``from X
+    import a`` gives ``X`` and ``X.a``, for ``a`` may be a submodule), relative ones resolved
+    against ``package``."""
+    with open(path, "rb") as f:
+        tree = ast.parse(f.read(), filename=path)
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.extend(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".")
+                base = ".".join(parts[: len(parts) - node.level + 1])
+                origin = f"{base}.{node.module}" if node.module else base
+            else:
+                origin = node.module or ""
+            names.append(origin)
+            names.extend(f"{origin}.{alias.name}" for alias in node.names)
+    return tuple(names)
+
+
+def _import_statement_modules(module: types.ModuleType) -> list[types.ModuleType]:
+    """The loaded modules named by ``module``'s import statements (see the module docstring)."""
+    path = getattr(module, "__file__", None)
+    if not path or not path.endswith(".py") or not os.path.exists(path):
+        return []
+    st = os.stat(path)
+    names = _imported_names(path, st.st_mtime_ns, st.st_size, module.__package__ or "")
+    return [sys.modules[n] for n in names if n in sys.modules]
+
+
 _NEIGHBOURS: dict[tuple[str, int], tuple[types.ModuleType, ...]] = {}
 
 
 def _neighbours(module: types.ModuleType) -> tuple[types.ModuleType, ...]:
-    """The modules ``module``'s globals are or come from (memoized while its namespace is
-    unchanged in size: a module being executed gains names as it goes).
+    """The modules ``module``'s globals are or come from, and those its import statements name
+    (memoized while its namespace is unchanged in size: a module being executed gains names as it
+    goes).
 
     A package's ``__init__`` is stamped but not followed: it re-exports its submodules' names (and
     public records name it as their module), so following it would stamp every kernel with the
@@ -103,6 +140,8 @@ def _neighbours(module: types.ModuleType) -> tuple[types.ModuleType, ...]:
             dep = _module_of(value)
             if dep is not None:
                 mods[dep.__name__] = dep
+        for dep in _import_statement_modules(module):
+            mods[dep.__name__] = dep
         found = _NEIGHBOURS[key] = tuple(mods.values())
     return found
 

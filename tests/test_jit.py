@@ -106,6 +106,50 @@ def test_the_stamp_is_the_digest_of_the_module_and_what_it_imports(package):
     assert kern.total() == 701.0
 
 
+SIZES = """\
+N_STATE = {n}
+"""
+
+SIZED = """\
+import numpy as np
+
+from ranger_est.jit import kernel
+
+from .sizes import N_STATE
+
+
+@kernel
+def zeros():
+    return np.zeros(N_STATE)
+"""
+
+
+def test_a_constant_imported_by_name_is_stamped(package):
+    """``from .sizes import N_STATE`` binds an int, which names no module: only the import
+    statement tells the stamp where it came from; numba freezes its value into the machine code."""
+    root, name = package
+    (root / "sizes.py").write_text(SIZES.format(n=12))
+    (root / "kern.py").write_text(SIZED)
+    assert _fresh_import(name).zeros().shape == (12,)
+    files = jit.source_files([sys.modules[f"{name}.kern"]])
+    assert str(root / "sizes.py") in files
+    (root / "sizes.py").write_text(SIZES.format(n=130))  # (a new size: Python re-reads it too)
+    kern = _fresh_import(name)
+    assert kern.zeros().shape == (130,) and _hits(kern.zeros) == 0
+    kern = _fresh_import(name)
+    assert kern.zeros().shape == (130,) and _hits(kern.zeros) == 1
+
+
+def test_import_statements_resolve_relative_and_absolute_names(tmp_path):
+    source = tmp_path / "m.py"
+    source.write_text("import os.path\nfrom . import a\nfrom .b import c, d\nfrom ..e import f\n"
+                      "def lazy():\n    from numba import njit\n")
+    st = source.stat()
+    names = jit._imported_names(str(source), st.st_mtime_ns, st.st_size, "pkg.sub")
+    assert set(names) == {"os.path", "pkg.sub", "pkg.sub.a", "pkg.sub.b", "pkg.sub.b.c", "pkg.sub.b.d",
+                          "pkg.e", "pkg.e.f", "numba", "numba.njit"}
+
+
 def test_generated_kernels_are_cached_per_closed_over_function_and_follow_its_source(package):
     root, name = package
     kern = _fresh_import(name)
