@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import ranger_est
 from ranger_est import strict_json
 from ranger_est.cli.main import main
 from ranger_est.fusion import registry
@@ -138,6 +139,27 @@ def test_main_job_writes_the_nominal_table_and_the_robot_as_it_is(tmp_path, caps
     md = (out / "compare.md").read_text()
     assert "## The robot as modelled" in md and "## The robot as it is" in md
     assert json.loads((out / "compare.json").read_text())["robot_as_it_is"]["settings"]["friction"] == "hardware"
+
+
+def test_compare_json_is_strict_and_echoes_every_setting(tmp_path, capsys):
+    # The shape: {"settings": {...}, "results": [{...}, ...]}, strict JSON (a pair that
+    # never fell has no median time to fall: null, not NaN), every setting of the flags echoed.
+    assert main(["balance", "--compare", "--estimators", "truth", "--controllers", "lqr", "--release", "leash",
+                 "--hip-encoder", "joint", "--x-axis", "--friction", "hardware", "--model-error", "0.05,0.005",
+                 "--seed", "5", "--trials", "1", "--seconds", "0.5", "--workers", "1", "--out", str(tmp_path / "j"),
+                 "--json"]) == 0
+    text = capsys.readouterr().out
+    doc = json.loads(text, parse_constant=lambda name: pytest.fail(f"non-strict JSON token {name}"))
+    assert doc["settings"] == {
+        "release": "leash", "hip_encoder": "joint", "x_axis": True, "friction": "hardware",
+        "friction_coulomb_nm": 0.66, "friction_current_ratio": 0.1,
+        "model_error": {"mass_fraction": 0.05, "com_offset_m": 0.005}, "estimator_options": {},
+        "seconds": 0.5, "seed": 5, "trials": 1, "library_version": ranger_est.__version__,
+    }
+    (row,) = doc["results"]
+    assert (row["estimator"], row["controller"], row["trials"], row["balanced_fraction"]) == ("truth", "lqr", 1, 1.0)
+    assert row["median_time_to_fall_s"] is None and '"median_time_to_fall_s": null' in text
+    assert row["nonfinite_estimates"] == 0 and row["torque_rms_nm"] > 0 and row["theta_error_rms_rad"] == 0.0
 
 
 def test_compare_with_a_condition_flag_writes_one_table(tmp_path, capsys):
