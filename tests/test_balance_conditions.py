@@ -195,3 +195,22 @@ def test_friction_choices_are_argparse_choices(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["balance", "--estimator", "truth", "--friction", "sticky"])
     assert exc.value.code == 2 and "--friction: invalid choice: 'sticky'" in capsys.readouterr().err
+
+
+def test_the_ekf_balances_the_robot_as_it_is_and_the_old_model_does_not():
+    # The robot as it is (hardware friction, +-10 % / +-1 cm model error): the EKF with its
+    # defaults keeps every one of these trials up; without the hip torque error state (the old
+    # model: the commanded torque taken as exact) every one falls within seconds, as the
+    # complementary filter with the old pendulum reference does (docs/closed_loop.md, ablation:
+    # 20 / 20 against 0 / 20 and 0 / 20, falls at 2.8 s and 4.0 s median).
+    base = replace(ClosedLoopConfig(), balance_s=15.0).robot_as_it_is()
+    old_ekf = replace(base, estimator_options={"ekf": {"hip_torque_error_std_nm": 0.0}})
+    pendulum = replace(base, estimator_options={"complementary": {"balance_reference": "pendulum"}})
+    pairs = [("ekf", "robust")]
+    new = monte_carlo.summarize(monte_carlo.run_study(base, pairs, 7, 3, workers=1)[pairs[0]])
+    old = monte_carlo.summarize(monte_carlo.run_study(old_ekf, pairs, 7, 3, workers=1)[pairs[0]])
+    cf_pairs = [("complementary", "robust")]
+    cf = monte_carlo.summarize(monte_carlo.run_study(pendulum, cf_pairs, 7, 3, workers=1)[cf_pairs[0]])
+    assert new.balanced_fraction == 1.0 and new.nonfinite_estimates == 0
+    assert old.balanced_fraction == 0.0 and old.median_time_to_fall_s < 10.0
+    assert cf.balanced_fraction == 0.0 and cf.median_time_to_fall_s < 10.0
