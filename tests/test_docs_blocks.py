@@ -34,9 +34,9 @@ CHEAP = {
     "CLOSED_LOOP_TRIALS": "1",
     "PAPER_TRIALS": "1",
     "FIX_TRIALS": "1",
+    "ABLATION_TRIALS": "1",
     "GYRO_TRIALS": "1",
     "GYRO_SCALES": "(1, 0)",
-    "MODEL_TRIALS": "1",
     "HARDWARE_TRIALS": "1",
 }
 
