@@ -2,9 +2,10 @@
 
 One module per sensor (:mod:`.gyro`, :mod:`.accelerometer`, :mod:`.encoder`, :mod:`.contact`),
 each with its forward model and the nominal conversion an estimator uses; the firmware filters
-(:mod:`.filters`); the parameters, split into nominal constants and true imperfections
-(:mod:`.parameters`), the gyro's derived from the paper's Tables 3 and 4 (:mod:`.gyro_noise`);
-and the suite (:mod:`.suite`). Looks at no estimate.
+(:mod:`.filters`); the parameters, split into nominal constants (:mod:`.nominal`) and true
+imperfections (:mod:`.imperfections`), both held by the suite's record (:mod:`.parameters`), the
+gyro's derived from the paper's Tables 3 and 4 (:mod:`.gyro_noise`); and the suite
+(:mod:`.suite`). Looks at no estimate.
 """
 
 from .accelerometer import accel_codes_to_specific_force, small_tilt_sensitivity, specific_force
