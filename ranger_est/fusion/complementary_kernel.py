@@ -8,7 +8,14 @@ loops; it is registered with :func:`numba.extending.register_jitable`, so
 * :func:`step_kernel` (compiled) runs it on one frame: ``step``;
 
 and both execute the same compiled code on the same state, so they give identical numbers
-(tested). The equations, their derivation and the default gains are in
+(tested). Both kernels run without numba's reference counting (NRT): the tick allocates nothing,
+and counting references to the argument arrays at every helper call (two atomic updates per
+array per call) took 25-30 % of the batch run. The helpers that every tick calls once and that
+pass arrays (:func:`_readings`, :func:`_prefiltered`, :func:`_write_estimate`, the hip encoder's
+reference) are inlined into :func:`tick` by numba (``inline="always"``), which saves their
+calls; the rest stay calls (inlining every helper costs six times the compile time).
+
+The equations, their derivation and the default gains are in
 :mod:`ranger_est.fusion.complementary` and ``docs/fusion.md``.
 
 State and constants are flat float arrays with named slots (the module constants below): ``P``
@@ -150,7 +157,7 @@ def _robot_mode(P, Z, S):
     return mode, float(mode) != S[S_PREV_MODE]
 
 
-@register_jitable
+@register_jitable(inline="always")
 def _readings(fr, P, S, Z):
     """This tick's readings in SI units, corrected and held.
 
@@ -195,7 +202,7 @@ def _readings(fr, P, S, Z):
             loaded_o, loaded_i, miss_o or miss_i)
 
 
-@register_jitable
+@register_jitable(inline="always")
 def _prefiltered(FC, F, S, dt, w_o, w_i, fz, fx, torque, phi_meas):
     """The reference prefilters (one design for every channel, primed at the first tick) and the
     prefiltered angular accelerations of the outer legs (theta_ddot) and of the inner legs
@@ -256,7 +263,7 @@ def _calibration_hold(P, S, F, FC, geo, entry, both, loaded_o, loaded_i, phi_mea
     S[S_PEND_OK_MS] = float(t_ms)
 
 
-@register_jitable
+@register_jitable(inline="always")
 def _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, reset):
     """The estimate record ``est[ke]``: angles, rates (the raw or the firmware-filtered gyros, by
     ``rate_source``), stance leg, biases and flags."""
@@ -413,14 +420,14 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, reset)
 
 
-@kernel
+@kernel(_nrt=False)
 def run_kernel(frames, est, P, C, U, S, F, FC, G, Z):  # pragma: no cover
     """Compiled batch: :func:`tick` on every frame."""
     for k in range(frames.shape[0]):
         tick(frames, k, est, k, P, C, U, S, F, FC, G, Z)
 
 
-@kernel
+@kernel(_nrt=False)
 def step_kernel(frames, est, ke, P, C, U, S, F, FC, G, Z):  # pragma: no cover
     """Compiled single tick on ``frames[0]`` into ``est[ke]``."""
     tick(frames, 0, est, ke, P, C, U, S, F, FC, G, Z)

@@ -178,7 +178,7 @@ def close_double_stance(S, F, FC, P, t_ms):
 # ---------------------------------------------------------------------------------------------
 
 
-@register_jitable
+@register_jitable(inline="always")
 def hip_encoder_reference(P, S, dt, phi_raw, rate_i_raw):
     """Hip encoder: pulls phi and the inner gyro's bias; tracks the inner gyro's gain."""
     if math.isnan(phi_raw):
