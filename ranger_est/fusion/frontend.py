@@ -42,7 +42,7 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
-from ..jit import kernel
+from ..jit import inline, kernel
 from ..records import FRAME_DTYPE, FRESH_BITS, ROBOT_MODES, with_freshness
 from ..sensors.accelerometer import accel_codes_to_specific_force
 from ..sensors.encoder import counts_to_rad, rate_counts_to_rad_s, wrap_counter
@@ -171,7 +171,7 @@ def _unwrap(U, j, raw, bits):
     return U[j, U_UNWRAPPED]
 
 
-@register_jitable(inline="always")
+@inline
 def _new(value, fresh, bit):
     """A frame reading when its ``fresh`` bit is set, else NaN (a held value is no reading)."""
     return value if fresh & bit != 0 else math.nan
