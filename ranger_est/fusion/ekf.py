@@ -35,9 +35,11 @@ from filterpy.kalman import ExtendedKalmanFilter
 from ..jit import kernel
 from ..model.parameters import RobotParameters
 from ..records import FRAME_DTYPE
+from . import ekf_hip_torque as hip
 from . import ekf_kernel as kern
 from . import ekf_memory as mem
 from . import ekf_models as models
+from . import ekf_stance as stance
 from . import ekf_update as upd
 from . import frontend as fe
 from .base import (
@@ -70,7 +72,7 @@ def _innovation_block() -> np.ndarray:
     return np.empty((_OUTPUT_BLOCK, mem.N_OUT - mem.O_INNOVATIONS))
 
 # The tick pieces compiled one by one for the filterpy path (same code as the fused kernel).
-_update_stance = kernel(kern.update_stance)
+_update_stance = kernel(stance.update_stance)
 _tick_begin = kernel(kern.tick_begin)
 _restart_motion = kernel(kern.restart_motion)
 _at_rest = kernel(kern.at_rest)
@@ -80,15 +82,15 @@ _gate = kernel(kern.gate)
 _write_innovations = kernel(write_innovations)
 _write_estimate = kernel(kern.write_estimate)
 _transition = kernel(models.transition)
-_double_stance_event = kernel(kern.double_stance_event)
+_double_stance_event = kernel(stance.double_stance_event)
 _double_stance_input = kernel(kern.double_stance_input)
 _double_stance_row = kernel(upd.double_stance_row)
 _hold_rows = kernel(kern.hold_rows)
 _process_noise = kernel(models.process_noise)
-_hip_torque_variance = kernel(kern.hip_torque_variance)
-_restart_hip_adaptation = kernel(kern.restart_hip_adaptation)
-_adapt_hip_torque = kernel(kern.adapt_hip_torque)
-_backlash_crossing = kernel(kern.backlash_crossing)
+_hip_torque_variance = kernel(hip.hip_torque_variance)
+_restart_hip_adaptation = kernel(hip.restart_hip_adaptation)
+_adapt_hip_torque = kernel(hip.adapt_hip_torque)
+_backlash_crossing = kernel(hip.backlash_crossing)
 
 
 class ModelEKF(ExtendedKalmanFilter):

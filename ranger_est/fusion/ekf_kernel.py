@@ -35,20 +35,21 @@ from numba.extending import register_jitable
 
 from ..jit import kernel
 from . import frontend as fe
+from .ekf_hip_torque import (
+    adapt_hip_torque,
+    backlash_crossing,
+    hip_torque_variance,
+    restart_hip_adaptation,
+)
 from .ekf_innovations import clear_innovations, write_innovations
 from .ekf_memory import (
     CFG_BACKLASH0,
-    CFG_CROSSING_S,
     CFG_DT_S,
     CFG_GATE,
-    CFG_HIP_ADAPT_GAIN2,
-    CFG_HIP_ADAPT_RATE,
-    CFG_HIP_VAR_MIN,
     CFG_KIND,
     CFG_MAX_GAP_S,
     CFG_Q_BIAS_INNER,
     CFG_Q_BIAS_OUTER,
-    CFG_REPEAT_TICKS,
     CFG_REST,
     CFG_SD_ACCEL_OFFSET,
     CFG_SD_BACKLASH,
@@ -57,7 +58,6 @@ from .ekf_memory import (
     CFG_SD_RATE,
     CFG_SD_SCALE,
     CFG_SD_THETA,
-    CFG_SETTLE_TICKS,
     CFG_THETA0,
     O_BIAS_INNER,
     O_BIAS_OUTER,
@@ -72,11 +72,8 @@ from .ekf_memory import (
     O_T_MS,
     O_THETA,
     O_THETA_DOT,
-    S_CONTACT_INNER_PREV,
-    S_CONTACT_OUTER_PREV,
     S_DS_SLOPE,
     S_DS_Z,
-    S_HIP_MEAN_SQUARE,
     S_INITIALIZED,
     S_REST,
     S_SIDE_AGE_S,
@@ -90,7 +87,6 @@ from .ekf_memory import (
     write_record,
 )
 from .ekf_models import (
-    KINEMATIC,
     N_DYNAMIC,
     N_STATE,
     Q_HIP_VAR,
@@ -111,64 +107,12 @@ from .ekf_models import (
     process_noise,
     transition,
 )
-from .ekf_update import double_stance_row, gate, hold_rows, measurements, torque_sign, update
+from .ekf_stance import tick_double_stance, update_stance
+from .ekf_update import gate, hold_rows, measurements, torque_sign, update
 from .rest import N_REST, N_REST_SETTINGS, RC_ZERO_RATE_STD, rest_update, zero_rate_update
 
 #: Actions of :func:`tick_begin`.
 HOLD, INITIALIZE, RUN, RESTART = 0, 1, 2, 3
-
-@register_jitable
-def update_stance(S, contact_outer, contact_inner, phi_enc):
-    """Stance leg (0 outer, 1 inner) from the contact bits; a leg that touches down while the
-    other is on the ground becomes the stance leg (heel-strike, C-2.1). Both feet coming down
-    together (or already down at the first frame: a robot put down or standing) make the front
-    foot the stance foot, as a heel-strike would (C-2.2.4): the inner one when the hip encoder
-    reads ``phi_enc > 0``. Updates S in place."""
-    c_o = contact_outer > 0.5
-    c_i = contact_inner > 0.5
-    if c_o and not c_i:
-        S[S_STANCE] = 0.0
-    elif c_i and not c_o:
-        S[S_STANCE] = 1.0
-    elif c_o and c_i:
-        prev_o = S[S_CONTACT_OUTER_PREV] > 0.5
-        prev_i = S[S_CONTACT_INNER_PREV] > 0.5
-        if not prev_o and prev_i:
-            S[S_STANCE] = 0.0
-        elif not prev_i and prev_o:
-            S[S_STANCE] = 1.0
-        elif not prev_o and not prev_i and not math.isnan(phi_enc):
-            S[S_STANCE] = 1.0 if phi_enc > 0.0 else 0.0
-    if not math.isnan(contact_outer):
-        S[S_CONTACT_OUTER_PREV] = contact_outer
-    if not math.isnan(contact_inner):
-        S[S_CONTACT_INNER_PREV] = contact_inner
-
-
-@register_jitable
-def double_stance_event(D, z, settle_ticks, repeat_ticks):
-    """True on the tick at which both contacts have been set for ``settle_ticks`` ticks, and
-    then every ``repeat_ticks`` ticks while they stay set (0: never again).
-
-    ``D`` (1,) counts the ticks of the current double stance (updated in place).
-
-    One absolute-angle measurement per walking double stance (60 ms, shorter than the repeat
-    period): its errors (ankle backlash and cable stretch, sole geometry) are the same for every
-    tick of one double stance, so repeating it each tick would count one error many times and
-    cost a solve per tick. A robot standing on both feet (standby, cal_gyros, a long pause) has
-    no other absolute reference in the kinematic model, so the measurement is repeated at a low
-    rate: it keeps theta and, through it, the gyro biases observable (``docs/fusion.md``).
-    """
-    if z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5:
-        D[0] += 1.0
-    else:
-        D[0] = 0.0
-        return False
-    n = D[0] - settle_ticks
-    if n == 0.0:
-        return True
-    return repeat_ticks > 0 and n > 0.0 and n % repeat_ticks == 0.0
-
 
 @register_jitable
 def double_stance_input(z, ds_z, ds_slope, S, action):
@@ -237,47 +181,6 @@ def tick_begin(z, G, S, cfg):
     if dt > cfg[CFG_MAX_GAP_S]:
         return RESTART, dt, torque_prev
     return RUN, dt, torque_prev
-
-
-@register_jitable
-def hip_torque_variance(S, cfg, N):
-    """Stationary variance of the hip torque error this tick, (N m)^2.
-
-    Covariance matching: ``gain^2`` times the running mean square of the estimated hip torque
-    error, within [minimum, configured]; without adaptation (rate 0) the configured variance.
-    With a drive that delivers its command (no friction, the mass model right) the estimate
-    stays near zero and the variance shrinks, so Eq. 2 holds theta as the torque-exact model
-    does; with friction the estimate is large, the variance stays, and theta comes from the
-    momentum about the foot (Eq. 1), which no hip torque enters. A fresh start takes the
-    configured variance (:func:`restart_hip_adaptation`): a drive is not assumed ideal before
-    the data say so.
-    """
-    if cfg[CFG_HIP_ADAPT_RATE] <= 0.0:
-        return N[Q_HIP_VAR]
-    return min(max(cfg[CFG_HIP_ADAPT_GAIN2] * S[S_HIP_MEAN_SQUARE], cfg[CFG_HIP_VAR_MIN]), N[Q_HIP_VAR])
-
-
-@register_jitable
-def restart_hip_adaptation(S, cfg, N):
-    """The running mean square at a fresh start: the configured variance over ``gain^2``."""
-    S[S_HIP_MEAN_SQUARE] = N[Q_HIP_VAR] / cfg[CFG_HIP_ADAPT_GAIN2] if cfg[CFG_HIP_ADAPT_GAIN2] > 0.0 else 0.0
-
-
-@register_jitable
-def adapt_hip_torque(S, cfg, x, dt):
-    """Running mean square of the posterior hip torque error (first-order, time constant
-    ``1 / rate``; dynamic model only: the kinematic one has no torque)."""
-    rate = cfg[CFG_HIP_ADAPT_RATE]
-    if rate > 0.0 and int(cfg[CFG_KIND]) != KINEMATIC:
-        a = min(rate * dt, 1.0)
-        S[S_HIP_MEAN_SQUARE] += a * (x[X_HIP_TORQUE] * x[X_HIP_TORQUE] - S[S_HIP_MEAN_SQUARE])
-
-
-@register_jitable
-def backlash_crossing(S, cfg):
-    """Whether the motor may still be crossing the backlash: the commanded torque took its side
-    less than ``CFG_CROSSING_S`` ago (the hip row then carries the play's variance)."""
-    return S[S_SIDE_AGE_S] < cfg[CFG_CROSSING_S]
 
 
 @register_jitable
@@ -521,19 +424,6 @@ def front_batch(frames, mem, consts, Z, events, ds_z, ds_slope):
     for k in range(frames.shape[0]):
         fe.convert_tick(frames[k], C, U, Z[k])
         events[k], ds_z[k], ds_slope[k] = tick_double_stance(frames[k], Z[k], D, cfg)
-
-
-@register_jitable
-def tick_double_stance(frame, z, D, cfg):
-    """(event, z_ds, slope) of this tick: whether a double-stance event falls on it
-    (:func:`double_stance_event`), and its row (:func:`.ekf_update.double_stance_row`; NaNs
-    without an event)."""
-    settle = cfg[CFG_SETTLE_TICKS]
-    if settle > 0 and double_stance_event(D, z, settle, cfg[CFG_REPEAT_TICKS]):
-        ds_z, slope = double_stance_row(z, frame["ankle_outer_torque_cmd_nm"],
-                                        frame["ankle_inner_torque_cmd_nm"], cfg)
-        return True, ds_z, slope
-    return False, math.nan, math.nan
 
 
 @kernel

@@ -247,7 +247,7 @@ def process_noise(dt, kind, N, Q, hip_var):
     """Discrete process-noise covariance ``Q`` (N_STATE, N_STATE), in place (module docstring).
 
     ``hip_var`` is this tick's stationary variance of the hip torque error, (N m)^2
-    (:func:`ranger_est.fusion.ekf_kernel.hip_torque_variance`)."""
+    (:func:`ranger_est.fusion.ekf_hip_torque.hip_torque_variance`)."""
     for i in range(N_STATE):
         for j in range(N_STATE):
             Q[i, j] = 0.0

@@ -56,7 +56,7 @@ class EKFParameters:
         spread: the commanded torque is then trusted as the paper's model does).
     hip_torque_adapt_s : float
         Time constant of the covariance matching that adapts the spread to the data
-        (``ekf_kernel.hip_torque_variance``), s; 0 keeps the largest spread (measured: 3 s;
+        (``ekf_hip_torque.hip_torque_variance``), s; 0 keeps the largest spread (measured: 3 s;
         at 1-2 s the spread falls too far with a mass model 10 % off and 3-4 of 20 robots
         fell, at 10 s the balance log's theta error needs a minute and a half to settle,
         docs/fusion.md).
