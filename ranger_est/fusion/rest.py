@@ -240,7 +240,7 @@ def _merge(R, n_slot, mean_slot, n, mean):
     R[n_slot] = total
 
 
-@register_jitable
+@register_jitable(inline="always")
 def rest_update(R, rc, z):
     """Feed one measurement vector (``frontend`` layout: only new readings are finite) to the
     detector; returns True while the robot is at rest. Updates ``R`` in place."""
