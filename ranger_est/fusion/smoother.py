@@ -44,7 +44,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..jit import kernel
 
-#: Records kept in memory before a chunk is spooled (4096 ticks: 6.7 MB for the EKF's 12 states).
+#: Records kept in memory before a chunk is spooled (4096 ticks: 13.1 MB for the EKF's 13 states
+#: and 6 x 6 transition block).
 DEFAULT_CHUNK_TICKS = 4096
 
 
