@@ -221,5 +221,5 @@ def test_source_files_of_a_package_kernel_include_the_modules_it_inlines():
 
     files = {f.replace("\\", "/").split("ranger_est/")[-1] for f in jit.source_files([sensor_kernel])}
     for name in ("sensors/kernel.py", "sensors/adc.py", "sensors/gyro.py", "sensors/accelerometer.py",
-                 "sensors/contact.py", "sensors/encoder.py", "sensors/filters.py", "jit.py"):
+                 "sensors/contact.py", "sensors/encoder.py", "sensors/filters.py", "sensors/packed.py", "jit.py"):
         assert name in files

@@ -13,6 +13,7 @@ from ranger_est.sensors import (
     commands_from_truth,
     empty_commands,
     kernel,
+    packed,
 )
 from ranger_est.sim.rest import rest_truth
 
@@ -124,7 +125,8 @@ def test_compiled_batch_cache_follows_the_model_modules():
     from ranger_est import jit
 
     stamped = {p.replace("\\", "/").rsplit("/", 1)[-1] for p in jit.source_files([kernel])}
-    assert {"adc.py", "gyro.py", "accelerometer.py", "contact.py", "encoder.py", "filters.py"} <= stamped
+    assert {"adc.py", "gyro.py", "accelerometer.py", "contact.py", "encoder.py", "filters.py",
+            "packed.py"} <= stamped
     assert jit.cache_location(kernel.run_batch) is not None
 
 
@@ -151,7 +153,7 @@ def test_simulate_returns_hidden_truth_and_frames_equal_to_frames():
     suite = SensorSuite()
     run = suite.simulate(truth, 8)
     assert run.frames.tobytes() == suite.frames(truth, 8).tobytes()
-    assert set(run.hidden) == set(kernel.HIDDEN_NAMES)
+    assert set(run.hidden) == set(packed.HIDDEN_NAMES)
     assert all(v.shape == (2000,) for v in run.hidden.values())
     stream = suite.stream(8)
     for record in truth[:50]:

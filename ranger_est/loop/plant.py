@@ -16,6 +16,7 @@ from ..jit import kernel
 from ..model.truth_record import balance_truth, truth_geometry, write_balance_truth
 from ..records import TRUTH_DTYPE, empty_frames
 from ..sensors import kernel as sensor_kernel
+from ..sensors import packed as sensor_packed
 from ..sensors.random_stream import draw_ticks
 from ..sensors.suite import SensorSuite, empty_commands, hip_pwm_from_torque
 from . import actuator as act
@@ -64,10 +65,10 @@ class TrialPlant:
             self.stream = suite.stream(realization)
         else:
             # The sensor kernel's packed constants and mutable state, as one plain tuple.
-            self.kernel_arrays = (tuple(sensor_kernel.pack_constants(config.sensors, realization))
-                                  + tuple(sensor_kernel.initial_state(config.sensors, realization)))
+            self.kernel_arrays = (tuple(sensor_packed.pack_constants(config.sensors, realization))
+                                  + tuple(sensor_packed.initial_state(config.sensors, realization)))
             self.noise = draw_ticks(realization.noise_seed, n_ticks)
-            self.hidden = np.zeros((1, len(sensor_kernel.HIDDEN_NAMES)))
+            self.hidden = np.zeros((1, len(sensor_packed.HIDDEN_NAMES)))
             self.geometry = truth_geometry(plant)
             self.pwm = (float(self.drive.pwm_per_nm), float(self.drive.pwm_limit), self.mesh_scale)
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..records import FRAME_DTYPE, FRAME_FIELDS, Field
-from . import kernel
+from . import kernel, packed
 from .parameters import (
     HardwareImperfections,
     HipDriveNominal,
@@ -61,7 +61,7 @@ TRUTH_FIELDS_READ = (
     "heel_contact_outer", "heel_contact_inner", "hip_torque_nm", "ankle_outer_torque_nm",
     "ankle_inner_torque_nm",
 )
-_UNWRITTEN_FRAME_FIELDS = tuple(f.name for f in FRAME_FIELDS if f.name not in kernel.WRITTEN_FRAME_FIELDS)
+_UNWRITTEN_FRAME_FIELDS = tuple(f.name for f in FRAME_FIELDS if f.name not in packed.WRITTEN_FRAME_FIELDS)
 
 
 def hip_pwm_from_torque(torque_nm, drive: HipDriveNominal):
@@ -295,9 +295,9 @@ class SensorSuite:
         else:
             command_array, from_truth = _as_commands(commands, n), 0
         frames = np.empty(n, dtype=FRAME_DTYPE)
-        hidden = np.empty((n if keep_hidden else 1, len(kernel.HIDDEN_NAMES)))
-        constants = kernel.pack_constants(self.params, realization)
-        state = kernel.initial_state(self.params, realization)
+        hidden = np.empty((n if keep_hidden else 1, len(packed.HIDDEN_NAMES)))
+        constants = packed.pack_constants(self.params, realization)
+        state = packed.initial_state(self.params, realization)
         truth = np.ascontiguousarray(truth)
         start = 0
         # Noise is drawn chunk by chunk, each chunk consumed while it is still in cache.
@@ -310,7 +310,7 @@ class SensorSuite:
             start = stop
         for name in _UNWRITTEN_FRAME_FIELDS:
             frames[name] = np.nan
-        hidden_series = {name: hidden[:, i] for i, name in enumerate(kernel.HIDDEN_NAMES)} if keep_hidden else {}
+        hidden_series = {name: hidden[:, i] for i, name in enumerate(packed.HIDDEN_NAMES)} if keep_hidden else {}
         return SensorRun(frames, realization, hidden_series)
 
 
@@ -332,11 +332,11 @@ class SensorStream:
                  compiled: bool = True) -> None:
         self.params = params
         self.realization = realization
-        self._K = kernel.pack_constants(params, realization)
-        self._S = kernel.initial_state(params, realization)
+        self._K = packed.pack_constants(params, realization)
+        self._S = packed.initial_state(params, realization)
         self._noise = NoiseBlocks(realization.noise_seed)
         self._kernel = kernel.run_batch if compiled else kernel.run_batch.py_func
-        self._hidden = np.zeros((1, len(kernel.HIDDEN_NAMES)))
+        self._hidden = np.zeros((1, len(packed.HIDDEN_NAMES)))
         self._no_commands = np.full(1, np.nan, dtype=COMMAND_DTYPE)
         self._dt_s = params.nominal.dt_s
         self._t_prev: float | None = None
@@ -344,7 +344,7 @@ class SensorStream:
 
     @property
     def hidden(self) -> dict:
-        return {name: float(self._hidden[0, i]) for i, name in enumerate(kernel.HIDDEN_NAMES)}
+        return {name: float(self._hidden[0, i]) for i, name in enumerate(packed.HIDDEN_NAMES)}
 
     def step(self, truth: np.void, command: np.void | None = None) -> np.void:
         """The raw frame of one tick.
