@@ -270,7 +270,8 @@ def test_estimate_fields_filled(case):
     assert np.all(est["stance"] == 0)
     np.testing.assert_array_equal(est["stance_leg_angle"], est["theta"])
     np.testing.assert_allclose(est["swing_leg_angle"], est["theta"] + est["phi"], rtol=0, atol=1e-15)
-    assert est["reset_applied"][N_CAL] == 1 and est["reset_applied"].sum() == 1
+    # The release from the calibration hold goes on from the held state: no reset anywhere.
+    assert est["reset_applied"].sum() == 0
 
 
 def test_nees_within_the_95_percent_band_over_monte_carlo_runs():

@@ -7,11 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ranger_est.datasets import scenarios
+from ranger_est.datasets.replay import estimator_context
 from ranger_est.fusion import ekf_models as models
+from ranger_est.fusion import registry
 from ranger_est.fusion.ekf import EKFParameters, ExtendedKalmanEstimator
 from ranger_est.fusion.smoother import TransitionRecorder, smooth
 from ranger_est.fusion.smoothing import smooth_run
 from ranger_est.model.truth_record import model_state
+from ranger_est.records import ROBOT_MODES
 from tests.test_ekf import CONTEXT, N_CAL, balance_case
 
 
@@ -60,9 +64,10 @@ def test_recording_changes_no_estimate_and_resets_break_intervals(case):
     again = est.run(frames)
     for name in plain.records.dtype.names:
         assert np.array_equal(plain[name], again[name], equal_nan=True), name
-    # Held in cal_gyros every tick restarts from the prior; the first balance tick initializes.
-    assert not rec.link[:N_CAL + 1].any() and rec.link[N_CAL + 1:].all()
-    assert plain["reset_applied"][N_CAL] == 1
+    # The first tick of the calibration hold starts the filter; the hold and its release go on
+    # from it (one interval), with no reset.
+    assert not rec.link[0] and rec.link[1:].all()
+    assert not plain["reset_applied"].any()
     np.testing.assert_array_equal(rec.x_post[:, models.X_THETA], plain["theta"])
     np.testing.assert_array_equal(rec.P_post[:, :4, :4], plain.covariance)
 
@@ -76,7 +81,17 @@ def test_records_obey_the_filters_prediction(case):
     Q = np.empty((models.N_STATE, models.N_STATE))
     models.process_noise(0.001, models.DYNAMIC, est.noise, Q, est.noise[models.Q_HIP_VAR])
     F = np.eye(models.N_STATE)
-    for k in (N_CAL + 2, N_CAL + 500, 2599):
+    # Held in cal_gyros: the kinematic transition (no gravity: the operator holds the robot)
+    # with the model-error density, the balance model's Q.
+    held = np.eye(models.N_DYNAMIC)
+    held[models.X_THETA, models.X_THETA_DOT] = held[models.X_PHI, models.X_PHI_DOT] = 0.001
+    held[models.X_TORQUE, models.X_TORQUE] = models.torque_decay(0.001, est.noise)
+    held[models.X_HIP_TORQUE, models.X_HIP_TORQUE] = models.hip_torque_decay(0.001, est.noise)
+    for k in (1, 700, N_CAL - 1):
+        np.testing.assert_allclose(rec.F[k], held, rtol=1e-12, atol=0)  # dt from the clock
+        F[:models.N_DYNAMIC, :models.N_DYNAMIC] = rec.F[k]
+        np.testing.assert_allclose(rec.P_prior[k], F @ rec.P_post[k - 1] @ F.T + Q, rtol=1e-9, atol=1e-15)
+    for k in (N_CAL, N_CAL + 2, N_CAL + 500, 2599):
         F[:models.N_DYNAMIC, :models.N_DYNAMIC] = rec.F[k]
         predicted = F @ rec.P_post[k - 1] @ F.T + Q
         np.testing.assert_allclose(rec.P_prior[k], predicted, rtol=1e-9, atol=1e-15)
@@ -123,6 +138,26 @@ def test_smoothed_ekf_equals_dense_rts_on_its_records(case):
     np.testing.assert_allclose(ours.x, xs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ours.P[:, :4, :4], Ps[:, :4, :4], rtol=1e-6, atol=1e-14)
     assert ours.prior_not_positive_definite == 0
+
+
+@pytest.mark.parametrize("scenario", ["balance", "walking"])
+def test_the_smoother_carries_the_release_back_into_the_hold(scenario):
+    # Held still in cal_gyros the filter keeps its covariance (rates held at zero), so the
+    # information of the first seconds of balance or walking flows back into the hold: the
+    # operator's lean (balance) and the ticks before the first double stance (walking) are
+    # known afterwards. Measured (seed 4, 12 s), theta RMS over the hold, filtered / smoothed:
+    # balance 1.94 / 0.16 mrad, walking 14.2 / 0.12 mrad (the filter's first 9 ticks at its
+    # prior, 0.2 rad off, before the first double stance).
+    data = scenarios.generate(scenario, seed=4, seconds=12.0)
+    filtered, smoothed = smooth_run(registry.create("ekf", estimator_context(data.metadata)), data.frames)
+    x = model_state(data.truth)
+    hold = data.frames["robot_mode"] == ROBOT_MODES["cal_gyros"]
+    err_f = filtered["theta"][hold] - x[hold, 0]
+    err_s = smoothed["theta"][hold] - x[hold, 0]
+    rms_f, rms_s = np.sqrt(np.mean(err_f**2)), np.sqrt(np.mean(err_s**2))
+    assert rms_s < 0.2 * rms_f
+    # Within the smoothed covariance (3 sigma at every tick of the hold).
+    assert np.all(err_s**2 <= 9.0 * smoothed.covariance[hold, 0, 0])
 
 
 def test_smoothed_ekf_beats_the_filter_and_stays_consistent(case):

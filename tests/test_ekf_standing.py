@@ -75,7 +75,8 @@ def test_first_tick_after_calibration_uses_the_geometry(standing):
     data, _, _, est = standing
     mode = data.frames["robot_mode"]
     first = int(np.flatnonzero(mode == 0)[0])
-    assert est["reset_applied"][first] == 1
+    # The hold took the standing geometry once; the release goes on from it (no reset).
+    assert not est["reset_applied"].any()
     err = est["theta"][first] - data.truth["theta_outer"][first]
     assert abs(err) < 0.005
 

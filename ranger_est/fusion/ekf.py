@@ -86,6 +86,8 @@ _double_stance_event = kernel(stance.double_stance_event)
 _double_stance_input = kernel(kern.double_stance_input)
 _double_stance_row = kernel(upd.double_stance_row)
 _hold_rows = kernel(kern.hold_rows)
+_hold_measurements = kernel(kern.hold_measurements)
+_apply_gyro_calibration = kernel(kern.apply_gyro_calibration)
 _process_noise = kernel(models.process_noise)
 _hip_torque_variance = kernel(hip.hip_torque_variance)
 _restart_hip_adaptation = kernel(hip.restart_hip_adaptation)
@@ -237,57 +239,52 @@ class ExtendedKalmanEstimator(Estimator):
         H = np.empty((models.N_ROWS, models.N_STATE))
         r = np.empty(models.N_ROWS)
         active = np.zeros(models.N_ROWS, dtype=np.bool_)
-        if action == kern.HOLD:
+        column = np.empty(models.N_STATE)
+        held = action in (kern.HOLD, kern.HOLD_START)
+        if action in (kern.INITIALIZE, kern.HOLD_START):
             _restart_hip_adaptation(S, cfg, self.noise)
             _initialize(z, G, cfg, self.noise, kf.x, kf.P)
-            if recording:
-                rec.link[ri], rec.x_prior[ri], rec.P_prior[ri], rec.F[ri] = False, kf.x, kf.P, np.eye(nd)
-            n_gated = 0
-            out[mem.O_INNOVATIONS:] = math.nan
-            if not math.isnan(ds_z):
-                _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
-                              self._work_A, False)
-                _hold_rows(active)
-                n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
-                _write_innovations(out, kf.P, H, r, y, h, active, np.empty((models.N_ROWS, models.N_ROWS)),
-                                   np.empty(models.N_ROWS))
-                self._filterpy_update(y, h, H, r, active)
-            if recording:
-                rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
-            self.x[:] = kf.x
-            self.P[:] = kf.P
-            _write_estimate(out, t_ms, kf.x, kf.P, cov, S, G, n_gated, False, False)
-            return
-        if action == kern.INITIALIZE:
-            _restart_hip_adaptation(S, cfg, self.noise)
-            _initialize(z, G, cfg, self.noise, kf.x, kf.P)
-            if recording:
-                rec.link[ri], rec.F[ri] = False, np.eye(nd)
+            link, F = False, np.eye(nd)
         elif action == kern.RESTART:
             _restart_hip_adaptation(S, cfg, self.noise)
             _restart_motion(z, G, cfg, self.noise, kf.x, kf.P, dt, np.empty(models.N_STATE),
                             np.empty((models.N_STATE, models.N_STATE)), np.empty((models.N_STATE, models.N_STATE)))
-            if recording:
-                rec.link[ri], rec.F[ri] = False, np.eye(nd)
+            link, F = False, np.eye(nd)
+        elif action == kern.HOLD:
+            # Held still (kern.hold_predict): the kinematic transition, the model-error density.
+            kf._kind = models.KINEMATIC
+            _process_noise(dt, models.DYNAMIC, self.noise, kf.Q, self.noise[models.Q_HIP_VAR])
+            kf.predict(u=(0.0, dt))
+            kf._kind = self.kind
+            link, F = True, kf.F[:nd, :nd]
         else:
             n_steps = kern.substeps(dt, cfg)
             _process_noise(dt / n_steps, self.kind, self.noise, kf.Q, _hip_torque_variance(S, cfg, self.noise))
             for _ in range(n_steps):
                 kf.predict(u=(torque_prev, dt / n_steps))
-            if recording:
-                # A gap predicted in sub-steps does not link to the previous tick.
-                rec.link[ri], rec.F[ri] = n_steps == 1, kf.F[:nd, :nd]
+            # A gap predicted in sub-steps does not link to the previous tick.
+            link, F = n_steps == 1, kf.F[:nd, :nd]
         if recording:
-            rec.x_prior[ri], rec.P_prior[ri] = kf.x, kf.P
+            rec.link[ri], rec.F[ri], rec.x_prior[ri], rec.P_prior[ri] = link, F, kf.x, kf.P
+        if action == kern.RELEASE:
+            _apply_gyro_calibration(kf.x, kf.P, G, cfg, column)
         missing = _measurements(z, ds_z, ds_slope, kf.x, G, cfg, self.robot_constants, y, h, H, r, active,
                                 self._work_A, _backlash_crossing(S, cfg))
+        if held:
+            _hold_rows(active, S[mem.S_HOLD_DS] > 0.0)
+            missing = False
         n_gated = _gate(kf.P, H, r, y, h, active, cfg[mem.CFG_GATE])
+        if held and active[models.Y_DOUBLE_STANCE]:
+            S[mem.S_HOLD_DS] = 1.0
         _write_innovations(out, kf.P, H, r, y, h, active, np.empty((models.N_ROWS, models.N_ROWS)),
                            np.empty(models.N_ROWS))
         self._filterpy_update(y, h, H, r, active)
-        if action != kern.RESTART:
-            _adapt_hip_torque(S, cfg, kf.x, dt)
-        _at_rest(z, S, cfg, kf.x, kf.P, np.empty(models.N_STATE))
+        if held:
+            _hold_measurements(kf.x, kf.P, cfg, column)
+        else:
+            if action != kern.RESTART:
+                _adapt_hip_torque(S, cfg, kf.x, dt)
+            _at_rest(z, S, cfg, kf.x, kf.P, column)
         if recording:
             rec.x_post[ri], rec.P_post[ri] = kf.x, kf.P
         self.x[:] = kf.x

@@ -2,10 +2,12 @@
 
 One tick (:func:`filter_tick`) is
 
-1. :func:`tick_begin`: the gyro calibration at rest, the tick length, and what to do — hold
-   (robot in cal_gyros), initialize (first tick, or first tick after a calibration), or run;
-2. :func:`initialize` or :func:`ekf_models.transition` + :func:`ekf_models.process_noise` +
-   :func:`predict` (``P = F P F^T + Q``);
+1. :func:`tick_begin`: the gyro calibration at rest, the tick length, and what to do — start or
+   continue a hold (robot in cal_gyros), initialize (first tick), release (first tick after a
+   hold), restart (after a gap) or run;
+2. :func:`initialize`, or :func:`ekf_models.transition` + :func:`ekf_models.process_noise` +
+   :func:`predict` (``P = F P F^T + Q``; held: :func:`hold_predict`); at a release the
+   calibration's measurement of the gyro offsets (:func:`apply_gyro_calibration`);
 3. :func:`measurements`: the measurement vector, predicted values, Jacobian and noise of the rows
    present this tick (NaN readings skip their row and flag ``input_missing``);
 4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior,
@@ -41,7 +43,7 @@ from .ekf_hip_torque import (
     hip_torque_variance,
     restart_hip_adaptation,
 )
-from .ekf_innovations import clear_innovations, write_innovations
+from .ekf_innovations import write_innovations
 from .ekf_memory import (
     CFG_BACKLASH0,
     CFG_DT_S,
@@ -74,6 +76,7 @@ from .ekf_memory import (
     O_THETA_DOT,
     S_DS_SLOPE,
     S_DS_Z,
+    S_HOLD_DS,
     S_INITIALIZED,
     S_REST,
     S_SIDE_AGE_S,
@@ -87,6 +90,8 @@ from .ekf_memory import (
     write_record,
 )
 from .ekf_models import (
+    DYNAMIC,
+    KINEMATIC,
     N_DYNAMIC,
     N_STATE,
     Q_HIP_VAR,
@@ -104,6 +109,7 @@ from .ekf_models import (
     X_THETA,
     X_THETA_DOT,
     X_TORQUE,
+    Y_DOUBLE_STANCE,
     process_noise,
     transition,
 )
@@ -112,17 +118,22 @@ from .ekf_update import gate, hold_rows, measurements, torque_sign, update
 from .rest import N_REST, N_REST_SETTINGS, RC_ZERO_RATE_STD, rest_update, zero_rate_update
 
 #: Actions of :func:`tick_begin`.
-HOLD, INITIALIZE, RUN, RESTART = 0, 1, 2, 3
+HOLD, INITIALIZE, RUN, RESTART, HOLD_START, RELEASE = 0, 1, 2, 3, 4, 5
+
+#: ``S_INITIALIZED`` values: no tick yet, running, held in cal_gyros.
+_FRESH, _RUNNING, _HOLDING = 0.0, 1.0, 2.0
 
 @register_jitable
 def double_stance_input(z, ds_z, ds_slope, S, action):
     """The double-stance row (z_ds, slope) a tick uses, NaNs for none; keeps the last solution.
 
     A fresh solution is used and remembered (``S_DS_Z``, ``S_DS_SLOPE``) while both contacts
-    stay set; leaving double stance forgets it. The ticks that start from a prior (INITIALIZE at
-    the end of the gyro calibration, HOLD during it) reuse the remembered solution when the feet
-    are still both down: the absolute angles of a robot calibrated standing on both feet then
-    come from the double-stance geometry from the first tick on (C-2.2.2's initialisation).
+    stay set; leaving double stance forgets it. The ticks that start from a prior (INITIALIZE,
+    HOLD_START: the first tick, the first of a gyro calibration) reuse the remembered solution
+    when the feet are still both down: the absolute angles of a robot standing on both feet
+    then come from the double-stance geometry from the first tick on (C-2.2.2's
+    initialisation). Every other tick uses fresh solutions only (the filter already holds the
+    earlier ones).
     """
     both = z[fe.M_CONTACT_OUTER] > 0.5 and z[fe.M_CONTACT_INNER] > 0.5
     if not both:
@@ -133,7 +144,7 @@ def double_stance_input(z, ds_z, ds_slope, S, action):
         S[S_DS_Z] = ds_z
         S[S_DS_SLOPE] = ds_slope
         return ds_z, ds_slope
-    if action != RUN:
+    if action == INITIALIZE or action == HOLD_START:
         return S[S_DS_Z], S[S_DS_SLOPE]
     return math.nan, math.nan
 
@@ -145,9 +156,12 @@ def tick_begin(z, G, S, cfg):
     Returns
     -------
     action : int
-        HOLD (robot held in cal_gyros: the filter waits and re-initializes afterwards),
-        INITIALIZE, RUN, or RESTART (the clock jumped by more than ``max_gap_s``:
-        :func:`restart_motion`).
+        HOLD_START (the first frame in cal_gyros: a fresh start), HOLD (held in cal_gyros: the
+        robot is still, :func:`hold_predict`), RELEASE (the first frame after a hold: the
+        filter goes on from the held state and takes the calibrated gyro offsets,
+        :func:`apply_gyro_calibration`), INITIALIZE (the first frame, or the first after a hold
+        that ended in a gap longer than ``max_gap_s``), RUN, or RESTART (the clock jumped by
+        more than ``max_gap_s``: :func:`restart_motion`).
     dt : float
         Time since the previous frame, s (the nominal tick if the clock did not advance).
     torque_prev : float
@@ -173,11 +187,17 @@ def tick_begin(z, G, S, cfg):
     else:
         S[S_SIDE_AGE_S] += dt
     if fe.calibration_update(G, z[fe.M_MODE], z[fe.M_GYRO_OUTER], z[fe.M_GYRO_INNER]):
-        S[S_INITIALIZED] = 0.0
-        return HOLD, dt, torque_prev
-    if S[S_INITIALIZED] == 0.0:
-        S[S_INITIALIZED] = 1.0
+        if S[S_INITIALIZED] == _HOLDING:
+            return HOLD, dt, torque_prev
+        S[S_INITIALIZED] = _HOLDING
+        S[S_HOLD_DS] = 0.0
+        return HOLD_START, dt, torque_prev
+    state = S[S_INITIALIZED]
+    S[S_INITIALIZED] = _RUNNING
+    if state == _FRESH or (state == _HOLDING and dt > cfg[CFG_MAX_GAP_S]):
         return INITIALIZE, dt, torque_prev
+    if state == _HOLDING:
+        return RELEASE, dt, torque_prev
     if dt > cfg[CFG_MAX_GAP_S]:
         return RESTART, dt, torque_prev
     return RUN, dt, torque_prev
@@ -193,6 +213,52 @@ def at_rest(z, S, cfg, x, P, column):
         variance = rc[RC_ZERO_RATE_STD] ** 2
         zero_rate_update(x, P, X_THETA_DOT, variance, column)
         zero_rate_update(x, P, X_PHI_DOT, variance, column)
+
+
+@register_jitable
+def hold_predict(x, P, dt, Rb, N, F, Q, xn, T, A):
+    """Prediction over a tick held in cal_gyros, in place: the operator holds the robot still,
+    so the pendulum's dynamics do not apply. The kinematic transition (angles integrate the
+    rates; no gravity, no torque) with the model-error acceleration density on both angles
+    (``accel_model_density``: the hand is not perfectly still), whatever the process model;
+    :func:`hold_measurements` then holds the rates at zero. ``F``, ``Q``, ``T`` (N_STATE,
+    N_STATE), ``xn`` (N_STATE,) and ``A`` (4, N_DYNAMIC) are scratch; ``F`` is left holding the
+    transition (the smoother's record)."""
+    process_noise(dt, DYNAMIC, N, Q, N[Q_HIP_VAR])
+    transition(x, 0.0, dt, KINEMATIC, Rb, N, xn, F, A)
+    for i in range(N_STATE):
+        x[i] = xn[i]
+    predict(P, F, Q, T)
+
+
+@register_jitable
+def hold_measurements(x, P, cfg, column):
+    """Held still: theta_dot = 0 and phi_dot = 0 as measurements (the zero-rate
+    pseudo-measurements of :mod:`.rest`, ``rest_zero_rate_std_rad_s``), in place, after the
+    tick's joint update. ``column`` (N_STATE,) is scratch."""
+    variance = cfg[CFG_REST + RC_ZERO_RATE_STD] ** 2
+    zero_rate_update(x, P, X_THETA_DOT, variance, column)
+    zero_rate_update(x, P, X_PHI_DOT, variance, column)
+
+
+@register_jitable
+def apply_gyro_calibration(x, P, G, cfg, column):
+    """The end of a hold: the calibration's mean gyro rates are a measurement of the offsets.
+
+    The residual bias states are taken relative to the calibration's offsets (the gyro rows
+    subtract them, :func:`.ekf_update.measurements`); the calibration measures each residual
+    as zero with the variance of :func:`initialize`'s bias prior (the standard error of the
+    mean plus the bias wander over the window). A scalar update per gyro, in place; none
+    without two calibration samples. ``column`` (N_STATE,) is scratch.
+    """
+    n_cal = G[fe.G_COUNT]
+    if n_cal < 2.0:
+        return
+    window = n_cal * cfg[CFG_DT_S]
+    zero_rate_update(x, P, X_BIAS_OUTER, fe.calibration_standard_error(G, 0) ** 2
+                     + cfg[CFG_Q_BIAS_OUTER] * window / 3.0, column)
+    zero_rate_update(x, P, X_BIAS_INNER, fe.calibration_standard_error(G, 1) ** 2
+                     + cfg[CFG_Q_BIAS_INNER] * window / 3.0, column)
 
 
 @register_jitable
@@ -362,32 +428,18 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
     action, dt, torque_prev = tick_begin(z, G, S, cfg)
     ds_z, ds_slope = double_stance_input(z, ds_z, ds_slope, S, action)
     y, h, H, r, active = W.y, W.h, W.H, W.r, W.active
-    if action == HOLD:
-        # Held in cal_gyros: report the prior a fresh start would have, set by the double
-        # stance when the robot stands on both feet.
-        restart_hip_adaptation(S, cfg, N)
-        initialize(z, G, cfg, N, x, P)
-        if recording:
-            record_prior(rec, ri, x, P, W.F, False)
-        n_gated = 0
-        clear_innovations(out)
-        if not math.isnan(ds_z):
-            measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A, False)
-            hold_rows(active)
-            n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
-            write_innovations(out, P, H, r, y, h, active, W.matrix, W.vectors[0])
-            update(x, P, y, h, H, r, active, W)
-        if recording:
-            record_posterior(rec, ri, x, P)
-        write_estimate(out, t_ms, x, P, cov, S, G, n_gated, False, False)
-        return
     F, Q, xn = W.F, W.Q, W.prior
-    if action == INITIALIZE:
+    held = action == HOLD or action == HOLD_START
+    link = False
+    if action == INITIALIZE or action == HOLD_START:
         restart_hip_adaptation(S, cfg, N)
         initialize(z, G, cfg, N, x, P)
     elif action == RESTART:
         restart_hip_adaptation(S, cfg, N)
         restart_motion(z, G, cfg, N, x, P, dt, xn, W.matrix, Q)
+    elif action == HOLD:
+        hold_predict(x, P, dt, Rb, N, F, Q, xn, W.matrix, W.A)
+        link = True
     else:
         kind = int(cfg[CFG_KIND])
         n_steps = substeps(dt, cfg)
@@ -398,17 +450,28 @@ def filter_tick(z, t_ms, ds_z, ds_slope, x, P, S, G, cfg, Rb, N, out, cov, fw, b
             for i in range(N_STATE):
                 x[i] = xn[i]
             predict(P, F, Q, W.matrix)
+        # A tick predicted in sub-steps (a gap) does not link to the previous one.
+        link = n_steps == 1
     if recording:
-        # A tick predicted in sub-steps (a gap) or restarted does not link to the previous one.
-        record_prior(rec, ri, x, P, F, action == RUN and substeps(dt, cfg) == 1)
+        record_prior(rec, ri, x, P, F, link)
+    if action == RELEASE:
+        apply_gyro_calibration(x, P, G, cfg, xn)
     missing = measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, W.A,
                            backlash_crossing(S, cfg))
+    if held:
+        hold_rows(active, S[S_HOLD_DS] > 0.0)
+        missing = False
     n_gated = gate(P, H, r, y, h, active, cfg[CFG_GATE])
+    if held and active[Y_DOUBLE_STANCE]:
+        S[S_HOLD_DS] = 1.0
     write_innovations(out, P, H, r, y, h, active, W.matrix, W.vectors[0])
     update(x, P, y, h, H, r, active, W)
-    if action != RESTART:
-        adapt_hip_torque(S, cfg, x, dt)
-    at_rest(z, S, cfg, x, P, xn)
+    if held:
+        hold_measurements(x, P, cfg, xn)
+    else:
+        if action != RESTART:
+            adapt_hip_torque(S, cfg, x, dt)
+        at_rest(z, S, cfg, x, P, xn)
     if recording:
         record_posterior(rec, ri, x, P)
     write_estimate(out, t_ms, x, P, cov, S, G, n_gated, missing, action == INITIALIZE or action == RESTART)

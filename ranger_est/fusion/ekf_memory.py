@@ -32,9 +32,10 @@ N_SETTINGS = CFG_REST + N_REST_SETTINGS
 
 # Scalar filter state.
 (S_INITIALIZED, S_T_PREV, S_TORQUE_PREV, S_STANCE, S_CONTACT_OUTER_PREV,
- S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE, S_HIP_MEAN_SQUARE, S_TORQUE_SIDE, S_SIDE_AGE_S) = range(11)
+ S_CONTACT_INNER_PREV, S_DS_Z, S_DS_SLOPE, S_HIP_MEAN_SQUARE, S_TORQUE_SIDE, S_SIDE_AGE_S,
+ S_HOLD_DS) = range(12)
 #: The rest detector's state (:data:`ranger_est.fusion.rest.N_REST`) from S_REST on.
-S_REST = 11
+S_REST = 12
 N_SCALARS = S_REST + N_REST
 
 # Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.

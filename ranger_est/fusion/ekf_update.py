@@ -190,10 +190,19 @@ def measurements(z, ds_z, ds_slope, x, G, cfg, Rb, y, h, H, r, active, work_A, c
 
 
 @register_jitable
-def hold_rows(active):
-    """Keep only the double-stance row (a HOLD tick: the prior plus the standing geometry)."""
+def hold_rows(active, measured):
+    """The rows of a tick held in cal_gyros: the double-stance row only, and only until one has
+    been used in this hold (``measured``).
+
+    Held still, every error of a reading that depends on the pose is constant over the hold, so
+    repeated readings would count one error many times: the standing geometry is taken once,
+    and with no hip torque the encoder reads phi within the gears' play (the fresh start's phi
+    prior, from the encoder within ``phi_std_rad``, stands for it). The gyros' readings make
+    the calibration's offsets (taken at the release); the accelerometer model assumes the
+    pendulum free.
+    """
     for i in range(N_ROWS):
-        if i != Y_DOUBLE_STANCE:
+        if i != Y_DOUBLE_STANCE or measured:
             active[i] = False
 
 
