@@ -6,8 +6,7 @@ log reveals, each with a 1-sigma uncertainty, and says for each other one why th
 1. **The smoothed EKF.** The EKF (:mod:`.ekf`) carries the gyro biases and scale errors, the hip
    half backlash and the accelerometer offsets as constant (random-walk) states. Run over the
    log recording its transitions and smoothed backwards (:mod:`.smoother`), the smoothed state
-   at the release (the first tick of the filter's first smoothing interval: the end of the
-   ``cal_gyros`` hold) holds what the whole log says about them, and its smoothed covariance
+   at the release (:func:`release_tick`: the first tick after the ``cal_gyros`` hold) holds what the whole log says about them, and its smoothed covariance
    their uncertainty. A state whose smoothed sigma is above half its prior sigma is reported as
    not identified (the log does not constrain it: e.g. the accelerometer in walking, which the
    kinematic model does not read; the backlash without a change of hip-torque sign).
@@ -57,6 +56,17 @@ _EKF_STATES = (
 )
 
 
+def release_tick(robot_mode: np.ndarray) -> int | None:
+    """The release: the first tick after the log's first ``cal_gyros`` hold, the first tick of a
+    log without one; None when the log ends held. (The EKF keeps running through the hold, so
+    the smoothing intervals do not mark it.)"""
+    held = np.asarray(robot_mode) == ROBOT_MODES["cal_gyros"]
+    if not held.any():
+        return 0 if len(held) else None
+    after = np.flatnonzero(~held[int(np.argmax(held)):])
+    return int(np.argmax(held)) + int(after[0]) if len(after) else None
+
+
 class SmoothedRun:
     """The smoothed EKF over a log: the release tick, its smoothed state and covariance, the
     filter's prior sigma there, the calibration offsets added to the bias states, and the smoothed
@@ -75,10 +85,7 @@ class SmoothedRun:
             finally:
                 ekf.record_transitions(None)
             chunks = list(recorder.smoothed_chunks())[::-1]
-            link = np.concatenate([c[1].link for c in chunks]) if chunks else np.zeros(0, bool)
-            starts = np.flatnonzero(~link[:-1] & link[1:])
-            if len(starts):
-                self.release = int(starts[0])
+            self.release = release_tick(frames["robot_mode"])
             for start, records, xs, Ps, _ in chunks:
                 self.motion[start:start + len(xs)] = xs[:, :4]
                 if self.release is not None and start <= self.release < start + len(xs):
@@ -138,7 +145,7 @@ def calibrate(frames: np.ndarray, context: EstimatorContext) -> Calibration:
     values: dict[str, CalibratedValue] = {}
     run = SmoothedRun(context, frames)
     release = run.release
-    no_motion = "no smoothing interval in the log: the filter never ran past a hold or a reset"
+    no_motion = "no release in the log: it ends held in cal_gyros"
     for name, index, factor in _EKF_STATES:
         if release is None:
             values[name] = CalibratedValue.not_identified(_SMOOTHED, no_motion)
