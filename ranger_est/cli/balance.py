@@ -28,7 +28,8 @@ from ..loop.config import (
     ModelError,
 )
 from ..loop.monte_carlo import compare, run_study, summarize
-from .common import add_plugin_option, print_json
+from ..sensors.profiles import DEFAULT_PROFILE
+from .common import add_calibration_option, add_plugin_option, print_json, read_calibration_option
 
 #: Estimators and controllers ``--compare`` runs when they are registered.
 COMPARE_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
@@ -92,6 +93,7 @@ def register(subparsers) -> None:
     p.add_argument("--estimator-options", default=None, metavar="JSON",
                    help='options of the estimator in the loop, e.g. \'{"hip_encoder_noise_counts": 90}\'')
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    add_calibration_option(p)
     add_plugin_option(p)
     p.set_defaults(handler=_balance)
 
@@ -116,6 +118,14 @@ def _config(args: argparse.Namespace) -> ClosedLoopConfig:
         if args.compare or not args.estimator:
             raise ValueError("--estimator-options applies to the one --estimator, not to --compare")
         config = replace(config, estimator_options={args.estimator: options})
+    calibration = read_calibration_option(args)
+    if calibration is not None:
+        if calibration.calibration.hardware != DEFAULT_PROFILE:
+            raise ValueError(f"{args.calibration}: hardware: the calibration is for "
+                             f"{calibration.calibration.hardware!r}; the simulated robot is {DEFAULT_PROFILE!r}")
+        # Each trial is another power-on: only the robot's constants carry over.
+        config = replace(config, calibration=calibration.calibration.of_the_robot())
+        args.calibration_used = calibration.provenance()
     return config
 
 
@@ -213,7 +223,8 @@ def _single(args: argparse.Namespace, executor: Executor | None) -> int:
     if args.json:
         from ..reports.closed_loop import study_settings
 
-        print_json({"settings": study_settings(config, args.seed, trials), **summary})
+        print_json({"settings": study_settings(config, args.seed, trials),
+                    "calibration": getattr(args, "calibration_used", None), **summary})
         return 0
     print(f"{trials} trials of {args.estimator} + {args.controller}, {config.balance_s:g} s after "
           f"the release ({args.release} release), seed {args.seed}, {time.perf_counter() - start:.1f} s")
@@ -267,6 +278,7 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     if robot is not None:
         doc["robot_as_it_is"].pop("config")
     doc["missing_estimators"] = missing
+    doc["calibration"] = getattr(args, "calibration_used", None)
     doc["files"] = written
     if args.json:
         print_json(doc)

@@ -8,7 +8,13 @@ from ..reports.bench import bench
 from ..reports.log_report import bench_log
 from ..reports.render import check_outputs, write_report
 from ..reports.report import BenchSettings
-from .common import add_plugin_option, print_json, print_log_shows
+from .common import (
+    add_calibration_option,
+    add_plugin_option,
+    print_json,
+    print_log_shows,
+    read_calibration_option,
+)
 
 
 def _names(text: str | None) -> tuple[str, ...]:
@@ -46,6 +52,7 @@ def register(subparsers) -> None:
     p.add_argument("--timing", action="store_true", help="measure estimator throughput (not reproducible)")
     p.add_argument("--force", action="store_true", help="overwrite an existing report in DIR")
     p.add_argument("--json", action="store_true", help="print results.json's document on stdout")
+    add_calibration_option(p)
     add_plugin_option(p)
     p.set_defaults(handler=_bench)
 
@@ -60,9 +67,11 @@ def _bench(args: argparse.Namespace) -> int:
     settings = BenchSettings.quick(**changes) if args.quick else BenchSettings(**changes)
     if args.log is not None and args.datasets is not None:
         raise ValueError("--log and --datasets exclude each other: a log report uses the log only")
+    if args.calibration is not None and args.log is None:
+        raise ValueError("--calibration needs --log: a calibration belongs to the log it was made from")
     check_outputs(args.out, force=args.force)
     if args.log is not None:
-        report = bench_log(args.log, settings.estimators, settings)
+        report = bench_log(args.log, settings.estimators, settings, calibration=read_calibration_option(args))
     else:
         report = bench(settings, progress=args.progress)
     paths = write_report(report, args.out, force=args.force)

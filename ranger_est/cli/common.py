@@ -230,3 +230,17 @@ def print_log_shows(shows: dict) -> None:
     for name, e in shows["robot_estimates"].items():
         print(f"  robot's own {name:<22} {e['readings']:>6} readings every {g(e['median_interval_ms'], '.0f')} ms: "
               f"last {g(e['last'])}, range {g(e['min'])} .. {g(e['max'])}, mean {g(e['mean'])}")
+
+
+def add_calibration_option(parser) -> None:
+    """``--calibration FILE``: start the estimators from a ``ranger-est calibrate`` file."""
+    parser.add_argument("--calibration", default=None, metavar="FILE",
+                        help="start the estimators from this calibration file (ranger-est calibrate; "
+                             "docs/datasets.md); the JSON output records it")
+
+
+def read_calibration_option(args):
+    """The calibration file named by ``--calibration`` (None without one)."""
+    from ..datasets.calibration_file import read_calibration
+
+    return None if args.calibration is None else read_calibration(args.calibration)

@@ -7,7 +7,14 @@ import argparse
 from ..datasets.quality import InputPolicy
 from ..datasets.replay import SCORE_NAMES, replay
 from ..fusion.registry import available, parse_names
-from .common import add_max_record_bytes, add_plugin_option, print_json, print_log_shows
+from .common import (
+    add_calibration_option,
+    add_max_record_bytes,
+    add_plugin_option,
+    print_json,
+    print_log_shows,
+    read_calibration_option,
+)
 
 _LABELS = ("rms theta", "rms phi", "rms theta'", "rms phi'", "max |theta|", "|theta| 10s",
            "|theta| 60s", "|theta| end")
@@ -34,6 +41,7 @@ def register(subparsers) -> None:
     p.add_argument("--smooth", action="store_true",
                    help="also write /ranger/estimate/NAME-smoothed: fixed-interval RTS over the whole log")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    add_calibration_option(p)
     add_plugin_option(p)
     p.set_defaults(handler=_replay)
 
@@ -51,12 +59,14 @@ def _replay(args: argparse.Namespace) -> int:
         policy=policy,
         progress=args.progress,
         smooth=args.smooth,
+        calibration=read_calibration_option(args),
     )
     if args.json:
         print_json(result.as_json())
         return 0
     bad = result.input
-    print(f"replayed {result.ticks} ticks of {args.log} into {args.out}")
+    print(f"replayed {result.ticks} ticks of {args.log} into {args.out}"
+          + (f" from the calibration {args.calibration}" if args.calibration else ""))
     print(
         f"input: {bad['duplicate_timestamps']} duplicate and {bad['out_of_order_timestamps']} "
         f"out-of-order timestamps dropped, {bad['gaps']} gaps, "

@@ -20,10 +20,11 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .. import strict_json
+from ..fusion.base import EstimatorContext
 from ..fusion.calibration_record import PARAMETERS, CalibratedValue, Calibration
 from ..sensors.profiles import PROFILES
 from .atomic import atomic_output
@@ -182,3 +183,14 @@ def read_calibration(path: str | os.PathLike) -> CalibrationFile:
             _fail(p, f"parameters.{name}", "missing")
         values[name] = _parameter(p, parameters[name], name)
     return CalibrationFile(Calibration(values, hardware, release), log, sha, str(p), file_sha256(p))
+
+
+def calibrated_context(context: EstimatorContext, cal: CalibrationFile | None) -> EstimatorContext:
+    """``context`` with the calibration of ``cal`` (unchanged for None); a calibration made on
+    another hardware profile than the log's is refused (:class:`CalibrationFileError`)."""
+    if cal is None:
+        return context
+    if cal.calibration.hardware != context.hardware:
+        raise CalibrationFileError(f"{cal.path}: hardware: the calibration is for {cal.calibration.hardware!r} "
+                                   f"but the log is {context.hardware!r}")
+    return replace(context, calibration=cal.calibration)

@@ -35,6 +35,7 @@ from ..fusion.base import ESTIMATE_FIELDS, INNOVATION_DTYPE, EstimatorContext
 from ..model.parameters import RobotParameters
 from ..model.truth_record import model_state
 from ..sensors.parameters import SensorSuiteParameters
+from .calibration_file import CalibrationFile, calibrated_context
 from .codec import codec
 from .consistency import ConsistencyScore, outside_hold
 from .log_reader import LogReader
@@ -160,6 +161,7 @@ class ReplayResult:
     sparse: dict[str, dict] = field(default_factory=dict)
     log_shows: dict | None = None
     consistency: dict[str, dict] = field(default_factory=dict)
+    calibration: dict | None = None
 
     @property
     def too_sparse(self) -> dict[str, str]:
@@ -182,6 +184,8 @@ class ReplayResult:
         if self.too_sparse:
             doc["too_sparse"] = self.too_sparse
             doc["log_shows"] = self.log_shows
+        if self.calibration is not None:
+            doc["calibration"] = self.calibration
         return doc
 
     def as_record(self) -> dict:
@@ -193,6 +197,7 @@ class ReplayResult:
             "estimates": self.estimates,
             "salvage": self.salvage,
             "consistency": self.consistency,
+            "calibration": self.calibration,
             **({"sparse": self.sparse, "log_shows": self.log_shows} if self.too_sparse else {}),
         }
 
@@ -227,6 +232,7 @@ def replay(
     block_size: int = 256,
     max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
     smooth: bool = False,
+    calibration: CalibrationFile | None = None,
 ) -> ReplayResult:
     """Replay a log through registered estimators and write their estimates and errors to ``out``.
 
@@ -255,6 +261,9 @@ def replay(
     smooth : bool
         Also write and score each estimator's fixed-interval smoothing (module docstring); an
         estimator that records no transitions is a :class:`ParameterError`.
+    calibration : CalibrationFile, optional
+        Start the estimators from this calibration (:func:`.calibration_file.calibrated_context`);
+        the result records which (``calibration``: file and SHA-256).
 
     Returns
     -------
@@ -266,7 +275,7 @@ def replay(
         raise ParameterError(f"block_size must be a positive integer, got {block_size!r}")
     reader = LogReader(log, salvage=salvage, max_record_bytes=max_record_bytes)
     reader.require(FRAMES_TOPIC)
-    context = estimator_context(reader.metadata, options)
+    context = calibrated_context(estimator_context(reader.metadata, options), calibration)
     models = {name: registry.create(name, context) for name in estimators}
     has_truth = reader.has_truth
     for name, model in models.items():
@@ -278,14 +287,14 @@ def replay(
         for name, model in models.items() if smooth else ():
             smoothing[name] = SmoothedTopic(name, model)
         return _replay(reader, log, estimators, out, models, smoothing, context, force, salvage, policy,
-                       progress, block_size)
+                       progress, block_size, None if calibration is None else calibration.provenance())
     finally:
         for topic in smoothing.values():
             topic.discard()
 
 
 def _replay(reader, log, estimators, out, models, smoothing, context, force, salvage, policy, progress,
-            block_size) -> ReplayResult:
+            block_size, calibration) -> ReplayResult:
     has_truth = reader.has_truth
     written = list(estimators) + [t.smoothed for t in smoothing.values()]
     in_meta = reader.metadata or LogMetadata(source="unknown")
@@ -300,6 +309,7 @@ def _replay(reader, log, estimators, out, models, smoothing, context, force, sal
             "estimators": list(estimators),
             **({"smoothed": [t.smoothed for t in smoothing.values()]} if smoothing else {}),
             "gap_ms": (policy or InputPolicy()).gap_ms,
+            **({"calibration": calibration} if calibration is not None else {}),
         },
     )
     monitor = InputMonitor(policy)
@@ -353,6 +363,7 @@ def _replay(reader, log, estimators, out, models, smoothing, context, force, sal
             salvage=reader.salvage_report.as_dict() if salvage else None,
             sparse=sparse,
             log_shows=log_shows,
+            calibration=calibration,
         )
         writer.add_record(REPLAY_RECORD, result.as_record())
     return result

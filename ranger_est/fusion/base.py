@@ -19,6 +19,7 @@ import numpy as np
 from ..model.parameters import RobotParameters
 from ..sensors.parameters import SensorSuiteParameters
 from ..sensors.profiles import DEFAULT_PROFILE
+from .calibration_record import Calibration
 
 #: Names of the four model-convention state components, in state order.
 STATE_NAMES = ("theta", "theta_dot", "phi", "phi_dot")
@@ -231,6 +232,10 @@ class EstimatorContext:
         ``"balance"`` (outer legs on the ground, Table 2 mapping) or ``"walking"``.
     options : dict
         Estimator-specific keyword options (validated by the estimator's parameter record).
+    calibration : Calibration or None
+        A calibration from a log (:mod:`ranger_est.fusion.calibration_record`) the estimator
+        starts from where it has the parameters (the EKF: its sensor-state priors, backlash and
+        ankle compliance); None: the nominal values.
     hardware : str
         Name of the hardware profile the log comes from
         (:data:`ranger_est.sensors.profiles.PROFILES`); ``robot`` and ``sensors`` hold its
@@ -242,3 +247,4 @@ class EstimatorContext:
     mode: str = "balance"
     options: dict = field(default_factory=dict)
     hardware: str = DEFAULT_PROFILE
+    calibration: Calibration | None = None

@@ -41,6 +41,11 @@ PARAMETERS = MappingProxyType({
 })
 
 
+#: Parameters of one power-on (the turn-on offsets and their wander): they do not carry over to
+#: another run of the robot.
+POWER_ON = ("gyro_offset_outer_rad_s", "gyro_offset_inner_rad_s", "accel_offset_z_m_s2", "accel_offset_x_m_s2")
+
+
 @dataclass(frozen=True)
 class CalibratedValue:
     """One parameter: a value with its 1-sigma uncertainty, or None with the reason.
@@ -83,7 +88,7 @@ class Calibration:
 
     Attributes
     ----------
-    values : mapping of str -> CalibratedValue
+    values : dict of str -> CalibratedValue
         Exactly the names of :data:`PARAMETERS`.
     hardware : str
         The hardware profile of the log (``ranger_est.sensors.profiles``).
@@ -91,7 +96,7 @@ class Calibration:
         Index of the tick the gyro offsets refer to (None when no motion followed).
     """
 
-    values: MappingProxyType
+    values: dict
     hardware: str
     release_tick: int | None = None
 
@@ -101,7 +106,19 @@ class Calibration:
             missing = sorted(set(PARAMETERS) - names)
             extra = sorted(names - set(PARAMETERS))
             raise ValueError(f"a calibration needs every parameter; missing {missing}, unknown {extra}")
-        object.__setattr__(self, "values", MappingProxyType({n: self.values[n] for n in PARAMETERS}))
+        # A copy in PARAMETERS order (a plain dict: calibrations travel to worker processes).
+        object.__setattr__(self, "values", {n: self.values[n] for n in PARAMETERS})
+
+    def of_the_robot(self) -> Calibration:
+        """This calibration without what belongs to the log's power-on (:data:`POWER_ON`): what
+        carries over to another run of the same robot (scales, backlash, compliance, centre of
+        mass, balance reference)."""
+        values = dict(self.values)
+        for name in POWER_ON:
+            if values[name].identified:
+                values[name] = CalibratedValue.not_identified(
+                    values[name].method, "an offset of the calibrated log's power-on, not of this run")
+        return Calibration(values, self.hardware, None)
 
     def identified(self, name: str) -> tuple[float, float] | None:
         """(value, sigma) of ``name``, or None when the log did not identify it."""

@@ -134,6 +134,8 @@ class ExtendedKalmanEstimator(Estimator):
 
     def __init__(self, context: EstimatorContext, params: EKFParameters | None = None) -> None:
         self.params = params or EKFParameters.from_options(dict(context.options))
+        if context.calibration is not None and self.params.calibration is None:
+            self.params = self.params.with_calibration(context.calibration)
         self.robot = context.robot or RobotParameters()
         # One buffer for the mutable filter memory (one argument for the compiled calls); the
         # names below are views of it.

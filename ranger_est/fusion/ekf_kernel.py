@@ -50,6 +50,8 @@ from .ekf_memory import (
     CFG_GATE,
     CFG_KIND,
     CFG_MAX_GAP_S,
+    CFG_PRIOR_MEAN,
+    CFG_PRIOR_SD,
     CFG_Q_BIAS_INNER,
     CFG_Q_BIAS_OUTER,
     CFG_REST,
@@ -61,6 +63,7 @@ from .ekf_memory import (
     CFG_SD_SCALE,
     CFG_SD_THETA,
     CFG_THETA0,
+    N_PRIOR,
     O_BIAS_INNER,
     O_BIAS_OUTER,
     O_GATED,
@@ -74,6 +77,7 @@ from .ekf_memory import (
     O_T_MS,
     O_THETA,
     O_THETA_DOT,
+    PRIOR_STATES,
     S_DS_SLOPE,
     S_DS_Z,
     S_HOLD_DS,
@@ -297,7 +301,8 @@ def initialize(z, G, cfg, N, x, P):
     minus the expected backlash side; the disturbance torque and the hip torque error at their
     stationary priors; residual
     gyro biases zero with the calibration's standard
-    error plus the bias wander during the calibration window, or the turn-on spread without one.
+    error plus the bias wander during the calibration window, or the turn-on spread without one;
+    the states a calibration from a log gives (``CFG_PRIOR_*``) at its values and sigmas.
     """
     for i in range(N_STATE):
         x[i] = 0.0
@@ -328,6 +333,14 @@ def initialize(z, G, cfg, N, x, P):
     P[X_HIP_TORQUE, X_HIP_TORQUE] = N[Q_HIP_VAR]
     P[X_SCALE_OUTER, X_SCALE_OUTER] = cfg[CFG_SD_SCALE] ** 2
     P[X_SCALE_INNER, X_SCALE_INNER] = cfg[CFG_SD_SCALE] ** 2
+    # A calibration from a log (ekf_parameters.with_calibration) sets its states' priors; a gyro
+    # offset is absolute, the bias state what is left after the at-rest mean.
+    for i in range(N_PRIOR):
+        mean = cfg[CFG_PRIOR_MEAN + i]
+        if not math.isnan(mean):
+            s = PRIOR_STATES[i]
+            x[s] = mean - (G[fe.G_MEAN_OUTER + i] if i < 2 else 0.0)
+            P[s, s] = cfg[CFG_PRIOR_SD + i] ** 2
 
 
 @register_jitable

@@ -15,7 +15,19 @@ import numpy as np
 from numba.extending import register_jitable
 
 from . import frontend as fe
-from .ekf_models import N_DYNAMIC, N_PROCESS, N_ROBOT, N_ROWS, N_STATE
+from .ekf_models import (
+    N_DYNAMIC,
+    N_PROCESS,
+    N_ROBOT,
+    N_ROWS,
+    N_STATE,
+    X_ACCEL_X,
+    X_ACCEL_Z,
+    X_BIAS_INNER,
+    X_BIAS_OUTER,
+    X_SCALE_INNER,
+    X_SCALE_OUTER,
+)
 from .rest import N_REST, N_REST_SETTINGS
 
 # Packed filter settings ``cfg`` (:func:`ranger_est.fusion.ekf_parameters.pack_settings`), named CFG_ so that
@@ -26,8 +38,17 @@ from .rest import N_REST, N_REST_SETTINGS
  CFG_SD_BACKLASH, CFG_SETTLE_TICKS, CFG_SD_SCALE, CFG_REPEAT_TICKS, CFG_ANKLE_COMPLIANCE,
  CFG_ANKLE_HALF_BACKLASH, CFG_FOOT_L1, CFG_FOOT_L2, CFG_FOOT_RADIUS, CFG_FOOT_HEEL, CFG_FOOT_TOE,
  CFG_HIP_ADAPT_RATE, CFG_HIP_ADAPT_GAIN2, CFG_HIP_VAR_MIN, CFG_CROSSING_S, CFG_MAX_GAP_S) = range(37)
+#: Calibrated priors (:data:`PRIOR_STATES`): means from CFG_PRIOR_MEAN, sigmas from CFG_PRIOR_SD,
+#: NaN where the calibration gives none (:meth:`ranger_est.fusion.ekf_parameters.EKFParameters.
+#: with_calibration`).
+CFG_PRIOR_MEAN = 37
+#: The states a calibration sets, in prior-slot order (the gyro bias slots hold the absolute
+#: offset; the state is the offset minus the at-rest calibration's mean).
+PRIOR_STATES = (X_BIAS_OUTER, X_BIAS_INNER, X_ACCEL_Z, X_ACCEL_X, X_SCALE_OUTER, X_SCALE_INNER)
+N_PRIOR = len(PRIOR_STATES)
+CFG_PRIOR_SD = CFG_PRIOR_MEAN + N_PRIOR
 #: The rest detector's settings (:func:`ranger_est.fusion.rest.rest_update`) from CFG_REST on.
-CFG_REST = 37
+CFG_REST = CFG_PRIOR_SD + N_PRIOR
 N_SETTINGS = CFG_REST + N_REST_SETTINGS
 
 # Scalar filter state.

@@ -14,7 +14,12 @@ from ..model.feet import WalkerGeometry
 from ..sensors.parameters import G_STANDARD
 from . import ekf_memory as mem
 from . import ekf_models as models
+from .calibration_record import Calibration
 from .rest import RestDetection, rest_options
+
+#: Calibration parameters in the order of the prior slots (:data:`.ekf_memory.PRIOR_STATES`).
+PRIOR_NAMES = ("gyro_offset_outer_rad_s", "gyro_offset_inner_rad_s", "accel_offset_z_m_s2",
+               "accel_offset_x_m_s2", "gyro_scale_error_outer", "gyro_scale_error_inner")
 
 #: Process models by name.
 PROCESS_MODELS = {"dynamic": models.DYNAMIC, "kinematic": models.KINEMATIC}
@@ -169,6 +174,11 @@ class EKFParameters:
         Prior spread of phi about the encoder reading, rad (assumption: 0.02, the backlash).
     geometry : WalkerGeometry
         Feet and legs for the double-stance solver (hardware facts).
+    calibration : Calibration or None
+        A calibration from a log (:mod:`.calibration`): the gyro offsets and scale errors and the
+        accelerometer offsets it identifies set those states' prior means and sigmas at a start
+        (:data:`.ekf_memory.PRIOR_STATES`); set with :meth:`with_calibration`, which also takes
+        its backlash and ankle compliance. None (default): the priors above.
     """
 
     process_model: str = "auto"
@@ -215,6 +225,7 @@ class EKFParameters:
     rate_std_rad_s: float = 0.05
     phi_std_rad: float = 0.02
     geometry: WalkerGeometry = field(default_factory=WalkerGeometry)
+    calibration: Calibration | None = None
 
     def __post_init__(self) -> None:
         if self.process_model not in (*PROCESS_MODELS, "auto"):
@@ -231,6 +242,23 @@ class EKFParameters:
                      "hip_torque_adapt_gain", "max_gap_s"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"EKFParameters.{name} must be > 0, got {getattr(self, name)!r}")
+
+    def with_calibration(self, calibration: Calibration) -> EKFParameters:
+        """These parameters starting from a calibration: its sensor-state priors
+        (:attr:`calibration`), its hip backlash (half of it and half its sigma as the backlash
+        prior) and its ankle compliance (the mean of the ankles it identifies); what it does not
+        identify keeps the value here."""
+        changes: dict = {"calibration": calibration}
+        backlash = calibration.identified("hip_backlash_rad")
+        if backlash is not None:
+            changes["half_backlash_rad"] = 0.5 * backlash[0]
+            changes["half_backlash_std_rad"] = 0.5 * backlash[1]
+        ankles = [calibration.identified(n) for n in ("ankle_compliance_outer_rad_per_nm",
+                                                       "ankle_compliance_inner_rad_per_nm")]
+        ankles = [a[0] for a in ankles if a is not None]
+        if ankles:
+            changes["ankle_compliance_rad_per_nm"] = max(0.0, sum(ankles) / len(ankles))
+        return replace(self, **changes)
 
     @classmethod
     def from_options(cls, options: dict) -> EKFParameters:
@@ -291,6 +319,12 @@ def pack_settings(params: EKFParameters, nominal, kind: int) -> np.ndarray:
     cfg[mem.CFG_HIP_VAR_MIN] = params.hip_torque_error_min_std_nm**2
     cfg[mem.CFG_CROSSING_S] = params.backlash_crossing_s
     cfg[mem.CFG_MAX_GAP_S] = params.max_gap_s
+    cfg[mem.CFG_PRIOR_MEAN:mem.CFG_PRIOR_SD + mem.N_PRIOR] = math.nan
+    if params.calibration is not None:
+        for i, name in enumerate(PRIOR_NAMES):
+            value = params.calibration.identified(name)
+            if value is not None:
+                cfg[mem.CFG_PRIOR_MEAN + i], cfg[mem.CFG_PRIOR_SD + i] = value
     cfg[mem.CFG_REST:] = params.rest.pack()
     return cfg
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..control.lqg import MeasurementNoise
 from ..errors import ParameterError
+from ..fusion.calibration_record import Calibration
 from ..model.parameters import RobotParameters
 from ..records import ROBOT_MODES
 from ..sensors.parameters import SensorSuiteParameters
@@ -153,6 +154,9 @@ class ClosedLoopConfig:
         output, reading phi itself; the backlash stays in the torque path).
     model_error : ModelError
         Per-trial error of the true plant (``robot``) against ``nominal_robot`` (default: none).
+    calibration : Calibration or None
+        A calibration the estimators start from (``EstimatorContext.calibration``; ``balance
+        --calibration`` gives the robot's part of one, ``Calibration.of_the_robot``).
     """
 
     robot: RobotParameters = field(default_factory=RobotParameters)
@@ -168,6 +172,7 @@ class ClosedLoopConfig:
     estimator_options: dict = field(default_factory=dict)
     hip_encoder: str = "motor"
     model_error: ModelError = field(default_factory=ModelError)
+    calibration: Calibration | None = None
 
     def __post_init__(self) -> None:
         if self.hip_encoder not in HIP_ENCODER_SITES:

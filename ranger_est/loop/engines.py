@@ -76,7 +76,8 @@ ENGINES = ("auto", "compiled", "fused", "plain")
 
 def _nominal_context(config: ClosedLoopConfig, estimator: str) -> EstimatorContext:
     return EstimatorContext(robot=config.nominal_plant, sensors=config.sensors, mode="balance",
-                            options=dict(config.estimator_options.get(estimator, {})))
+                            options=dict(config.estimator_options.get(estimator, {})),
+                            calibration=config.calibration)
 
 
 def run_trial(

@@ -12,6 +12,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ..datasets.calibration_file import CalibrationFile, calibrated_context
 from ..datasets.dataset import Dataset, read_dataset
 from ..datasets.log_reader import LogReader
 from ..datasets.quality import InputMonitor
@@ -64,6 +65,7 @@ def bench_log(
     settings: BenchSettings = BenchSettings(),
     *,
     highpass_window_s: float = 0.05,
+    calibration: CalibrationFile | None = None,
 ) -> Report:
     """The report for one log: errors with truth; noise, innovations and agreement without.
 
@@ -79,6 +81,8 @@ def bench_log(
         Without truth, rate noise is the rate estimate minus its centred moving mean over this
         window, s (assumption: 50 ms keeps the gyro noise, which the 20 Hz firmware filter
         leaves correlated over about 10 ms, and removes leg motion below about 20 Hz).
+    calibration : CalibrationFile, optional
+        Start the estimators from it (``ranger-est calibrate``); ``log.calibration`` records it.
     """
     names, absent = resolve_estimators(estimators)
     data = read_dataset(path)
@@ -105,7 +109,8 @@ def bench_log(
     }
     t_s = frame_times_s(frames)
     runs, per_estimator, skipped = {}, {}, {}
-    context = estimator_context(data.metadata)
+    context = calibrated_context(estimator_context(data.metadata), calibration)
+    results["log"]["calibration"] = None if calibration is None else calibration.provenance()
     models = {name: registry.create(name, context) for name in names}
     intervals = ReadingIntervals(float(getattr(context.sensors, "nominal", context.sensors).contact.threshold_raw))
     intervals.add(frames)
@@ -125,7 +130,7 @@ def bench_log(
             skipped[name] = too_sparse[name]
             continue
         try:
-            runs[name] = run_estimator(name, data)
+            runs[name] = run_estimator(name, data, context)
         except Exception as exc:  # reported, not fatal
             per_estimator[name] = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}
     pngs = {}

@@ -17,7 +17,7 @@ import numpy as np
 from ..datasets.dataset import Dataset
 from ..datasets.replay import estimator_context
 from ..fusion import registry
-from ..fusion.base import STATE_NAMES, Estimates
+from ..fusion.base import STATE_NAMES, Estimates, EstimatorContext
 from ..model.truth_record import model_state
 from . import metrics
 from .report import EXPECTED_ESTIMATORS, BenchSettings
@@ -48,9 +48,10 @@ def resolve_estimators(names: Iterable[str] = ()) -> tuple[list[str], list[str]]
     return names, [n for n in EXPECTED_ESTIMATORS if n not in known]
 
 
-def run_estimator(name: str, dataset: Dataset) -> Estimates:
-    """Run the estimator ``name`` over a dataset's frames (the truth oracle gets the truth)."""
-    model = registry.create(name, estimator_context(dataset.metadata))
+def run_estimator(name: str, dataset: Dataset, context: EstimatorContext | None = None) -> Estimates:
+    """Run the estimator ``name`` over a dataset's frames (the truth oracle gets the truth), in
+    ``context`` (default: the dataset's, :func:`~ranger_est.datasets.replay.estimator_context`)."""
+    model = registry.create(name, context or estimator_context(dataset.metadata))
     if getattr(model, "needs_truth", False):
         if dataset.truth is None:
             raise ValueError(f"the {name!r} estimator needs truth records; this log has none")
