@@ -48,7 +48,10 @@ def test_a_sure_calibration_is_the_filters_state_at_the_release(walking):
         estimate = ekf.step(frame)
     assert float(estimate.record["gyro_bias_outer_rad_s"]) == pytest.approx(0.0123, abs=1e-8)
     assert ekf.state[12] == pytest.approx(-0.0345, abs=1e-8)
-    assert ekf.state_covariance[12, 12] == pytest.approx(1e-18, rel=0.01)
+    # Set at the first tick; the scale's random walk (gyro_scale_walk_rts) widens it over the hold.
+    held_s = cal.release_tick * context.sensors.nominal.dt_s
+    walk = ekf.params.gyro_scale_walk_rts
+    assert ekf.state_covariance[12, 12] == pytest.approx(1e-18 + walk**2 * held_s, rel=0.01)
     # The backlash and compliance follow the calibration; what it lacks stays nominal.
     assert ekf.params.half_backlash_rad == ExtendedKalmanEstimator(context).params.half_backlash_rad
 
@@ -116,3 +119,14 @@ def test_balance_trials_take_the_robots_part_of_a_calibration(walking, tmp_path,
     assert main(["balance", "--estimator", "ekf", "--trials", "1", "--calibration", str(path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "format" in err and str(path) in err
+
+
+def test_both_backends_start_from_the_calibration_alike(walking):
+    dataset, context, cal = walking
+    frames = dataset.frames[: cal.release_tick + 300]
+    calibrated = replace(context, calibration=cal)
+    compiled = ExtendedKalmanEstimator(calibrated).run(frames)
+    reference = ExtendedKalmanEstimator(replace(calibrated, options={"backend": "filterpy"})).run(frames)
+    np.testing.assert_allclose(compiled.states, reference.states, atol=1e-9)
+    np.testing.assert_allclose(compiled.records["gyro_bias_outer_rad_s"],
+                               reference.records["gyro_bias_outer_rad_s"], atol=1e-9)

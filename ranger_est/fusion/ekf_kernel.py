@@ -246,6 +246,21 @@ def hold_measurements(x, P, cfg, column):
 
 
 @register_jitable
+def calibrated_offsets(x, P, G, cfg):
+    """The gyro bias states at a calibration's offsets (``CFG_PRIOR_*``, absolute rad/s) minus
+    the at-rest mean, with the calibration's variance and no correlation; in place."""
+    for i in range(2):
+        mean = cfg[CFG_PRIOR_MEAN + i]
+        if not math.isnan(mean):
+            s = PRIOR_STATES[i]
+            x[s] = mean - G[fe.G_MEAN_OUTER + i]
+            for j in range(N_STATE):
+                P[s, j] = 0.0
+                P[j, s] = 0.0
+            P[s, s] = cfg[CFG_PRIOR_SD + i] ** 2
+
+
+@register_jitable
 def apply_gyro_calibration(x, P, G, cfg, column):
     """The end of a hold: the calibration's mean gyro rates are a measurement of the offsets.
 
@@ -254,7 +269,14 @@ def apply_gyro_calibration(x, P, G, cfg, column):
     as zero with the variance of :func:`initialize`'s bias prior (the standard error of the
     mean plus the bias wander over the window). A scalar update per gyro, in place; none
     without two calibration samples. ``column`` (N_STATE,) is scratch.
+
+    A calibration from a log (``CFG_PRIOR_*``) already holds what the hold says about the offsets
+    at the release (and what the rest of the log says): its offsets replace the bias states'
+    estimate instead, relative to the calibration's mean, uncorrelated with the rest.
     """
+    if not math.isnan(cfg[CFG_PRIOR_MEAN]) or not math.isnan(cfg[CFG_PRIOR_MEAN + 1]):
+        calibrated_offsets(x, P, G, cfg)
+        return
     n_cal = G[fe.G_COUNT]
     if n_cal < 2.0:
         return
@@ -335,11 +357,14 @@ def initialize(z, G, cfg, N, x, P):
     P[X_SCALE_INNER, X_SCALE_INNER] = cfg[CFG_SD_SCALE] ** 2
     # A calibration from a log (ekf_parameters.with_calibration) sets its states' priors; a gyro
     # offset is absolute, the bias state what is left after the at-rest mean.
-    for i in range(N_PRIOR):
+    # (At the release after a hold, apply_gyro_calibration sets the offsets again, relative to
+    # the hold's mean.)
+    calibrated_offsets(x, P, G, cfg)
+    for i in range(2, N_PRIOR):
         mean = cfg[CFG_PRIOR_MEAN + i]
         if not math.isnan(mean):
             s = PRIOR_STATES[i]
-            x[s] = mean - (G[fe.G_MEAN_OUTER + i] if i < 2 else 0.0)
+            x[s] = mean
             P[s, s] = cfg[CFG_PRIOR_SD + i] ** 2
 
 
