@@ -136,9 +136,56 @@ def test_main_job_writes_the_nominal_table_and_the_robot_as_it_is(tmp_path, caps
     assert robot["settings"]["model_error"] == {"mass_fraction": 0.1, "com_offset_m": 0.01}
     # The second table: the robot's estimators with the paper's and the robust controller.
     assert [(r["estimator"], r["controller"]) for r in robot["results"]] == [("truth", "lqr"), ("complementary", "lqr")]
+    # The study's size, in both outputs: 2 x 2 pairs and 1 x 2 on the robot as it is, 1 trial each.
+    assert doc["study"] == {"tables": 2, "pairs": 6, "trials_per_pair": 1, "seconds_per_trial": 0.5,
+                            "trials": 6, "trial_seconds_at_most": 3.0}
     md = (out / "compare.md").read_text()
     assert "## The robot as modelled" in md and "## The robot as it is" in md
+    assert md.startswith("Study: 6 trials of 0.5 s after the release (2 estimators x 2 controllers x 1 "
+                         "trials + 2 estimators x 1 controllers x 1 trials); balanced means still up 0.5 s")
+    assert "`ranger-est balance --compare --full --out DIR`" in md
     assert json.loads((out / "compare.json").read_text())["robot_as_it_is"]["settings"]["friction"] == "hardware"
+
+
+def _studies_run(monkeypatch, argv):
+    """The (config, estimators, controllers, trials) of every comparison ``argv`` runs, without
+    running them (``compare`` recorded, ``write_comparison`` skipped)."""
+    from ranger_est.cli import balance
+
+    runs = []
+
+    def fake_compare(config, estimators, controllers, seed, trials, **_):
+        runs.append((config, list(estimators), list(controllers), trials))
+        return None
+
+    monkeypatch.setattr(balance, "compare", fake_compare)
+    monkeypatch.setattr("ranger_est.reports.closed_loop.write_comparison", lambda *a, **k: {})
+    monkeypatch.setattr("ranger_est.reports.closed_loop.main_job_json",
+                        lambda *a: {"config": {}, "robot_as_it_is": {"config": {}}})
+    assert main(argv + ["--json"]) == 0
+    return runs
+
+
+def test_compare_defaults_are_the_small_study_and_full_is_the_full_one(monkeypatch, capsys):
+    # The README's first command: lqr and robust, 16 trials of 30 s, then the robot as it is.
+    (nominal, robot) = _studies_run(monkeypatch, ["balance", "--compare", "--out", "x"])
+    assert nominal[1:] == (["truth", "legacy", "complementary", "ekf"], ["lqr", "robust"], 16)
+    assert nominal[0].balance_s == 30.0 and nominal[0].settings()["friction"] == "off"
+    assert robot[1:] == (["truth", "complementary", "ekf"], ["lqr", "robust"], 16)
+    assert robot[0].balance_s == 30.0 and robot[0].settings()["friction"] == "hardware"
+    # --full: every controller and 60 s trials (the robot as it is keeps its two controllers).
+    (nominal, robot) = _studies_run(monkeypatch, ["balance", "--compare", "--full", "--out", "x"])
+    assert nominal[2] == ["standby", "lqr", "lqr-relaxed", "lqr-theta", "lqg", "robust"]
+    assert (nominal[0].balance_s, nominal[3], robot[0].balance_s, robot[2]) == (60.0, 16, 60.0, ["lqr", "robust"])
+    # Explicit flags override either study's defaults.
+    (nominal, _) = _studies_run(monkeypatch, ["balance", "--compare", "--full", "--seconds", "45", "--trials",
+                                              "20", "--controllers", "lqr", "--out", "x"])
+    assert (nominal[0].balance_s, nominal[2], nominal[3]) == (45.0, ["lqr"], 20)
+
+
+def test_full_applies_to_compare_only(capsys):
+    assert main(["balance", "--estimator", "truth", "--full"]) == 2
+    assert "--full applies to --compare" in capsys.readouterr().err
 
 
 def test_compare_json_is_strict_and_echoes_every_setting(tmp_path, capsys):

@@ -3,6 +3,7 @@
     ranger-est balance --estimator ekf --controller robust --trials 20 --json
     ranger-est balance --estimator ekf --controller robust --friction hardware --model-error 0.1,0.01
     ranger-est balance --compare --out results/balance       # the main job: the nominal robot and the robot as it is
+    ranger-est balance --compare --full --out results/full   # the full study: every controller, 60 s trials
     ranger-est balance --compare --estimators ekf,truth --controllers robust --friction hardware --out DIR
     ranger-est balance --estimator ekf --trials 200 --scheduler tcp://HOST:8786   # on a Dask cluster
 """
@@ -31,9 +32,19 @@ from ..loop.monte_carlo import compare, run_study, summarize
 from ..sensors.profiles import DEFAULT_PROFILE
 from .common import add_calibration_option, add_plugin_option, print_json, read_calibration_option
 
-#: Estimators and controllers ``--compare`` runs when they are registered.
+#: Estimators ``--compare`` runs when they are registered.
 COMPARE_ESTIMATORS = ("truth", "legacy", "complementary", "ekf")
-COMPARE_CONTROLLERS = ("standby", "lqr", "lqr-relaxed", "lqr-theta", "lqg", "robust")
+#: The default study's controllers: the paper's final design and the robust one, the two that
+#: tell the paper's story (docs/closed_loop.md, "The main job's size"), with its trial length, s,
+#: and trials per pair (16: a Wilson 95 % interval of at most +-20 %, README).
+COMPARE_CONTROLLERS = ("lqr", "robust")
+COMPARE_SECONDS = 30.0
+COMPARE_TRIALS = 16
+#: ``--compare --full``: every controller, 60 s trials (the default study before this change, CHANGELOG).
+FULL_CONTROLLERS = ("standby", "lqr", "lqr-relaxed", "lqr-theta", "lqg", "robust")
+FULL_SECONDS = 60.0
+#: Trial length of a single study, s.
+SINGLE_SECONDS = 60.0
 #: The main job's second table, the robot as it is: the estimators that use the robot's sensors
 #: and the oracle, with the paper's controller and the robust one (fewer pairs than the nominal
 #: table, to keep the main job's time: docs/closed_loop.md).
@@ -56,13 +67,18 @@ def register(subparsers) -> None:
     p.add_argument("--estimator", help="estimator in the loop (required unless --compare)")
     p.add_argument("--controller", default="lqr", help="controller (default: lqr, the paper's final design)")
     p.add_argument("--compare", action="store_true",
-                   help="every estimator x controller on the same trials; writes tables, figures, a log")
+                   help="estimators x controllers on the same trials; writes tables, figures, a log "
+                        f"(default: {', '.join(COMPARE_CONTROLLERS)}, {COMPARE_SECONDS:g} s trials)")
+    p.add_argument("--full", action="store_true",
+                   help=f"--compare: the full study, every controller ({', '.join(FULL_CONTROLLERS)}) and "
+                        f"{FULL_SECONDS:g} s trials; --controllers, --seconds, --trials still override")
     p.add_argument("--out", help="output directory of --compare")
     p.add_argument("--force", action="store_true", help="overwrite existing --compare outputs")
     p.add_argument("--trials", type=int, default=None,
-                   help="trials per pair (default: 20; --compare: 16)")
-    p.add_argument("--seconds", type=float, default=60.0,
-                   help="time a trial must stay up after the release to count as balanced, s (default 60)")
+                   help=f"trials per pair (default: 20; --compare: {COMPARE_TRIALS})")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="time a trial must stay up after the release to count as balanced, s (default "
+                        f"{SINGLE_SECONDS:g}; --compare: {COMPARE_SECONDS:g}; --compare --full: {FULL_SECONDS:g})")
     p.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
     p.add_argument("--workers", type=int, default=None,
                    help="worker processes (default: the cores available; 1 runs in this process)")
@@ -86,7 +102,8 @@ def register(subparsers) -> None:
     p.add_argument("--estimators", default=None, metavar="A,B",
                    help="--compare: only these estimators (default: " + ",".join(COMPARE_ESTIMATORS) + ")")
     p.add_argument("--controllers", default=None, metavar="X,Y",
-                   help="--compare: only these controllers (default: " + ",".join(COMPARE_CONTROLLERS) + ")")
+                   help="--compare: only these controllers (default: " + ",".join(COMPARE_CONTROLLERS)
+                        + "; --full: " + ",".join(FULL_CONTROLLERS) + ")")
     p.add_argument("--no-robot-table", action="store_true",
                    help="--compare: skip the second table, the robot as it is (run when neither "
                         "--friction nor --model-error is given)")
@@ -98,12 +115,12 @@ def register(subparsers) -> None:
     p.set_defaults(handler=_balance)
 
 
-def _config(args: argparse.Namespace) -> ClosedLoopConfig:
-    if not (args.seconds > 0.0) or not math.isfinite(args.seconds):
-        raise ValueError(f"--seconds must be a positive duration, got {args.seconds!r}")
+def _config(args: argparse.Namespace, seconds: float) -> ClosedLoopConfig:
+    if not (seconds > 0.0) or not math.isfinite(seconds):
+        raise ValueError(f"--seconds must be a positive duration, got {seconds!r}")
     if args.seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
-    config = ClosedLoopConfig(balance_s=args.seconds, procedure=HandlingProcedure(release=args.release),
+    config = ClosedLoopConfig(balance_s=seconds, procedure=HandlingProcedure(release=args.release),
                               hip_encoder=args.hip_encoder, model_error=_model_error(args.model_error))
     if args.x_axis:
         config = config.with_sensors(config.sensors.with_x_axis())
@@ -207,14 +224,14 @@ def _single(args: argparse.Namespace, executor: Executor | None) -> int:
     if not args.estimator:
         raise ValueError("give --estimator NAME (or --compare --out DIR)")
     for flag, value in (("--estimators", args.estimators), ("--controllers", args.controllers),
-                        ("--no-robot-table", args.no_robot_table or None)):
+                        ("--no-robot-table", args.no_robot_table or None), ("--full", args.full or None)):
         if value is not None:
             raise ValueError(f"{flag} applies to --compare; a single study takes --estimator and --controller")
     trials = 20 if args.trials is None else args.trials
     if trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {trials}")
     _check_names([args.estimator], [args.controller])
-    config = _config(args)
+    config = _config(args, SINGLE_SECONDS if args.seconds is None else args.seconds)
     pair = (args.estimator, args.controller)
     start = time.perf_counter()
     results = run_study(config, [pair], args.seed, trials, executor=executor, workers=args.workers,
@@ -247,12 +264,12 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
         raise ValueError("--compare needs --out DIR")
     if args.estimator:
         raise ValueError("--compare runs every estimator; drop --estimator")
-    trials = 16 if args.trials is None else args.trials
+    trials = COMPARE_TRIALS if args.trials is None else args.trials
     if trials < 1:
         raise ValueError(f"--trials must be a positive integer, got {trials}")
     registered = estimators_available()
     wanted = _names(args.estimators, COMPARE_ESTIMATORS, "--estimators")
-    controllers = _names(args.controllers, COMPARE_CONTROLLERS, "--controllers")
+    controllers = _names(args.controllers, FULL_CONTROLLERS if args.full else COMPARE_CONTROLLERS, "--controllers")
     if args.estimators is not None:
         _check_names(wanted, controllers)
     else:
@@ -261,7 +278,8 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     missing = [e for e in wanted if e not in registered]
     from ..reports.closed_loop import main_job_json, main_job_markdown, write_comparison
 
-    config = _config(args)
+    seconds = (FULL_SECONDS if args.full else COMPARE_SECONDS) if args.seconds is None else args.seconds
+    config = _config(args, seconds)
     start = time.perf_counter()
     comparison = compare(config, estimators, controllers, args.seed, trials, executor=executor,
                          workers=args.workers, progress=args.progress)
@@ -272,7 +290,9 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     if nominal and not args.no_robot_table and robot_estimators and robot_controllers:
         robot = compare(config.robot_as_it_is(), robot_estimators, robot_controllers, args.seed, trials,
                         executor=executor, workers=args.workers, progress=args.progress)
-    written = write_comparison(args.out, comparison, robot=robot, force=args.force)
+    note = "" if args.full else (f"The full study (every controller, {FULL_SECONDS:g} s trials): "
+                                 "`ranger-est balance --compare --full --out DIR`.")
+    written = write_comparison(args.out, comparison, robot=robot, force=args.force, note=note)
     doc = main_job_json(comparison, robot)
     doc.pop("config")
     if robot is not None:
@@ -283,7 +303,7 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     if args.json:
         print_json(doc)
         return 0
-    print(main_job_markdown(comparison, robot), end="")
+    print(main_job_markdown(comparison, robot, note), end="")
     if missing:
         print(f"not registered (left out): {', '.join(missing)}")
     print(f"wrote {', '.join(sorted(written))} to {args.out} in {time.perf_counter() - start:.0f} s")

@@ -44,6 +44,33 @@ def comparison_json(comparison: Comparison) -> dict:
     }
 
 
+def study_size(comparison: Comparison, robot: Comparison | None = None) -> dict:
+    """The size of a study (one comparison, or the main job's two tables): tables, pairs, trials
+    per pair, trial length (s after the release), trials in all and their simulated seconds (the
+    upper bound: a trial that falls ends there)."""
+    tables = [comparison] if robot is None else [comparison, robot]
+    trials = sum(len(c.summaries) * c.trials for c in tables)
+    return {
+        "tables": len(tables),
+        "pairs": sum(len(c.summaries) for c in tables),
+        "trials_per_pair": comparison.trials,
+        "seconds_per_trial": comparison.config.balance_s,
+        "trials": trials,
+        "trial_seconds_at_most": sum(len(c.summaries) * c.trials * c.config.balance_s for c in tables),
+    }
+
+
+def study_size_markdown(comparison: Comparison, robot: Comparison | None = None) -> str:
+    """One line stating the study's size (:func:`study_size`)."""
+    tables = [comparison] if robot is None else [comparison, robot]
+    parts = [f"{len(c.estimators)} estimators x {len(c.controllers)} controllers x {c.trials} trials"
+             for c in tables]
+    size = study_size(comparison, robot)
+    return (f"Study: {size['trials']} trials of {comparison.config.balance_s:g} s after the release "
+            f"({' + '.join(parts)}); balanced means still up {comparison.config.balance_s:g} s after "
+            "the release.")
+
+
 def _conditions(config: ClosedLoopConfig) -> str:
     s = config.settings()
     error = s["model_error"]
@@ -84,10 +111,11 @@ def comparison_markdown(comparison: Comparison, title: str | None = None) -> str
         )
     best = comparison.best_pair()
     s = comparison.summaries[best]
+    notes = ("The lqg controller runs its own Kalman filter: its rows are the same for every estimator, "
+             "and its theta error is its filter's. " if "lqg" in comparison.controllers else "")
     lines += ["", f"Best pair: {best[0]} + {best[1]}, {100 * s.balanced_fraction:.0f} % balanced.",
-              "The lqg controller runs its own Kalman filter: its rows are the same for every "
-              "estimator, and its theta error is its filter's. Non-finite: balance-mode ticks whose "
-              "estimate was not finite (the controller then commands no torque)."]
+              notes + "Non-finite: balance-mode ticks whose estimate was not finite (the controller "
+              "then commands no torque)."]
     return "\n".join(lines) + "\n"
 
 
@@ -101,26 +129,32 @@ NOMINAL_TITLE = "The robot as modelled (Table 1 masses, no hip friction)"
 ROBOT_TITLE = "The robot as it is (hardware-facts hip friction, masses +-10 %, centres of mass +-1 cm)"
 
 
-def main_job_markdown(comparison: Comparison, robot: Comparison | None = None) -> str:
-    """The comparison's table, and with ``robot`` a second one for the robot as it is."""
+def main_job_markdown(comparison: Comparison, robot: Comparison | None = None, note: str = "") -> str:
+    """The study's size (followed by ``note`` if given), the comparison's table, and with
+    ``robot`` a second one for the robot as it is."""
+    head = study_size_markdown(comparison, robot) + (f" {note}" if note else "") + "\n\n"
     if robot is None:
-        return comparison_markdown(comparison)
-    return comparison_markdown(comparison, NOMINAL_TITLE) + "\n" + comparison_markdown(robot, ROBOT_TITLE)
+        return head + comparison_markdown(comparison)
+    return head + comparison_markdown(comparison, NOMINAL_TITLE) + "\n" + comparison_markdown(robot, ROBOT_TITLE)
 
 
 def main_job_json(comparison: Comparison, robot: Comparison | None = None) -> dict:
-    """:func:`comparison_json`, with ``robot``'s under ``"robot_as_it_is"``."""
+    """:func:`comparison_json` with the study's size (:func:`study_size`) under ``"study"``, and
+    ``robot``'s comparison under ``"robot_as_it_is"``."""
     doc = comparison_json(comparison)
+    doc["study"] = study_size(comparison, robot)
     if robot is not None:
         doc["robot_as_it_is"] = comparison_json(robot)
     return doc
 
 
 def write_comparison(out_dir, comparison: Comparison, *, robot: Comparison | None = None,
-                     force: bool = False) -> dict[str, str]:
+                     force: bool = False, note: str = "") -> dict[str, str]:
     """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``; with
     ``robot``, the robot-as-it-is comparison's table joins both tables (its own figures are not
     drawn).
+
+    ``note`` follows the study's size in compare.md (e.g. how to run the full study).
 
     Each file appears whole or not at all (temporary file and rename); an existing file is
     replaced only with ``force``. The figures re-run trial 0 recorded: the paper's ``lqr`` with
@@ -146,7 +180,7 @@ def write_comparison(out_dir, comparison: Comparison, *, robot: Comparison | Non
             f.write(data)
         written[name] = str(out / name)
 
-    put("compare.md", main_job_markdown(comparison, robot).encode())
+    put("compare.md", main_job_markdown(comparison, robot, note).encode())
     put("compare.json", (strict_json.dumps(main_job_json(comparison, robot), sort_keys=True) + "\n").encode())
     config, seed = comparison.config, comparison.seed
     best = comparison.best_pair()
