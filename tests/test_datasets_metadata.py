@@ -136,3 +136,52 @@ def test_a_killed_writers_part_file_is_removed_by_the_next_write_a_live_ones_is_
         f.write(b"whole")
     assert sorted(os.listdir(tmp_path)) == ["x.mcap", "x.mcap.csv"]
     assert (tmp_path / "x.mcap").read_bytes() == b"whole"
+
+
+def _raw_metadata(path) -> dict[str, dict[str, str]]:
+    """Every MCAP metadata record of ``path`` as written: name -> {key: JSON text}."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+
+
+def test_metadata_records_are_strict_json_and_non_finite_floats_read_back(tmp_path):
+    from dataclasses import replace
+
+    from ranger_est import strict_json
+    from ranger_est.datasets import read_dataset, write_dataset
+    from ranger_est.datasets.log_writer import LogWriter
+
+    dataset = make_dataset(10)
+    notes = {"gain": float("nan"), "limits": (float("inf"), -float("inf")), "trace": np.array([1.5, np.nan])}
+    dataset = replace(dataset, metadata=replace(dataset.metadata, notes=notes))
+    path = tmp_path / "nonfinite.mcap"
+    write_dataset(path, dataset)
+    raw = _raw_metadata(path)["ranger_est"]
+    for key, text in raw.items():
+        strict_json.loads(text)  # raises on a NaN or Infinity token
+    assert json.loads(raw["notes"])["gain"] == {"__float__": "nan"}
+    back = read_dataset(path).metadata.notes
+    assert np.isnan(back["gain"]) and back["limits"] == (np.inf, -np.inf)
+    assert back["trace"].dtype == np.float64 and back["trace"][0] == 1.5 and np.isnan(back["trace"][1])
+    # Other metadata records (replay, salvage reports) take the same encoding.
+    with LogWriter(tmp_path / "r.mcap", dataset.metadata) as log:
+        log.add_record("ranger_est.test", {"rms": float("nan"), "peak": [1.0, float("inf")]})
+    record = _raw_metadata(tmp_path / "r.mcap")["ranger_est.test"]
+    assert strict_json.loads(record["rms"]) == {"__float__": "nan"}
+    assert strict_json.loads(record["peak"]) == [1.0, {"__float__": "inf"}]
+
+
+def test_older_metadata_with_nan_tokens_still_reads():
+    # A log written before the strict encoding (or by hand) may hold bare NaN/Infinity tokens.
+    from ranger_est.datasets.mcap_records import decode_record
+
+    record = make_dataset(10).metadata.to_record({1: "/ranger/frames"})
+    record["notes"] = '{"gain": NaN, "limits": [Infinity, -Infinity]}'
+    meta, topics = LogMetadata.from_record(record)
+    assert np.isnan(meta.notes["gain"]) and meta.notes["limits"] == [np.inf, -np.inf]
+    assert topics == {1: "/ranger/frames"}
+    decoded = decode_record({"rms": "NaN", "peak": "[1.0, Infinity]"})
+    assert np.isnan(decoded["rms"]) and decoded["peak"] == [1.0, np.inf]
+

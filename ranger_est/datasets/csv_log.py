@@ -78,7 +78,7 @@ def export_csv(
         if reader.metadata is not None:
             doc = reader.metadata.to_document({})
             doc.pop("topics")
-            f.write(_METADATA_PREFIX + json.dumps(doc, sort_keys=True) + "\n")
+            f.write(_METADATA_PREFIX + json.dumps(doc, sort_keys=True, allow_nan=False) + "\n")
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(frame_names + [TRUTH_PREFIX + n for n in truth_names])
         for block in reader.ticks(block_size=1024):

@@ -8,7 +8,6 @@ chunks of :data:`CHUNK_SIZE` uncompressed bytes, so a crash loses at most one ch
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from pathlib import Path
@@ -21,7 +20,7 @@ from ..errors import ParameterError
 from ..fusion.base import INNOVATION_FIELDS, Estimate
 from .atomic import atomic_output
 from .codec import MAX_T_MS, codec
-from .metadata import METADATA_NAME, LogMetadata, to_jsonable
+from .metadata import METADATA_NAME, LogMetadata, record_text
 from .schema import schema_file, schema_name
 from .topics import FRAMES_TOPIC, TRUTH_TOPIC, error_topic, estimate_topic, extra_topic, topic_kind
 
@@ -167,7 +166,7 @@ class LogWriter:
 
     def add_record(self, name: str, document: dict) -> None:
         """Add a metadata record whose values are the JSON texts of ``document``'s entries."""
-        self._mcap.add_metadata(name, {k: json.dumps(to_jsonable(v), sort_keys=True) for k, v in document.items()})
+        self._mcap.add_metadata(name, {k: record_text(v) for k, v in document.items()})
 
     def close(self) -> None:
         """Finish the file (summary, indexes) and move it into place."""

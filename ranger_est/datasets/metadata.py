@@ -6,6 +6,12 @@ entry of :func:`ranger_est.datasets.schema.metadata_schema`. Parameter records (
 dataclasses such as :class:`ranger_est.model.RobotParameters`) are stored as
 ``{"__dataclass__": "module.Class", "fields": {...}}`` and rebuilt on reading; tuples, numpy
 arrays and non-finite floats are tagged so the round trip is exact.
+
+Every value is strict JSON (RFC 8259, which has no NaN or infinity; ``jq`` and most parsers reject
+Python's bare ``NaN``/``Infinity`` tokens): a non-finite float is the tagged object
+``{"__float__": "nan"}`` (``"inf"``, ``"-inf"``), read back as the same float, and the writer
+refuses a bare token (:func:`record_text`). Logs written with such tokens (a value that bypassed
+the tags) still read: the reader takes ``NaN``, ``Infinity`` and ``-Infinity`` as those floats.
 """
 
 from __future__ import annotations
@@ -67,6 +73,12 @@ _TAGS = {
     "__tuple__": {"__tuple__"},
 }
 _FLOAT_TEXTS = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+def record_text(value) -> str:
+    """The strict JSON text of one metadata entry (:func:`to_jsonable`, sorted keys); a non-finite
+    float that escaped the ``__float__`` tag is an error, never a ``NaN`` token."""
+    return json.dumps(to_jsonable(value), sort_keys=True, allow_nan=False)
 
 
 @cache
@@ -298,11 +310,12 @@ class LogMetadata:
 
     def to_record(self, topics: dict[int, str]) -> dict[str, str]:
         """The MCAP metadata map: each value the JSON text of one document entry."""
-        return {k: json.dumps(v, sort_keys=True) for k, v in self.to_document(topics).items()}
+        return {k: json.dumps(v, sort_keys=True, allow_nan=False) for k, v in self.to_document(topics).items()}
 
     @classmethod
     def from_record(cls, record: dict[str, str]) -> tuple[LogMetadata, dict[int, str]]:
-        """Parse an MCAP metadata map; returns the metadata and the channel id -> topic map."""
+        """Parse an MCAP metadata map; returns the metadata and the channel id -> topic map (older
+        logs' bare ``NaN``/``Infinity`` tokens read as those floats: module docstring)."""
         doc = {}
         for key, text in record.items():
             try:
