@@ -159,7 +159,7 @@ def test_metadata_records_are_strict_json_and_non_finite_floats_read_back(tmp_pa
     path = tmp_path / "nonfinite.mcap"
     write_dataset(path, dataset)
     raw = _raw_metadata(path)["ranger_est"]
-    for key, text in raw.items():
+    for text in raw.values():
         strict_json.loads(text)  # raises on a NaN or Infinity token
     assert json.loads(raw["notes"])["gain"] == {"__float__": "nan"}
     back = read_dataset(path).metadata.notes
