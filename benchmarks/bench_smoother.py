@@ -4,14 +4,20 @@ its accuracy and consistency against the filter's over seeded standard datasets.
 * Speed: ``replay LOG --estimators ekf`` against ``replay LOG --estimators ekf --smooth`` of the
   same 10 min ``balance`` log (20 s with ``--quick``), wall clock and process CPU time, each run
   once after a warm-up on a short log; target: smoothed / filtered <= 2.
-* Accuracy: per dataset (``balance``, ``walking``) and seed, the filtered and smoothed EKF of the
-  batch path (:func:`ranger_est.fusion.smoothing.smooth_run`, equal to replay's, tested): θ RMS
-  over the whole log and after the calibration hold, and the NEES of [θ, θ̇, φ, φ̇] after the
-  hold (its mean, and the fraction of ticks inside the two-sided 95 % χ²(4) band). Target:
-  smoothed θ RMS <= 0.75 x filtered. 10 seeds x 600 s each (``python benchmarks/bench_smoother.py
-  --seeds 10 --seconds 600``); 1 seed x 60 s with ``--quick``.
+* Accuracy: per dataset (``balance``, ``walking``; ``rest`` on request) and seed, the filtered
+  and smoothed EKF of the batch path (:func:`ranger_est.fusion.smoothing.smooth_run`, equal to
+  replay's, tested): θ RMS over the whole log and after the calibration hold, the NEES of
+  [θ, θ̇, φ, φ̇] after the hold (its mean, and the fraction of ticks inside the two-sided 95 %
+  χ²(4) band), and the filter's NIS over the log as replay scores it
+  (:class:`ranger_est.datasets.consistency.ConsistencyScore`: the fraction of ticks with an
+  update whose NIS is inside its 95 % χ² band, the mean per degree of freedom). Targets: smoothed
+  θ RMS <= 0.75 x filtered; NIS in band on >= 90 % of the ticks. 10 seeds x 600 s each
+  (``python benchmarks/bench_smoother.py --only accuracy --seeds 10 --seconds 600``); 1 seed x
+  60 s with ``--quick``. The script uses only the public API, so the same file measures an older
+  checkout (``PYTHONPATH=OLD python benchmarks/bench_smoother.py ...``).
 
     python benchmarks/bench_smoother.py [--quick] [--seeds N] [--seconds S] [--only speed|accuracy]
+                                        [--datasets balance,walking,rest]
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ranger_est.datasets import scenarios
+from ranger_est.datasets.consistency import ConsistencyScore
 from ranger_est.datasets.dataset import write_dataset
 from ranger_est.datasets.replay import estimator_context, replay
 from ranger_est.fusion import registry
@@ -83,16 +90,21 @@ def accuracy_of(name: str, seed: int, seconds: float) -> dict:
     for label, est in (("filtered", filtered), ("smoothed", smoothed)):
         state = np.stack([est[n] for n in _STATE], axis=-1)
         err = state - x
-        e2 = nees(err[after], est.covariance[after])
+        e2 = nees(err[after], est.covariance[after]) if after.any() else np.full(0, np.nan)
         row[label] = {
             "rmse_theta_rad": float(np.sqrt(np.mean(err[:, 0] ** 2))),
-            "rmse_theta_after_hold_rad": float(np.sqrt(np.mean(err[after, 0] ** 2))),
-            "mean_nees": float(np.nanmean(e2)),
-            "nees_in_band_fraction": float(np.mean((e2 >= lo) & (e2 <= hi))),
+            "rmse_theta_after_hold_rad": float(np.sqrt(np.mean(err[after, 0] ** 2))) if after.any() else None,
+            "mean_nees": float(np.mean(e2)) if len(e2) else None,
+            "nees_in_band_fraction": float(np.mean((e2 >= lo) & (e2 <= hi))) if len(e2) else None,
         }
+    score = ConsistencyScore()
+    score.add_block(filtered["gated"], filtered.innovations)
+    consistency = score.summary()
+    row["filtered"]["nis_in_band_fraction"] = consistency["nis_in_band_fraction"]
+    row["filtered"]["mean_nis_per_dof"] = consistency["mean_nis_per_dof"]
     row["ratio_rmse_theta"] = row["smoothed"]["rmse_theta_rad"] / row["filtered"]["rmse_theta_rad"]
     row["ratio_rmse_theta_after_hold"] = (row["smoothed"]["rmse_theta_after_hold_rad"]
-                                          / row["filtered"]["rmse_theta_after_hold_rad"])
+                                          / row["filtered"]["rmse_theta_after_hold_rad"] if after.any() else None)
     return row
 
 
@@ -129,7 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=None, help="accuracy: seeds per dataset")
     parser.add_argument("--seconds", type=float, default=None, help="accuracy: seconds per dataset")
     parser.add_argument("--only", choices=("speed", "accuracy"), default=None)
+    parser.add_argument("--datasets", default="balance,walking",
+                        help="accuracy: comma-separated scenarios (balance, walking, rest)")
     args = parser.parse_args(argv)
+    datasets = [d.strip() for d in args.datasets.split(",") if d.strip()]
     if args.only != "accuracy":
         for row in bench_smoothing_speed(args.quick):
             print(row["name"] + ": " + row["notes"])
@@ -137,14 +152,16 @@ def main(argv: list[str] | None = None) -> int:
         seeds = args.seeds or (1 if args.quick else 10)
         seconds = args.seconds or (60.0 if args.quick else 600.0)
         rows = []
-        for name in ("balance", "walking"):
+        for name in datasets:
             for seed in range(1, seeds + 1):
                 rows.append(accuracy_of(name, seed, seconds))
                 print(json.dumps(rows[-1]), flush=True)
-        for name in ("balance", "walking"):
-            ratios = [r["ratio_rmse_theta"] for r in rows if r["dataset"] == name]
-            print(f"{name}: smoothed/filtered theta RMS worst {max(ratios):.3f} mean {np.mean(ratios):.3f} "
-                  f"over {len(ratios)} seeds x {seconds:g} s")
+        for name in datasets:
+            mine = [r for r in rows if r["dataset"] == name]
+            ratios = [r["ratio_rmse_theta"] for r in mine]
+            nis = [r["filtered"]["nis_in_band_fraction"] for r in mine]
+            print(f"{name}: smoothed/filtered theta RMS worst {max(ratios):.3f} mean {np.mean(ratios):.3f}; "
+                  f"NIS in band {min(nis):.3f}-{max(nis):.3f} over {len(ratios)} seeds x {seconds:g} s")
     return 0
 
 
