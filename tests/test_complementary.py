@@ -29,6 +29,7 @@ from ranger_est.model.parameters import RobotParameters
 from ranger_est.model.truth_record import balance_truth
 from ranger_est.records import ROBOT_MODES, empty_frames
 from ranger_est.sensors import SensorSuite, SensorSuiteParameters
+from ranger_est.sensors.gyro import gyro_codes_to_rate_rad_s
 from ranger_est.sim.balance_truth import generate_balance_truth
 from ranger_est.sim.gait import GaitParameters, walking_truth
 from ranger_est.sim.rest import rest_truth
@@ -459,8 +460,11 @@ def test_nan_readings_set_input_missing_and_keep_integrating(balance):
     assert np.all(np.isnan(frames["accel_x_adc"])) and not clean["input_missing"].any()
 
 
-def test_integrates_only_while_a_foot_is_on_the_ground():
-    """C-4: gyro rates while the robot is carried (no foot loaded) are not integrated."""
+def test_integrates_without_a_loaded_foot_and_flags_it():
+    """A robot carried (no foot loaded): the paper stops integrating (C-4), which freezes theta at
+    a value that no longer means anything; the filter integrates the gyros on, exactly (no
+    reference pulls it: each tick adds dt * rate), keeps phi on the hip encoder, and flags
+    every such tick ``no_ground_reference``."""
     nominal = SensorSuiteParameters().nominal
     n = 400
     frames = empty_frames(n)
@@ -481,7 +485,11 @@ def test_integrates_only_while_a_foot_is_on_the_ground():
     est = ComplementaryFilter(nominal, ComplementaryParameters(use_pendulum=False)).run(frames)
     theta = est["theta"]
     assert theta[199] == pytest.approx(200 * nominal.dt_s * rate, rel=0.02)
-    assert np.all(theta[200:] == theta[199])
+    measured = float(gyro_codes_to_rate_rad_s(code, nominal.gyro))  # the code's rate, quantisation included
+    expected = theta[199] + np.arange(1, n - 199) * nominal.dt_s * measured
+    np.testing.assert_allclose(theta[200:], expected, rtol=0, atol=1e-12)
+    assert est["no_ground_reference"][:200].sum() == 0 and est["no_ground_reference"][200:].all()
+    assert np.abs(est["phi"][200:]).max() < 1e-3  # the hip encoder holds phi at its reading, 0
 
 
 def test_calibration_pose_and_gyro_offsets_in_rad_s(walk, walk_estimates):

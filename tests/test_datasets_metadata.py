@@ -70,7 +70,7 @@ def test_a_valid_document_round_trips_with_its_records():
         ({"mode": "running"}, r"mode must be 'balance' or 'walking'"),
         ({"source": 5}, r"metadata field source: holds the int 5"),
         ({"schema_version": True}, r"log schema version True is not readable"),
-        ({"schema_version": 3}, r"log schema version 3 is not readable"),
+        ({"schema_version": 4}, r"log schema version 4 is not readable"),
         ({"colour": "red"}, r"unknown key\(s\) colour"),
         ({"scenario_parameters": [1]}, r"scenario_parameters: holds the list \[1\]"),
     ],

@@ -45,7 +45,7 @@ def test_schemas_are_valid_draft_2020_12(kind):
 def test_field_tables_are_the_source_of_the_schemas():
     assert list(S.load_schema("frame")["properties"])[:-1] == [f.name for f in FRAME_FIELDS]
     assert list(S.load_schema("truth")["properties"])[:-1] == [f.name for f in TRUTH_FIELDS]
-    v1_names = [n for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
+    v1_names = [n for n, _, _ in ESTIMATE_FIELDS if n != "no_ground_reference"] + [f.name for f in S.COVARIANCE_FIELDS]
     names = [S.ESTIMATE_UNIT_NAMES.get(n, n) for n, _, _ in ESTIMATE_FIELDS] + [f.name for f in S.COVARIANCE_FIELDS]
     innovations = [n for n, _, _ in INNOVATION_FIELDS]
     assert list(S.load_schema("estimate")["properties"])[:-1] == names + innovations
@@ -55,6 +55,10 @@ def test_field_tables_are_the_source_of_the_schemas():
                                      b'"reset_applied": 0, "theta": 0.1}'], "test")
     assert back["theta_rad"][0] == 0.1 and np.isnan(back["nis"][0])
     assert "nis" not in S.load_schema("estimate")["required"]
+    # Version 3 added no_ground_reference, optional with default 0: a v1 or v2 estimate reads 0.
+    assert back["no_ground_reference"][0] == 0
+    assert "no_ground_reference" not in S.load_schema("estimate", 2)["properties"]
+    assert S.load_schema("estimate")["properties"]["no_ground_reference"]["default"] == 0
     assert S.load_schema("frame")["required"] == ["t_ms"]
 
 
@@ -173,8 +177,8 @@ def test_metadata_rejects_foreign_classes_and_unknown_versions():
     with pytest.raises(LogError, match="not part of ranger_est"):
         from_jsonable({"__dataclass__": "os.path.Thing", "fields": {}})
     record = LogMetadata(source="csv").to_record({})
-    record["schema_version"] = "3"
-    with pytest.raises(LogError, match="version 3 is not readable"):
+    record["schema_version"] = "4"
+    with pytest.raises(LogError, match="version 4 is not readable"):
         LogMetadata.from_record(record)
     assert from_jsonable(to_jsonable((1.5, [2, None]))) == (1.5, [2, None])
 

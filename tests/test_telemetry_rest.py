@@ -44,20 +44,30 @@ def _drift_after_2s(data, est):
 @pytest.mark.parametrize("name", ["complementary", "ekf"])
 def test_theta_holds_at_rest_without_a_calibration_mode(rest_log, name):
     """Target: within 5 mrad of the value at 2 s for the whole log (before: the EKF drifted
-    219 mrad; measured now: complementary 0.0, EKF 0.9 mrad)."""
+    219 mrad; the complementary filter, which did not integrate without a loaded foot, stayed
+    at exactly its initial value; measured now: complementary 4.9, EKF 2.9 mrad). The
+    complementary filter integrates (theta moves by the offset's integral until rest is
+    detected, 1.2 s) and flags every tick of the unloaded robot ``no_ground_reference``."""
     _, data = rest_log
     est = _run(data, name)
     assert _drift_after_2s(data, est) < 5e-3
+    if name == "complementary":
+        assert est["no_ground_reference"].all()
+        t = (data.frames["t_ms"] - data.frames["t_ms"][0]) / 1000.0
+        early = est["theta"][np.argmax(t >= 1.0)] - est["theta"][0]
+        assert early == pytest.approx(GYRO_OFFSET_RAD_S * 1.0, rel=0.3)  # the offset, integrated
     # The offset is learnt: the outer gyro bias estimate at the end is the simulated offset
     # to within 3 standard errors of the ~100 readings of the last rest blocks.
     assert est["gyro_bias_outer_rad_s"][-1] == pytest.approx(GYRO_OFFSET_RAD_S, abs=3 * GYRO_NOISE_RAD_S / np.sqrt(100))
 
 
-def test_without_rest_detection_the_ekf_integrates_the_offset(rest_log):
-    """The mechanism: with rest detection off, the EKF's theta drifts at about the offset, as
-    issue 12 measured (0.229 rad in 22 s)."""
+@pytest.mark.parametrize("name", ["complementary", "ekf"])
+def test_without_rest_detection_theta_integrates_the_offset(rest_log, name):
+    """The mechanism: with rest detection off, theta drifts at about the offset, as issue 12
+    measured of the EKF (0.229 rad in 22 s): the gyros are integrated over the time between the
+    sparse log's frames, not per frame at the loop's tick."""
     _, data = rest_log
-    drift = _drift_after_2s(data, _run(data, "ekf", rest=False))
+    drift = _drift_after_2s(data, _run(data, name, rest=False))
     seconds = (data.frames["t_ms"][-1] - data.frames["t_ms"][0]) / 1000.0 - 2.0
     assert drift == pytest.approx(abs(GYRO_OFFSET_RAD_S) * seconds, rel=0.2)
 
@@ -157,3 +167,4 @@ def test_rest_options_are_checked():
         rest.RestDetection(gyro_std_max_rad_s=0.0)
     with pytest.raises(ParameterError, match="enabled must be a bool"):
         rest.rest_options({"rest": 1}, True)
+

@@ -89,3 +89,29 @@ def test_values_the_schema_does_not_allow_are_named(tmp_path, bad, message):
         read_dataset(path)
     with pytest.raises(LogError, match=message):
         replay(path, ["legacy"], tmp_path / "r.mcap")
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_an_estimate_topic_of_an_earlier_version_reads_with_no_ground_reference_0(tmp_path, version):
+    """Schema version 3 added ``no_ground_reference`` (optional, default 0); a version-1 or -2
+    estimate topic, written by an older library, still reads, with the flag 0."""
+    path = tmp_path / "old.mcap"
+    names = ("theta", "theta_dot") if version == 1 else ("theta_rad", "theta_dot_rad_s")
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="an older ranger_est")
+        metadata = {"schema_version": version, "library_version": "old", "source": "replay", "topics": {}}
+        writer.add_metadata("ranger_est", {k: json.dumps(v) for k, v in metadata.items()})
+        schema_id = writer.register_schema(name=f"ranger_est.estimate.v{version}", encoding="jsonschema",
+                                           data=(SCHEMAS / f"estimate.v{version}.json").read_bytes())
+        channel = writer.register_channel(topic="/ranger/estimate/complementary", message_encoding="json",
+                                          schema_id=schema_id)
+        for k in range(3):
+            doc = {"t_ms": 2 * k, names[0]: 0.01 * k, names[1]: -0.5, "stance": 0, "gated": 0,
+                   "input_missing": 0, "reset_applied": 0}
+            writer.add_message(channel, log_time=2_000_000 * k, data=json.dumps(doc).encode(),
+                               publish_time=2_000_000 * k, sequence=k)
+        writer.finish()
+    est = LogReader(path).read_topic("/ranger/estimate/complementary")
+    assert est["theta_rad"].tolist() == [0.0, 0.01, 0.02] and est["theta_dot_rad_s"].tolist() == [-0.5] * 3
+    assert est["no_ground_reference"].tolist() == [0, 0, 0]

@@ -38,6 +38,10 @@ Versions:
   Estimate fields carry their units (``theta_rad``, ``theta_dot_rad_s``, ...:
   :data:`ESTIMATE_UNIT_NAMES`); a version-1 estimate's names are read as aliases
   (:data:`FIELD_ALIASES`).
+* **3**: estimates carry ``no_ground_reference`` (bool): no foot was loaded at the tick, so
+  nothing referred the angles to the ground and theta is the gyros' integral from its last
+  referenced value (the complementary filter sets it; estimators that do not tell write 0). Optional with default 0:
+  a version-1 or -2 estimate reads with it 0. No other field changed.
 """
 
 from __future__ import annotations
@@ -49,14 +53,15 @@ from pathlib import Path
 from ..fusion.base import ESTIMATE_FIELDS, INNOVATION_FIELDS, INNOVATION_ROWS
 from ..records import ALL_FRESH, FRAME_FIELDS, TRUTH_FIELDS, Field
 
-#: Version of the log schema written by this library (schema names end in ``.v2``).
-SCHEMA_VERSION = 2
+#: Version of the log schema written by this library (schema names end in ``.v3``).
+SCHEMA_VERSION = 3
 
 #: Versions this library can read.
-READABLE_VERSIONS = (1, 2)
+READABLE_VERSIONS = (1, 2, 3)
 
 #: Integer fields a message may omit, by kind, and the value an omitted one takes.
-OPTIONAL_DEFAULTS: dict[str, dict[str, int]] = {"frame": {"fresh": ALL_FRESH}}
+OPTIONAL_DEFAULTS: dict[str, dict[str, int]] = {"frame": {"fresh": ALL_FRESH},
+                                                "estimate": {"no_ground_reference": 0}}
 
 #: Directory of the committed schema files.
 SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
@@ -87,10 +92,13 @@ _ESTIMATE_DESCRIPTIONS = {
     "gated": "measurements rejected by gating this tick",
     "input_missing": "a reading was NaN, infinite or absent this tick, or a gap preceded it",
     "reset_applied": "an absolute-angle reset happened this tick",
+    "no_ground_reference": "no foot loaded this tick: nothing refers the angles to the ground, theta is the "
+                           "gyros' integral from its last referenced value (version 3; omitted: 0)",
 }
 
 # The flag fields' "unit" in ESTIMATE_FIELDS is prose; the schema states a unit word instead.
-_FLAG_UNITS = {"stance": "enum", "gated": "count", "input_missing": "bool", "reset_applied": "bool"}
+_FLAG_UNITS = {"stance": "enum", "gated": "count", "input_missing": "bool", "reset_applied": "bool",
+               "no_ground_reference": "bool"}
 
 #: The innovations of :data:`ranger_est.fusion.base.INNOVATION_FIELDS` as logged: optional
 #: floats, omitted (NaN) for a row not used at the tick and by estimators without innovations.

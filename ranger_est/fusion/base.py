@@ -39,6 +39,7 @@ ESTIMATE_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("gated", "u1", "measurements rejected by gating this tick"),
     ("input_missing", "u1", "bool: a reading was NaN or absent this tick"),
     ("reset_applied", "u1", "bool: an absolute-angle reset happened this tick"),
+    ("no_ground_reference", "u1", "bool: no foot loaded, nothing refers the angles to the ground"),
 )
 ESTIMATE_DTYPE = np.dtype([(name, dt) for name, dt, _ in ESTIMATE_FIELDS])
 

@@ -22,9 +22,13 @@ second-order complementary loop whose integral term tracks the gyro bias:
   foot loads and applied once per double stance.
 
 Rates are the gyros minus the tracked biases, times tracked scale factors (C-3.3's automatic
-gain calibration in a continuous form). The filter integrates only while a foot is on
-the ground (C-4), zeroes the gyros and sets the pose while the robot is held still
-(``robot_mode == cal_gyros``), and estimates no covariance. Design, crossover reasoning and
+gain calibration in a continuous form). Every reference but the hip encoder needs a foot on the
+ground; with no foot loaded (a robot lifted or on a stand) the filter still integrates the gyros
+(the paper's estimator stops, C-4, which freezes the angles at a value that no longer means
+anything) and flags each such tick ``no_ground_reference``: theta is then the gyros' integral
+from its last referenced value, held at rest by the rest detector's offsets. It zeroes the gyros
+and sets the pose while the robot is held still (``robot_mode == cal_gyros``), and estimates no
+covariance. Design, crossover reasoning and
 measured figures: ``docs/fusion.md`` ("Complementary filter"). Per-tick logic:
 :mod:`.complementary_kernel`, one compiled kernel behind both :meth:`ComplementaryFilter.step`
 and :meth:`ComplementaryFilter.run`.
@@ -125,6 +129,7 @@ class ComplementaryFilter(Estimator):
         self._S[cl.S_PREV_MODE] = -1.0
         self._S[cl.S_HELD_FZ] = self.nominal.accelerometer.gravity_m_s2
         self._S[cl.S_DS_LAST_ERROR] = np.nan
+        self._S[cl.S_PREV_T_MS] = np.nan
         self._S[cl.S_GAIN_OUTER] = 1.0
         self._S[cl.S_GAIN_INNER] = 1.0
         rest_reset(self._S[cl.S_REST:cl.S_REST + N_REST])

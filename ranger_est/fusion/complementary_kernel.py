@@ -97,6 +97,7 @@ from .complementary_layout import (
     S_PEND_OK_MS,
     S_PHI,
     S_PREV_MODE,
+    S_PREV_T_MS,
     S_PREV_YW_INNER,
     S_PREV_YW_OUTER,
     S_PRIMED,
@@ -106,6 +107,7 @@ from .complementary_layout import (
     S_THETA,
     STANCE_INNER,
     STANCE_OUTER,
+    integration_interval,
     prefilter,
     prime,
 )
@@ -264,9 +266,9 @@ def _calibration_hold(P, S, F, FC, geo, entry, both, loaded_o, loaded_i, phi_mea
 
 
 @register_jitable(inline="always")
-def _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, reset):
+def _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, reset, unreferenced):
     """The estimate record ``est[ke]``: angles, rates (the raw or the firmware-filtered gyros, by
-    ``rate_source``), stance leg, biases and flags."""
+    ``rate_source``), stance leg, biases and flags (``unreferenced``: no foot loaded)."""
     firmware_rates = P[P_RATE_SOURCE] == 1.0 or (P[P_RATE_SOURCE] == 2.0 and mode == MODE_BALANCE)
     if firmware_rates:
         r_o = Z[fe.M_GYRO_OUTER_F]
@@ -300,6 +302,7 @@ def _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, rese
     out["gated"] = np.uint8(min(gated, 255))
     out["input_missing"] = np.uint8(missing)
     out["reset_applied"] = np.uint8(reset)
+    out["no_ground_reference"] = np.uint8(1 if unreferenced else 0)
 
 
 @register_jitable
@@ -308,8 +311,9 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
 
     The steps, in order: the mode; the readings (:func:`_readings`); the reference prefilters
     (:func:`_prefiltered`); at rest, the gyro calibration and the pose (:func:`_calibration_hold`);
-    otherwise, while a foot is on the ground, the gyro integration and the pull of every absolute
-    reference: hip encoder, pendulum, accelerometer, double stance; then the stance leg and the
+    otherwise the gyro integration and the hip encoder's pull, and, while a foot is on the ground,
+    the pull of every other absolute reference: pendulum, accelerometer, double stance (with no
+    foot loaded the record is flagged ``no_ground_reference``); then the stance leg and the
     record (:func:`_write_estimate`).
 
     Parameters
@@ -337,6 +341,7 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     if contact_missing:
         missing = 1
     both = loaded_o and loaded_i
+    unreferenced = not (loaded_o or loaded_i)
     yw_o, yw_i, yfz, yfx, ytorque, yphi, acc_o, acc_i = _prefiltered(FC, F, S, dt, w_o, w_i, fz, fx,
                                                                       torque, phi_meas)
     # Gyro calibration at rest (C-1.1.2, C-4: offsets in rad/s), in every mode's bookkeeping.
@@ -370,15 +375,21 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
             S[S_INIT] = 1.0
             S[S_ACC_OK_MS] = float(t_ms)
             S[S_PEND_OK_MS] = float(t_ms)
-        if loaded_o or loaded_i:
-            # Integrate only while a foot is on the ground (C-4).
-            turn_o = dt * S[S_GAIN_OUTER] * (turn_w_o - S[S_BIAS_OUTER])
-            rate_i_raw = S[S_GAIN_INNER] * (turn_w_i - S[S_BIAS_INNER])
-            S[S_THETA] += turn_o
-            S[S_PHI] += dt * rate_i_raw - turn_o
-            S[S_ROT_OUTER] += turn_o
-            ytheta = prefilter(FC, F, F_THETA, S[S_THETA])
-            hip_encoder_reference(P, S, dt, phi_raw, rate_i_raw)
+        # Integrate the gyros, offsets removed (held at rest). The paper integrates only while
+        # a foot is on the ground (C-4), which leaves a lifted robot's angles frozen at their
+        # last value, a silent non-answer; here they follow the gyros, the hip encoder still
+        # holds phi, and the record says that nothing refers them to the ground
+        # (``no_ground_reference``): every reference below needs a foot on the ground.
+        # Over the time since the previous frame: a sparse log's frames are tens of ms apart.
+        interval = integration_interval(t_ms, S[S_PREV_T_MS], dt)
+        turn_o = interval * S[S_GAIN_OUTER] * (turn_w_o - S[S_BIAS_OUTER])
+        rate_i_raw = S[S_GAIN_INNER] * (turn_w_i - S[S_BIAS_INNER])
+        S[S_THETA] += turn_o
+        S[S_PHI] += interval * rate_i_raw - turn_o
+        S[S_ROT_OUTER] += turn_o
+        ytheta = prefilter(FC, F, F_THETA, S[S_THETA])
+        hip_encoder_reference(P, S, dt, phi_raw, rate_i_raw)
+        if not unreferenced:
             # Rates of both legs from the prefiltered gyros, bias removed.
             rate_o = S[S_GAIN_OUTER] * (yw_o - S[S_BIAS_OUTER])
             rate_i = S[S_GAIN_INNER] * (yw_i - S[S_BIAS_INNER])
@@ -405,8 +416,6 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
                                                          t_ms)
             reset |= applied
             gated += rejected
-        else:
-            prefilter(FC, F, F_THETA, S[S_THETA])
 
     # Stance leg (C-2.2.4): the front foot that loads becomes the stance foot; in balance the
     # outer legs stand (Table 2).
@@ -417,7 +426,8 @@ def tick(frames, k, est, ke, P, C, U, S, F, FC, G, Z):
     elif phi_meas < 0.0 and loaded_o:
         S[S_STANCE] = STANCE_OUTER
     S[S_PREV_MODE] = float(mode)
-    _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, reset)
+    S[S_PREV_T_MS] = float(t_ms)
+    _write_estimate(P, S, Z, est, ke, mode, w_o, w_i, t_ms, gated, missing, reset, unreferenced)
 
 
 @kernel(_nrt=False)

@@ -52,9 +52,9 @@ N_PARAMS = P_REST + N_REST_SETTINGS
  S_OFFSET_Z, S_OFFSET_X, S_ACAL_N, S_ACAL_SUM_Z, S_ACAL_SUM_X,
  S_DS_ACTIVE, S_DS_DONE, S_DS_T0_MS, S_DS_N, S_DS_SUM, S_DS_HAVE_EVENT, S_DS_LAST_MS,
  S_DS_LAST_ERROR, S_GAIN_OUTER, S_GAIN_INNER, S_ROT_OUTER, S_POWER_INNER,
- S_ACC_OK_MS, S_PEND_OK_MS, S_X_TILT_OFFSET) = range(36)
+ S_ACC_OK_MS, S_PEND_OK_MS, S_X_TILT_OFFSET, S_PREV_T_MS) = range(37)
 #: The rest detector's state (:data:`ranger_est.fusion.rest.N_REST`) from S_REST on.
-S_REST = 36
+S_REST = 37
 N_STATE = S_REST + N_REST
 
 # Rows of the prefilter coefficients FC: numerator b, denominator a (a[0] = 1), and the state of
@@ -65,6 +65,25 @@ ROW_B, ROW_A, ROW_ZI = 0, 1, 2
 # the estimate theta itself (so that references and estimate see the same filter).
 (F_W_OUTER, F_W_INNER, F_FZ, F_FX, F_TORQUE, F_PHI, F_THETA) = range(7)
 N_CHANNELS = 7
+
+#: Longest interval between two frames the gyros are integrated over, s: a longer one is a gap in
+#: the log (nothing is known of the rate in it), integrated as this long (assumption: 1 s, as the
+#: legacy estimator's loop grid, ``legacy_input.FILL_LIMIT_S``; five 2015 DAQ channel periods).
+MAX_INTEGRATION_S = 1.0
+
+
+@register_jitable
+def integration_interval(t_ms, prev_t_ms, dt):
+    """Time the gyros turn over at this frame, s: since the previous frame (a sparse log's frames
+    are tens of ms apart), the nominal tick ``dt`` at the first frame or where the interval is
+    the tick (to rounding: a dense log integrates exactly as at the loop rate), 0 where time
+    stands or goes back, at most :data:`MAX_INTEGRATION_S`."""
+    if math.isnan(prev_t_ms):
+        return dt
+    interval = (float(t_ms) - prev_t_ms) / 1000.0
+    if abs(interval - dt) <= 1e-9:
+        return dt
+    return min(max(interval, 0.0), MAX_INTEGRATION_S)
 
 
 @register_jitable

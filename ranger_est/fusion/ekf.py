@@ -373,8 +373,8 @@ class ExtendedKalmanEstimator(Estimator):
                 self._filterpy_tick(Z[k], t_ms[k], ds_z[k], ds_slope[k], out[k], cov[k])
                 if recorder is not None:
                     recorder.advance()
-        records = np.empty(n, dtype=ESTIMATE_DTYPE)
-        for i, (name, _, _) in enumerate(ESTIMATE_FIELDS):
+        records = np.zeros(n, dtype=ESTIMATE_DTYPE)  # no_ground_reference: 0, not told
+        for i, (name, _, _) in enumerate(ESTIMATE_FIELDS[:mem.N_RECORD]):
             records[name] = out[:, i]
         innovations = np.ascontiguousarray(out[:, mem.O_INNOVATIONS:]).view(INNOVATION_DTYPE).reshape(n)
         return Estimates(records, cov, innovations)

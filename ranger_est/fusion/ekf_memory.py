@@ -59,7 +59,8 @@ N_SETTINGS = CFG_REST + N_REST_SETTINGS
 S_REST = 12
 N_SCALARS = S_REST + N_REST
 
-# Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order.
+# Columns of the per-tick output row (:func:`write_estimate`), in ESTIMATE_FIELDS order (the
+# EKF does not tell ``no_ground_reference``, the last field: it is written 0).
 (O_T_MS, O_THETA, O_THETA_DOT, O_PHI, O_PHI_DOT, O_STANCE_ANGLE, O_SWING_ANGLE, O_STANCE,
  O_BIAS_OUTER, O_BIAS_INNER, O_GATED, O_MISSING, O_RESET) = range(13)
 #: Columns of the estimate record; the innovation columns follow (:mod:`.ekf_innovations`,
@@ -183,3 +184,4 @@ def write_record(out, records, i):
     rec.gated = np.uint8(out[O_GATED])
     rec.input_missing = np.uint8(out[O_MISSING])
     rec.reset_applied = np.uint8(out[O_RESET])
+    rec.no_ground_reference = np.uint8(0)  # not told (schema version 3)

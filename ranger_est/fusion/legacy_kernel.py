@@ -400,6 +400,7 @@ def tick(frames, k, est, ke, trace, kt, write_trace, P, V, W, I):
     out["gated"] = 0
     out["input_missing"] = missing
     out["reset_applied"] = reset
+    out["no_ground_reference"] = 0  # not told: the paper's estimator integrates regardless of contact
     if write_trace == 1:
         row = trace[kt]
         for j in range(V.shape[0]):

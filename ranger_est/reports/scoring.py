@@ -84,6 +84,7 @@ class TrialScores:
         self.gated = {"gated_measurements": 0, "ticks_with_gating": 0}
         self.resets = 0
         self.input_missing = 0
+        self.no_ground_reference = 0
         self.starts: list[float] = []
         self.ticks = 0
         self.failure: str | None = None
@@ -119,6 +120,7 @@ class TrialScores:
             self.gated[k] += g[k]
         self.resets += int(np.count_nonzero(est["reset_applied"]))
         self.input_missing += int(np.count_nonzero(est["input_missing"]))
+        self.no_ground_reference += int(np.count_nonzero(est["no_ground_reference"]))
 
     def summary(self) -> dict:
         """The estimator's ``results.json`` entry on this dataset (``status`` failed or ok)."""
@@ -165,6 +167,7 @@ class TrialScores:
             "gated": dict(self.gated),
             "resets": self.resets,
             "input_missing_ticks": self.input_missing,
+            "no_ground_reference_ticks": self.no_ground_reference,
         }
 
 
@@ -238,6 +241,7 @@ def no_truth_summary(t_s, est: Estimates, window_s: float, settings: BenchSettin
         "gated": metrics.gated_counts(est["gated"]),
         "resets": int(np.count_nonzero(reset)),
         "input_missing_ticks": int(np.count_nonzero(est["input_missing"])),
+        "no_ground_reference_ticks": int(np.count_nonzero(est["no_ground_reference"])),
     }
 
 

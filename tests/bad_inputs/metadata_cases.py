@@ -64,7 +64,7 @@ def metadata_cases() -> list[Case]:
         ("tick-period-zero", {"tick_period_ms": 0}, r"metadata field tick_period_ms: holds the int 0"),
         ("mode-running", {"mode": "running"}, r"mode must be 'balance' or 'walking'"),
         ("source-number", {"source": 5}, r"metadata field source: holds the int 5"),
-        ("schema-version-3", {"schema_version": 3}, r"log schema version 3 is not readable"),
+        ("schema-version-4", {"schema_version": 4}, r"log schema version 4 is not readable"),
         ("schema-version-bool", {"schema_version": True}, r"log schema version True is not readable"),
         ("unknown-key", {"colour": "red"}, r"unknown key\(s\) colour"),
         ("scenario-parameters-list", {"scenario_parameters": [1]}, r"scenario_parameters: holds the list \[1\]"),
