@@ -149,16 +149,17 @@ def test_main_job_writes_the_nominal_table_and_the_robot_as_it_is(tmp_path, caps
 
 def _studies_run(monkeypatch, argv):
     """The (config, estimators, controllers, trials) of every comparison ``argv`` runs, without
-    running them (``compare`` recorded, ``write_comparison`` skipped)."""
+    running them (``compare_studies`` recorded, ``write_comparison`` skipped)."""
     from ranger_est.cli import balance
 
     runs = []
 
-    def fake_compare(config, estimators, controllers, seed, trials, **_):
-        runs.append((config, list(estimators), list(controllers), trials))
-        return None
+    def fake_compare_studies(studies, seed, trials, **_):
+        runs.extend((config, list(estimators), list(controllers), trials)
+                    for config, estimators, controllers in studies)
+        return [None] * len(studies)
 
-    monkeypatch.setattr(balance, "compare", fake_compare)
+    monkeypatch.setattr(balance, "compare_studies", fake_compare_studies)
     monkeypatch.setattr("ranger_est.reports.closed_loop.write_comparison", lambda *a, **k: {})
     monkeypatch.setattr("ranger_est.reports.closed_loop.main_job_json",
                         lambda *a: {"config": {}, "robot_as_it_is": {"config": {}}})

@@ -28,7 +28,7 @@ from ..loop.config import (
     HandlingProcedure,
     ModelError,
 )
-from ..loop.monte_carlo import compare, run_study, summarize
+from ..loop.monte_carlo import compare_studies, run_study, summarize
 from ..sensors.profiles import DEFAULT_PROFILE
 from .common import add_calibration_option, add_plugin_option, print_json, read_calibration_option
 
@@ -281,15 +281,16 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     seconds = (FULL_SECONDS if args.full else COMPARE_SECONDS) if args.seconds is None else args.seconds
     config = _config(args, seconds)
     start = time.perf_counter()
-    comparison = compare(config, estimators, controllers, args.seed, trials, executor=executor,
-                         workers=args.workers, progress=args.progress)
-    robot = None
+    studies = [(config, estimators, controllers)]
     nominal = args.friction == "off" and args.model_error is None
     robot_estimators = [e for e in ROBOT_ESTIMATORS if e in estimators]
     robot_controllers = [c for c in ROBOT_CONTROLLERS if c in controllers]
     if nominal and not args.no_robot_table and robot_estimators and robot_controllers:
-        robot = compare(config.robot_as_it_is(), robot_estimators, robot_controllers, args.seed, trials,
-                        executor=executor, workers=args.workers, progress=args.progress)
+        studies.append((config.robot_as_it_is(), robot_estimators, robot_controllers))
+    # Both tables on one pool: each kernel compiled once (ranger_est.loop.schedule).
+    comparison, *rest = compare_studies(studies, args.seed, trials, executor=executor, workers=args.workers,
+                                        progress=args.progress)
+    robot = rest[0] if rest else None
     note = "" if args.full else (f"The full study (every controller, {FULL_SECONDS:g} s trials): "
                                  "`ranger-est balance --compare --full --out DIR`.")
     written = write_comparison(args.out, comparison, robot=robot, force=args.force, note=note)

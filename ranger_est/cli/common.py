@@ -79,10 +79,10 @@ def add_max_record_bytes(parser) -> None:
     )
 
 
-#: The Monte Carlo's warm-up (a two-tick trial per compiled loop on freshly started worker
-#: processes) still running after this long, s, is numba compiling: with a warm cache it ends once
-#: the workers have started and loaded the loops (measured 7 s on the shared 2-core machine at a
-#: load of 8), a cold one takes minutes. Compiles in this process are reported by numba's events.
+#: The Monte Carlo's warm-up (the compile tasks of ``ranger_est.loop.schedule`` on freshly started
+#: worker processes) still without a finished task after this long, s, is numba compiling: with a
+#: warm cache its first task ends once a worker has started and loaded a loop (a few seconds), a
+#: cold one takes about 20 CPU s. Compiles in this process are reported by numba's events.
 WARM_UP_COMPILE_HINT_S = 20.0
 
 #: What the compile notice says (once per command).

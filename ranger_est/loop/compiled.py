@@ -13,6 +13,14 @@ command:
 * the controller publishes its law through :meth:`ranger_est.control.controllers.Controller.kernel`
   and :func:`ranger_est.control.compiled.command` evaluates it (one loop serves every controller).
 
+The pieces every loop shares (:func:`begin_tick`: plant, truth and sensors; :func:`control`;
+:func:`finish`) and each estimator's step (:func:`step_kernel`) are compiled functions of their
+own, each cached on disk: a loop links them (LLVM still inlines across them where it pays), so
+a process compiles the plant once for every estimator, a loop whose pieces another process
+compiled only loads them, and an estimator's step compiles without the plant
+(:func:`compile_step`) — in parallel with it on a pool (:mod:`.monte_carlo`). Before, the shared
+pieces were compiled into every loop of every process (about 15 of a first loop's 21 CPU s).
+
 A loop returns the fall tick, -1 (balanced) or -2 (the estimator's step declined a tick; the
 built-in estimators take every tick compiled, the EKF's double-stance row included).
 """
@@ -21,8 +29,8 @@ from __future__ import annotations
 
 import functools
 
+import numba
 import numpy as np
-from numba.extending import register_jitable
 
 from ..control.compiled import command as controller_command
 from ..fusion.frontend import (
@@ -38,7 +46,7 @@ from . import actuator as act
 from .plant import plant_sense
 
 
-@register_jitable
+@kernel
 def begin_tick(k, n_cal, delay, fall_angle, command, plant):
     """Apply the delayed command, integrate to tick k and sense it; True when the robot fell."""
     (X, P, dt, substeps, applied, modes, transmitted, gap, geometry, pwm, truth, commands, frames,
@@ -50,7 +58,7 @@ def begin_tick(k, n_cal, delay, fall_angle, command, plant):
     return k >= n_cal and not abs(X[0]) <= fall_angle
 
 
-@register_jitable
+@kernel
 def control(k, balancing, controller, estimates, front, command, plant):
     """The controller's command at tick k, from the estimate (or, for a controller that filters
     the measurements itself, from this tick's measurements)."""
@@ -67,7 +75,7 @@ def control(k, balancing, controller, estimates, front, command, plant):
         command[k] = c_k
 
 
-@register_jitable
+@kernel
 def finish(n_total, plant):
     """Integrate the last tick of a trial that did not fall."""
     X, P, dt, substeps, applied, transmitted = plant[0], plant[1], plant[2], plant[3], plant[4], plant[6]
@@ -75,9 +83,34 @@ def finish(n_total, plant):
 
 
 @functools.cache
+def step_kernel(step):
+    """The estimator step ``step`` (a :class:`~ranger_est.fusion.CompiledStep`'s function) as a
+    compiled function of its own, cached on disk under the step's name (made once per step and
+    process)."""
+
+    @kernel
+    def estimator_step(frames, truth, k, estimates, state):
+        return step(frames, truth, k, estimates, state)
+
+    return estimator_step
+
+
+def compile_step(step, n_ticks: int = 1) -> None:
+    """Compile (or load from the disk cache) :func:`step_kernel` of the published
+    :class:`~ranger_est.fusion.CompiledStep` ``step`` for the argument types a trial loop calls
+    it with, without running it and without compiling the plant."""
+    from ..fusion.base import empty_estimates
+    from ..records import TRUTH_DTYPE, empty_frames
+
+    args = (empty_frames(n_ticks), np.zeros(n_ticks, dtype=TRUTH_DTYPE), 0, empty_estimates(n_ticks), step.state)
+    step_kernel(step.step).compile(tuple(numba.typeof(a) for a in args))
+
+
+@functools.cache
 def trial_loop(step):
     """The compiled trial loop of the estimator step ``step`` (made once per step and process,
     cached on disk across processes)."""
+    estimator_step = step_kernel(step)
 
     @kernel
     def loop(n_cal, n_total, delay, fall_angle, plant, estimates, state, controller, front, command):
@@ -85,7 +118,7 @@ def trial_loop(step):
         for k in range(n_total):
             if begin_tick(k, n_cal, delay, fall_angle, command, plant):
                 return k
-            if not step(frames, truth, k, estimates, state):
+            if not estimator_step(frames, truth, k, estimates, state):
                 return -2
             control(k, k >= n_cal, controller, estimates, front, command, plant)
         finish(n_total, plant)

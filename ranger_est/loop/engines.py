@@ -74,7 +74,9 @@ from .results import TrialResult, trial_result
 ENGINES = ("auto", "compiled", "fused", "plain")
 
 
-def _nominal_context(config: ClosedLoopConfig, estimator: str) -> EstimatorContext:
+def nominal_context(config: ClosedLoopConfig, estimator: str) -> EstimatorContext:
+    """The context the estimator ``estimator`` is made with in a trial of ``config`` (the nominal
+    robot and sensors, balance mode, its options)."""
     return EstimatorContext(robot=config.nominal_plant, sensors=config.sensors, mode="balance",
                             options=dict(config.estimator_options.get(estimator, {})),
                             calibration=config.calibration)
@@ -118,7 +120,7 @@ def run_trial(
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
     controller_spec(controller)
-    model = estimators.create(estimator, _nominal_context(config, estimator))
+    model = estimators.create(estimator, nominal_context(config, estimator))
     ctrl: Controller = create_controller(controller, config.nominal_robot, config.dt_s,
                                          config.measurement_noise())
     model.reset()

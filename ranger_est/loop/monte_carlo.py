@@ -18,11 +18,10 @@ registered in ``__main__`` cannot travel: running it on a process pool or Dask r
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import Executor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -30,8 +29,8 @@ import numpy as np
 from ..errors import ParameterError
 from ..fusion import registry
 from .config import ClosedLoopConfig
-from .engines import run_trial
 from .results import TrialResult
+from .schedule import run_on_pool, trial_task
 
 Progress = Callable[[Iterable, int, str], Iterator]
 
@@ -179,14 +178,6 @@ def warn_nonfinite(results: dict[tuple[str, str], list[TrialResult]]) -> None:
                           "commanded no torque on those ticks", RuntimeWarning, stacklevel=3)
 
 
-def _trial_task(config: ClosedLoopConfig, estimator: str, controller: str, seed: int, trial: int,
-                engine: str, plugins: tuple[str, ...] = ()) -> TrialResult:
-    """One trial (module level, so that it pickles for process pools and Dask), after importing
-    the plugin modules that register its estimator in a fresh worker."""
-    registry.load_plugins(plugins)
-    return run_trial(config, estimator, controller, seed, trial, engine=engine)
-
-
 def _shipped_plugins(pairs: Sequence[tuple[str, str]], plugins: Sequence[str],
                      executor: Executor | None) -> tuple[str, ...]:
     """The plugin modules each task carries to ``executor`` (None: a new process pool)."""
@@ -195,30 +186,6 @@ def _shipped_plugins(pairs: Sequence[tuple[str, str]], plugins: Sequence[str],
         return ()
     needed = registry.worker_plugins(dict.fromkeys(est for est, _ in pairs))
     return tuple(dict.fromkeys([*plugins, *needed]))
-
-
-def _warm_up(config: ClosedLoopConfig, pairs: Sequence[tuple[str, str]], engine: str,
-             executor: Executor, plugins: tuple[str, ...], progress: Progress | None = None) -> None:
-    """Compile (and cache on disk) each estimator's loop once, one estimator per worker, before
-    the trials start: the workers then load the compiled code instead of each compiling every
-    loop (the loops of different estimators are separate functions, so they compile in parallel).
-    """
-    tiny = replace(config, balance_s=2 * config.dt_s,
-                   procedure=replace(config.procedure, calibration_s=2 * config.dt_s))
-    # One task per compiled loop (one per estimator), the slowest to compile first.
-    loops: dict[str, tuple[str, str]] = {}
-    for est, ctrl in sorted(pairs, key=lambda p: _COMPILE_ORDER.get(p[0], len(_COMPILE_ORDER))):
-        loops.setdefault(est, (est, ctrl))
-    futures = [executor.submit(_trial_task, tiny, est, ctrl, 0, 0, engine, plugins) for est, ctrl in loops.values()]
-    finished: Iterable = as_completed(futures)
-    if progress is not None:
-        finished = progress(finished, len(futures), "warm-up")
-    for future in finished:
-        future.result()
-
-
-#: Estimators by how long their compiled loop takes to compile, longest first.
-_COMPILE_ORDER = {"ekf": 0, "complementary": 1, "legacy": 2, "truth": 3}
 
 
 def default_workers() -> int:
@@ -253,7 +220,8 @@ def run_study(
         Trials per pair (>= 1).
     executor : concurrent.futures.Executor, optional
         Where the trials run (e.g. a Dask ``client.get_executor()``). Default: a process pool of
-        ``workers`` processes, created and shut down here.
+        ``workers`` processes, created and shut down here, which compiles each kernel once
+        (:mod:`.schedule`).
     workers : int, optional
         Size of the default pool (default: the cores available); 1 runs in this process.
     progress : callable, optional
@@ -273,54 +241,68 @@ def run_study(
         If a plugin cannot be imported, or an estimator registered in ``__main__`` would have to
         run in another process (see the module docs).
     """
+    return run_studies([(config, pairs)], seed, trials, executor=executor, workers=workers,
+                       progress=progress, engine=engine, plugins=plugins)[0]
+
+
+def run_studies(
+    studies: Sequence[tuple[ClosedLoopConfig, Sequence[tuple[str, str]]]],
+    seed: int,
+    trials: int,
+    *,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    engine: str = "auto",
+    plugins: Sequence[str] = (),
+) -> list[dict[tuple[str, str], list[TrialResult]]]:
+    """:func:`run_study` for several (config, pairs) studies on one pool (the main job's two
+    tables, a sweep's variants): every study's trials are tasks of one schedule, each kernel
+    compiled once for all. Returns one :func:`run_study` result per study, in order."""
     if not (isinstance(trials, int) and trials >= 1):
         raise ParameterError(f"trials must be a positive integer, got {trials!r}")
     if not isinstance(seed, int) or seed < 0:
         raise ParameterError(f"seed must be a non-negative integer, got {seed!r}")
-    pairs = [tuple(p) for p in pairs]
-    if not pairs:
-        raise ValueError("no (estimator, controller) pair to run")
-    if len(set(pairs)) != len(pairs):
-        raise ValueError("an (estimator, controller) pair is listed twice")
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ParameterError(f"workers must be a positive integer, got {workers!r}")
-    tasks = [(est, ctrl, i) for i in range(trials) for est, ctrl in pairs]
-    results: dict[tuple[str, str], list[TrialResult | None]] = {p: [None] * trials for p in pairs}
-    total = len(tasks)
+    studies = [(config, [tuple(p) for p in pairs]) for config, pairs in studies]
+    for _, pairs in studies:
+        if not pairs:
+            raise ValueError("no (estimator, controller) pair to run")
+        if len(set(pairs)) != len(pairs):
+            raise ValueError("an (estimator, controller) pair is listed twice")
+    jobs = [(config, est, ctrl, seed, i) for config, pairs in studies
+            for i in range(trials) for est, ctrl in pairs]
+    all_pairs = list(dict.fromkeys(p for _, pairs in studies for p in pairs))
     if executor is None and (workers or default_workers()) == 1:
         registry.load_plugins(plugins)
-        done: Iterable = (
-            (est, ctrl, i, _trial_task(config, est, ctrl, seed, i, engine)) for est, ctrl, i in tasks
-        )
+        done: Iterable = (trial_task(*job, engine) for job in jobs)
         if progress is not None:
-            done = progress(done, total, "balance")
-        for est, ctrl, i, result in done:
-            results[(est, ctrl)][i] = result
-        out = {p: list(r) for p, r in results.items()}
-        warn_nonfinite(out)
-        return out
-    shipped = _shipped_plugins(pairs, plugins, executor)
-    own = executor is None
-    if own:
-        executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
-                                       mp_context=multiprocessing.get_context("spawn"))
-        _warm_up(config, pairs, engine, executor, shipped, progress)
-    try:
-        futures = {
-            executor.submit(_trial_task, config, est, ctrl, seed, i, engine, shipped): (est, ctrl, i)
-            for est, ctrl, i in tasks
-        }
+            done = progress(done, len(jobs), "balance")
+        flat = list(done)
+    elif executor is None:
+        shipped = _shipped_plugins(all_pairs, plugins, None)
+        flat = run_on_pool(jobs, workers or default_workers(), engine=engine, plugins=shipped,
+                           progress=progress)
+    else:
+        shipped = _shipped_plugins(all_pairs, plugins, executor)
+        futures = {executor.submit(trial_task, *job, engine, shipped): n for n, job in enumerate(jobs)}
+        flat = [None] * len(jobs)
         finished: Iterable = as_completed(futures)
         if progress is not None:
-            finished = progress(finished, total, "balance")
+            finished = progress(finished, len(jobs), "balance")
         for future in finished:
-            est, ctrl, i = futures[future]
-            results[(est, ctrl)][i] = future.result()
-    finally:
-        if own:
-            executor.shutdown(cancel_futures=True)
-    out = {p: list(r) for p, r in results.items()}
-    warn_nonfinite(out)
+            flat[futures[future]] = future.result()
+    out = []
+    n = 0
+    for _, pairs in studies:
+        results: dict[tuple[str, str], list[TrialResult]] = {p: [] for p in pairs}
+        for _ in range(trials):
+            for pair in pairs:
+                results[pair].append(flat[n])
+                n += 1
+        warn_nonfinite(results)
+        out.append(results)
     return out
 
 
@@ -335,7 +317,8 @@ def run_variants(
     progress: Progress | None = None,
     plugins: Sequence[str] = (),
 ) -> dict:
-    """:func:`run_study` for several loop configurations (a sweep), on one pool.
+    """:func:`run_study` for several loop configurations (a sweep), on one pool
+    (:func:`run_studies`).
 
     Parameters
     ----------
@@ -349,23 +332,10 @@ def run_variants(
     -------
     dict key -> dict (estimator, controller) -> PairSummary
     """
-    own = executor is None and (workers or default_workers()) > 1
-    if own:
-        shipped = _shipped_plugins(pairs, plugins, None)
-        executor = ProcessPoolExecutor(max_workers=workers or default_workers(),
-                                       mp_context=multiprocessing.get_context("spawn"))
-        _warm_up(next(iter(variants.values())), pairs, "auto", executor, shipped, progress)
-    try:
-        out = {}
-        items = progress(variants.items(), len(variants), "variants") if progress is not None else variants.items()
-        for key, config in items:
-            results = run_study(config, pairs, seed, trials, executor=executor,
-                                workers=1 if executor is None else None, plugins=plugins)
-            out[key] = {pair: summarize(r) for pair, r in results.items()}
-        return out
-    finally:
-        if own:
-            executor.shutdown(cancel_futures=True)
+    results = run_studies([(config, pairs) for config in variants.values()], seed, trials,
+                          executor=executor, workers=workers, progress=progress, plugins=plugins)
+    return {key: {pair: summarize(r) for pair, r in study.items()}
+            for key, study in zip(variants, results, strict=True)}
 
 
 def scaled_gyros(sensors, noise_scale: float, walk_scale: float):
@@ -439,8 +409,25 @@ def compare(
     plugins: Sequence[str] = (),
 ) -> Comparison:
     """Run every (estimator, controller) pair on the same seeded trials (:func:`run_study`)."""
-    pairs = [(e, c) for e in estimators for c in controllers]
-    results = run_study(config, pairs, seed, trials, executor=executor, workers=workers, progress=progress,
-                        plugins=plugins)
-    return Comparison(config, seed, trials, tuple(estimators), tuple(controllers),
-                      {p: summarize(r) for p, r in results.items()}, results)
+    return compare_studies([(config, estimators, controllers)], seed, trials, executor=executor,
+                           workers=workers, progress=progress, plugins=plugins)[0]
+
+
+def compare_studies(
+    studies: Sequence[tuple[ClosedLoopConfig, Sequence[str], Sequence[str]]],
+    seed: int,
+    trials: int,
+    *,
+    executor: Executor | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    plugins: Sequence[str] = (),
+) -> list[Comparison]:
+    """:func:`compare` for several (config, estimators, controllers) studies on one pool (the
+    main job's nominal table and the robot as it is: :func:`run_studies`)."""
+    pairs = [[(e, c) for e in estimators for c in controllers] for _, estimators, controllers in studies]
+    results = run_studies([(config, p) for (config, _, _), p in zip(studies, pairs, strict=True)], seed,
+                          trials, executor=executor, workers=workers, progress=progress, plugins=plugins)
+    return [Comparison(config, seed, trials, tuple(estimators), tuple(controllers),
+                       {p: summarize(r) for p, r in study.items()}, study)
+            for (config, estimators, controllers), study in zip(studies, results, strict=True)]
