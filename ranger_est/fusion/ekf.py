@@ -14,8 +14,8 @@ from three places:
 * **the double-stance kinematics** (walking): the general solver of
   :mod:`ranger_est.model.double_stance` (heel and toe corners included, each foot resting on its
   lowest part) gives the outer leg angle from the hip and ankle encoders, once per double stance
-  and every ``double_stance_repeat_s`` while the robot stands on both feet (in any mode; the
-  end of a gyro calibration standing re-initializes from it).
+  and every ``double_stance_repeat_s`` while the robot stands on both feet (in any mode; held
+  still in a gyro calibration, once per hold).
 
 State, models and equations: :mod:`.ekf_models`; per-tick logic and the compiled path:
 :mod:`.ekf_kernel`; design, tuning and measured figures: ``docs/fusion.md``.
