@@ -149,7 +149,7 @@ def test_main_job_writes_the_nominal_table_and_the_robot_as_it_is(tmp_path, caps
 
 def _studies_run(monkeypatch, argv):
     """The (config, estimators, controllers, trials) of every comparison ``argv`` runs, without
-    running them (``compare_studies`` recorded, ``write_comparison`` skipped)."""
+    running them (``compare_studies`` recorded, ``write_comparison_tables`` skipped)."""
     from ranger_est.cli import balance
 
     runs = []
@@ -160,7 +160,7 @@ def _studies_run(monkeypatch, argv):
         return [None] * len(studies)
 
     monkeypatch.setattr(balance, "compare_studies", fake_compare_studies)
-    monkeypatch.setattr("ranger_est.reports.closed_loop.write_comparison", lambda *a, **k: {})
+    monkeypatch.setattr("ranger_est.reports.closed_loop.write_comparison_tables", lambda *a, **k: {})
     monkeypatch.setattr("ranger_est.reports.closed_loop.main_job_json",
                         lambda *a: {"config": {}, "robot_as_it_is": {"config": {}}})
     assert main(argv + ["--json"]) == 0

@@ -1,5 +1,6 @@
 """Monte Carlo over closed-loop trials: executors (process pool, threads, Dask), summaries, CLI."""
 
+import contextlib
 import json
 import math
 from concurrent.futures import ThreadPoolExecutor
@@ -167,3 +168,20 @@ def test_cli_bad_input_is_one_line(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("executor", [None, "threads"])
+def test_studies_on_one_pool_equal_each_study_alone_and_report_each_when_done(executor):
+    from ranger_est.loop.monte_carlo import run_studies
+
+    short = replace(CONFIG, balance_s=0.5)
+    studies = [(short, [("truth", "lqr"), ("legacy", "lqr")]), (short.robot_as_it_is(), [("truth", "robust")])]
+    reported = []
+    with ThreadPoolExecutor(2) if executor else contextlib.nullcontext() as pool:
+        both = run_studies(studies, 3, 2, workers=1 if pool is None else None, executor=pool,
+                           on_study_done=lambda i, r: reported.append((i, r)))
+    assert [i for i, _ in reported] == [0, 1] and [r for _, r in reported] == both
+    for (config, pairs), got in zip(studies, both, strict=True):
+        alone = run_study(config, pairs, 3, 2, workers=1)
+        assert {p: [r.summary() for r in rs] for p, rs in got.items()} == \
+            {p: [r.summary() for r in rs] for p, rs in alone.items()}

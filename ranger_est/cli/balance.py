@@ -276,7 +276,15 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
         _check_names([], controllers)
     estimators = [e for e in wanted if e in registered]
     missing = [e for e in wanted if e not in registered]
-    from ..reports.closed_loop import main_job_json, main_job_markdown, write_comparison
+    from ..reports.closed_loop import (
+        check_comparison_outputs,
+        main_job_json,
+        main_job_markdown,
+        write_comparison_figures,
+        write_comparison_tables,
+    )
+
+    check_comparison_outputs(args.out, args.force)
 
     seconds = (FULL_SECONDS if args.full else COMPARE_SECONDS) if args.seconds is None else args.seconds
     config = _config(args, seconds)
@@ -287,13 +295,19 @@ def _compare(args: argparse.Namespace, executor: Executor | None) -> int:
     robot_controllers = [c for c in ROBOT_CONTROLLERS if c in controllers]
     if nominal and not args.no_robot_table and robot_estimators and robot_controllers:
         studies.append((config.robot_as_it_is(), robot_estimators, robot_controllers))
+    written: dict[str, str] = {}
+
+    def figures(index, done) -> None:  # the first table's figures while the second one runs
+        if index == 0:
+            written.update(write_comparison_figures(args.out, done, force=args.force))
+
     # Both tables on one pool: each kernel compiled once (ranger_est.loop.schedule).
     comparison, *rest = compare_studies(studies, args.seed, trials, executor=executor, workers=args.workers,
-                                        progress=args.progress)
+                                        progress=args.progress, on_comparison=figures)
     robot = rest[0] if rest else None
     note = "" if args.full else (f"The full study (every controller, {FULL_SECONDS:g} s trials): "
                                  "`ranger-est balance --compare --full --out DIR`.")
-    written = write_comparison(args.out, comparison, robot=robot, force=args.force, note=note)
+    written.update(write_comparison_tables(args.out, comparison, robot=robot, force=args.force, note=note))
     doc = main_job_json(comparison, robot)
     doc.pop("config")
     if robot is not None:

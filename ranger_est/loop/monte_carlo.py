@@ -255,10 +255,15 @@ def run_studies(
     progress: Progress | None = None,
     engine: str = "auto",
     plugins: Sequence[str] = (),
+    on_study_done: Callable[[int, dict], None] | None = None,
 ) -> list[dict[tuple[str, str], list[TrialResult]]]:
     """:func:`run_study` for several (config, pairs) studies on one pool (the main job's two
     tables, a sweep's variants): every study's trials are tasks of one schedule, each kernel
-    compiled once for all. Returns one :func:`run_study` result per study, in order."""
+    compiled once for all. Returns one :func:`run_study` result per study, in order.
+
+    ``on_study_done(index, results)`` is called in this process as soon as study ``index``'s
+    trials are done (its :func:`run_study` result), while the pool runs the later studies' trials
+    (e.g. to draw a table's figures meanwhile)."""
     if not (isinstance(trials, int) and trials >= 1):
         raise ParameterError(f"trials must be a positive integer, got {trials!r}")
     if not isinstance(seed, int) or seed < 0:
@@ -273,36 +278,53 @@ def run_studies(
             raise ValueError("an (estimator, controller) pair is listed twice")
     jobs = [(config, est, ctrl, seed, i) for config, pairs in studies
             for i in range(trials) for est, ctrl in pairs]
-    all_pairs = list(dict.fromkeys(p for _, pairs in studies for p in pairs))
-    if executor is None and (workers or default_workers()) == 1:
-        registry.load_plugins(plugins)
-        done: Iterable = (trial_task(*job, engine) for job in jobs)
-        if progress is not None:
-            done = progress(done, len(jobs), "balance")
-        flat = list(done)
-    elif executor is None:
-        shipped = _shipped_plugins(all_pairs, plugins, None)
-        flat = run_on_pool(jobs, workers or default_workers(), engine=engine, plugins=shipped,
-                           progress=progress)
-    else:
-        shipped = _shipped_plugins(all_pairs, plugins, executor)
-        futures = {executor.submit(trial_task, *job, engine, shipped): n for n, job in enumerate(jobs)}
-        flat = [None] * len(jobs)
-        finished: Iterable = as_completed(futures)
-        if progress is not None:
-            finished = progress(finished, len(jobs), "balance")
-        for future in finished:
-            flat[futures[future]] = future.result()
-    out = []
-    n = 0
+    first_job = [0]
     for _, pairs in studies:
+        first_job.append(first_job[-1] + trials * len(pairs))
+    flat: list[TrialResult | None] = [None] * len(jobs)
+    missing = [trials * len(pairs) for _, pairs in studies]
+    out: list[dict | None] = [None] * len(studies)
+
+    def study_results(index: int) -> dict:
+        pairs = studies[index][1]
         results: dict[tuple[str, str], list[TrialResult]] = {p: [] for p in pairs}
+        n = first_job[index]
         for _ in range(trials):
             for pair in pairs:
                 results[pair].append(flat[n])
                 n += 1
         warn_nonfinite(results)
-        out.append(results)
+        return results
+
+    def take(n: int, result: TrialResult) -> None:
+        flat[n] = result
+        index = next(i for i in range(len(studies)) if n < first_job[i + 1])
+        missing[index] -= 1
+        if missing[index] == 0:
+            out[index] = study_results(index)
+            if on_study_done is not None:
+                on_study_done(index, out[index])
+
+    all_pairs = list(dict.fromkeys(p for _, pairs in studies for p in pairs))
+    if executor is None and (workers or default_workers()) == 1:
+        registry.load_plugins(plugins)
+        done: Iterable = ((n, trial_task(*job, engine)) for n, job in enumerate(jobs))
+        if progress is not None:
+            done = progress(done, len(jobs), "balance")
+        for n, result in done:
+            take(n, result)
+    elif executor is None:
+        shipped = _shipped_plugins(all_pairs, plugins, None)
+        run_on_pool(jobs, workers or default_workers(), engine=engine, plugins=shipped, progress=progress,
+                    on_result=take)
+    else:
+        shipped = _shipped_plugins(all_pairs, plugins, executor)
+        futures = {executor.submit(trial_task, *job, engine, shipped): n for n, job in enumerate(jobs)}
+        finished: Iterable = as_completed(futures)
+        if progress is not None:
+            finished = progress(finished, len(jobs), "balance")
+        for future in finished:
+            take(futures[future], future.result())
     return out
 
 
@@ -422,12 +444,21 @@ def compare_studies(
     workers: int | None = None,
     progress: Progress | None = None,
     plugins: Sequence[str] = (),
+    on_comparison: Callable[[int, Comparison], None] | None = None,
 ) -> list[Comparison]:
     """:func:`compare` for several (config, estimators, controllers) studies on one pool (the
-    main job's nominal table and the robot as it is: :func:`run_studies`)."""
+    main job's nominal table and the robot as it is: :func:`run_studies`); ``on_comparison(index,
+    comparison)`` is called as each is done, while the later ones run."""
     pairs = [[(e, c) for e in estimators for c in controllers] for _, estimators, controllers in studies]
-    results = run_studies([(config, p) for (config, _, _), p in zip(studies, pairs, strict=True)], seed,
-                          trials, executor=executor, workers=workers, progress=progress, plugins=plugins)
-    return [Comparison(config, seed, trials, tuple(estimators), tuple(controllers),
-                       {p: summarize(r) for p, r in study.items()}, study)
-            for (config, estimators, controllers), study in zip(studies, results, strict=True)]
+    comparisons: list[Comparison | None] = [None] * len(studies)
+
+    def done(index: int, study: dict) -> None:
+        config, estimators, controllers = studies[index]
+        comparisons[index] = Comparison(config, seed, trials, tuple(estimators), tuple(controllers),
+                                        {p: summarize(r) for p, r in study.items()}, study)
+        if on_comparison is not None:
+            on_comparison(index, comparisons[index])
+
+    run_studies([(config, p) for (config, _, _), p in zip(studies, pairs, strict=True)], seed, trials,
+                executor=executor, workers=workers, progress=progress, plugins=plugins, on_study_done=done)
+    return comparisons

@@ -91,10 +91,12 @@ def _order(estimator: str) -> int:
 
 
 def run_on_pool(jobs: Sequence[Job], workers: int, *, engine: str = "auto", plugins: tuple[str, ...] = (),
-                progress: Progress | None = None) -> list[TrialResult]:
+                progress: Progress | None = None,
+                on_result: Callable[[int, TrialResult], None] | None = None) -> list[TrialResult]:
     """Run ``jobs`` on a new pool of ``workers`` spawned processes (module docstring); returns
     their results in job order. ``progress`` sees the compile tasks (label ``warm-up``), then the
-    trials (``balance``)."""
+    trials (``balance``); ``on_result(index, result)`` is called in this process as each trial
+    completes (once every trial is queued, while the workers run the rest)."""
     first: dict[str, tuple[ClosedLoopConfig, str]] = {}
     for config, estimator, controller, _, _ in jobs:
         first.setdefault(estimator, (config, controller))
@@ -144,6 +146,8 @@ def run_on_pool(jobs: Sequence[Job], workers: int, *, engine: str = "auto", plug
                 if key[0] == "trial":
                     results[key[1]] = value
                     done_trials += 1
+                    if on_result is not None:
+                        on_result(key[1], value)
                     yield key
                     continue
                 compiles_left -= 1

@@ -148,40 +148,37 @@ def main_job_json(comparison: Comparison, robot: Comparison | None = None) -> di
     return doc
 
 
-def write_comparison(out_dir, comparison: Comparison, *, robot: Comparison | None = None,
-                     force: bool = False, note: str = "") -> dict[str, str]:
-    """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``; with
-    ``robot``, the robot-as-it-is comparison's table joins both tables (its own figures are not
-    drawn).
-
-    ``note`` follows the study's size in compare.md (e.g. how to run the full study).
-
-    Each file appears whole or not at all (temporary file and rename); an existing file is
-    replaced only with ``force``. The figures re-run trial 0 recorded: the paper's ``lqr`` with
-    every estimator, and every estimator with the best pair's controller; the MCAP log holds the
-    frames, truth and estimates of trial 0 of the best pair (for Foxglove, or ``ranger-est
-    replay``). Same comparison, same bytes.
-
-    Returns
-    -------
-    dict
-        File name -> path written.
-    """
+def check_comparison_outputs(out_dir, force: bool = False) -> None:
+    """Raise before any work if :func:`write_comparison` could not write into ``out_dir`` (not a
+    directory, or one of :data:`COMPARISON_FILES` there without ``force``)."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output {out} is not a directory")
     for name in COMPARISON_FILES:
         check_output(out / name, force)
+
+
+def _put(out: Path, name: str, data: bytes, force: bool, written: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    written = {}
+    with atomic_output(out / name, force=force) as f:
+        f.write(data)
+    written[name] = str(out / name)
 
-    def put(name: str, data: bytes) -> None:
-        with atomic_output(out / name, force=force) as f:
-            f.write(data)
-        written[name] = str(out / name)
 
-    put("compare.md", main_job_markdown(comparison, robot, note).encode())
-    put("compare.json", (strict_json.dumps(main_job_json(comparison, robot), sort_keys=True) + "\n").encode())
+def write_comparison_tables(out_dir, comparison: Comparison, *, robot: Comparison | None = None,
+                            force: bool = False, note: str = "") -> dict[str, str]:
+    """compare.md and compare.json of :func:`write_comparison`; returns file name -> path."""
+    out, written = Path(out_dir), {}
+    _put(out, "compare.md", main_job_markdown(comparison, robot, note).encode(), force, written)
+    _put(out, "compare.json", (strict_json.dumps(main_job_json(comparison, robot), sort_keys=True) + "\n").encode(),
+         force, written)
+    return written
+
+
+def write_comparison_figures(out_dir, comparison: Comparison, *, force: bool = False) -> dict[str, str]:
+    """The figures and the MCAP log of :func:`write_comparison` (of ``comparison``, the first
+    table); returns file name -> path."""
+    out, written = Path(out_dir), {}
     config, seed = comparison.config, comparison.seed
     best = comparison.best_pair()
     recorded = {}
@@ -193,11 +190,38 @@ def write_comparison(out_dir, comparison: Comparison, *, robot: Comparison | Non
     for name, controller in (("typical_trial_lqr.png", "lqr"), ("typical_trial_best.png", best[1])):
         traces = {e: recorded[(e, controller)] for e in comparison.estimators if (e, controller) in recorded}
         if traces:
-            put(name, png_bytes(trial_figure(traces, config, f"trial 0, controller {controller}")))
-    put("time_to_fall.png", png_bytes(survival_figure(comparison)))
+            _put(out, name, png_bytes(trial_figure(traces, config, f"trial 0, controller {controller}")), force,
+                 written)
+    _put(out, "time_to_fall.png", png_bytes(survival_figure(comparison)), force, written)
     best_trial = recorded.get(best) or run_trial(config, best[0], best[1], seed, 0, record=True)
+    out.mkdir(parents=True, exist_ok=True)
     write_trial_log(out / "best_trial.mcap", best_trial, config, seed, force=force)
     written["best_trial.mcap"] = str(out / "best_trial.mcap")
+    return written
+
+
+def write_comparison(out_dir, comparison: Comparison, *, robot: Comparison | None = None,
+                     force: bool = False, note: str = "") -> dict[str, str]:
+    """Write the table (Markdown, JSON), figures and one trial's MCAP log into ``out_dir``; with
+    ``robot``, the robot-as-it-is comparison's table joins both tables (its own figures are not
+    drawn). ``note`` follows the study's size in compare.md (e.g. how to run the full study).
+
+    Each file appears whole or not at all (temporary file and rename); an existing file is
+    replaced only with ``force`` (:func:`check_comparison_outputs`, before anything is written).
+    The figures re-run trial 0 recorded: the paper's ``lqr`` with every estimator, and every
+    estimator with the best pair's controller; the MCAP log holds the frames, truth and estimates
+    of trial 0 of the best pair (for Foxglove, or ``ranger-est replay``). Same comparison, same
+    bytes. The two halves are :func:`write_comparison_tables` and
+    :func:`write_comparison_figures` (the main job draws the figures while the second table runs).
+
+    Returns
+    -------
+    dict
+        File name -> path written.
+    """
+    check_comparison_outputs(out_dir, force)
+    written = write_comparison_tables(out_dir, comparison, robot=robot, force=force, note=note)
+    written.update(write_comparison_figures(out_dir, comparison, force=force))
     return written
 
 
