@@ -15,7 +15,7 @@ from ranger_est.datasets.calibration_truth import true_calibration
 from ranger_est.datasets.replay import estimator_context
 from ranger_est.datasets.scenarios import generate
 from ranger_est.fusion.calibration import calibrate
-from ranger_est.fusion.calibration_fits import balance_reference, line_fit
+from ranger_est.fusion.calibration_fits import balance_reference, gyro_scale_fit, line_fit
 from ranger_est.fusion.calibration_record import PARAMETERS, CalibratedValue, Calibration
 from ranger_est.model.parameters import RobotParameters
 
@@ -30,6 +30,26 @@ def test_line_fit_equals_polyfit_and_its_covariance():
     assert intercept.value == pytest.approx(coeffs[1], rel=1e-12)
     assert slope.sigma == pytest.approx(1e-4 * math.sqrt(cov[0, 0]), rel=1e-12)
     assert intercept.sigma == pytest.approx(1e-4 * math.sqrt(cov[1, 1]), rel=1e-12)
+
+
+def test_gyro_scale_fit_recovers_a_synthetic_gain_and_equals_lstsq():
+    # A leg swinging 0.3 rad at 1.6 Hz seen by a gyro 2 % fast with a 0.01 rad/s bias and white
+    # noise; events every 0.3 s with 1 mrad of angle error. Independent answer: numpy's lstsq
+    # through the origin on the same sums, and the truth within 4 sigma.
+    rng = np.random.default_rng(8)
+    dt, n = 1e-3, 60_000
+    t = np.arange(n) * dt
+    angle = 0.3 * np.sin(2 * np.pi * 1.6 * t)
+    rate = 1.02 * 0.3 * 2 * np.pi * 1.6 * np.cos(2 * np.pi * 1.6 * t) + 0.01 + rng.normal(0.0, 0.016, n)
+    events = np.arange(0, n, 300)
+    seen = angle + rng.normal(0.0, 1e-3, n)
+    fit = gyro_scale_fit(rate, np.full(n, 0.01), seen, dt, events)
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * ((rate - 0.01)[1:] + (rate - 0.01)[:-1]) * dt)])
+    x = seen[events[1:]] - seen[events[:-1]]
+    y = integral[events[1:]] - integral[events[:-1]]
+    (slope,), *_ = np.linalg.lstsq(x[:, None], y, rcond=None)
+    assert fit.value == pytest.approx(slope - 1.0, abs=1e-12)
+    assert abs(fit.value - 0.02) < 4.0 * fit.sigma and fit.sigma < 0.002
 
 
 def test_balance_reference_puts_the_centre_of_mass_over_the_foot():

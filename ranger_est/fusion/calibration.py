@@ -35,6 +35,7 @@ from .calibration_fits import (
     accelerometer_hold_fit,
     balance_point_fit,
     encoder_routine_fit,
+    gyro_scale_fit,
 )
 from .calibration_record import CalibratedValue, Calibration
 from .ekf import ExtendedKalmanEstimator
@@ -76,7 +77,9 @@ class SmoothedRun:
         ekf = ExtendedKalmanEstimator(context, params)
         self.settings = ekf.settings
         n = len(frames)
+        self.ekf = ekf
         self.motion = np.full((n, 4), np.nan)
+        self.bias = np.full((n, 2), np.nan)
         self.release: int | None = None
         with TransitionRecorder(models.N_STATE, models.N_DYNAMIC) as recorder:
             ekf.record_transitions(recorder)
@@ -86,8 +89,14 @@ class SmoothedRun:
                 ekf.record_transitions(None)
             chunks = list(recorder.smoothed_chunks())[::-1]
             self.release = release_tick(frames["robot_mode"])
+            bias_fields = ("gyro_bias_outer_rad_s", "gyro_bias_inner_rad_s")
             for start, records, xs, Ps, _ in chunks:
-                self.motion[start:start + len(xs)] = xs[:, :4]
+                stop = start + len(xs)
+                self.motion[start:stop] = xs[:, :4]
+                # The bias fields are the calibration mean plus the state: moved by the smoothing.
+                delta = xs[:, [models.X_BIAS_OUTER, models.X_BIAS_INNER]] - \
+                    records.x_post[:, [models.X_BIAS_OUTER, models.X_BIAS_INNER]]
+                self.bias[start:stop] = np.stack([filtered.records[f][start:stop] for f in bias_fields], axis=1) + delta
                 if self.release is not None and start <= self.release < start + len(xs):
                     i = self.release - start
                     self.x = xs[i].copy()
@@ -155,6 +164,12 @@ def calibrate(frames: np.ndarray, context: EstimatorContext) -> Calibration:
                         CalibratedValue.not_identified(
                             _SMOOTHED, f"the log does not constrain the EKF's state: smoothed sigma "
                                        f"{fitted.sigma:.3g} is over {IDENTIFIED_FRACTION:g} x its prior sigma"))
+    # Gyro scales: the turn between double stances (the EKF's bilinear row is biased by the
+    # gyro noise, docs/fusion.md).
+    if release is not None:
+        for name, fitted in _scales_between_double_stances(run, Z, frames, context, release).items():
+            if fitted is not None:
+                values[name] = CalibratedValue(fitted.value, fitted.sigma, _SCALE_METHOD)
     # Accelerometer: the still hold at the smoothed pose of the release.
     hold = np.flatnonzero(mode == ROBOT_MODES["cal_gyros"])
     if release is not None and len(hold) >= 2 and hold[-1] < release:
@@ -190,6 +205,40 @@ def calibrate(frames: np.ndarray, context: EstimatorContext) -> Calibration:
                             "closure, whose error the smoother also gives to theta")))
     values.update(_balance_point(run, mode, context))
     return Calibration(values, context.hardware, release)
+
+
+_SCALE_METHOD = ("least squares of the gyro's turn between double stances against the "
+                 "double-stance angles (smoothed biases removed)")
+
+
+def double_stance_events(Z: np.ndarray, first: int, settle_ticks: int) -> np.ndarray:
+    """The middle tick of each run of both contacts set from tick ``first`` on, runs of at least
+    ``settle_ticks`` (the EKF's double-stance settle time)."""
+    both = (Z[:, fe.M_CONTACT_OUTER] > 0.5) & (Z[:, fe.M_CONTACT_INNER] > 0.5)
+    both[:first] = False
+    edges = np.diff(np.concatenate([[0], both.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    long = stops - starts >= max(1, settle_ticks)
+    return ((starts + stops) // 2)[long]
+
+
+def _scales_between_double_stances(run: SmoothedRun, Z, frames, context, release) -> dict:
+    """The two scale errors by :func:`.calibration_fits.gyro_scale_fit` (None: too few double
+    stances). The outer gyro turns with theta, the inner with theta + phi; theta at a double
+    stance is the EKF's double-stance solution at the smoothed phi."""
+    events = double_stance_events(Z, release, int(run.settings[mem.CFG_SETTLE_TICKS]))
+    theta = np.full(len(Z), np.nan)
+    for k in events:
+        z_ds, slope = run.ekf.double_stance_measurement(
+            Z[k], float(frames["ankle_outer_torque_cmd_nm"][k]), float(frames["ankle_inner_torque_cmd_nm"][k]))
+        theta[k] = z_ds + slope * run.motion[k, 2]
+    events = events[np.isfinite(theta[events])]
+    dt = context.sensors.nominal.dt_s
+    return {
+        "gyro_scale_error_outer": gyro_scale_fit(Z[:, fe.M_GYRO_OUTER], run.bias[:, 0], theta, dt, events),
+        "gyro_scale_error_inner": gyro_scale_fit(Z[:, fe.M_GYRO_INNER], run.bias[:, 1], theta + run.motion[:, 2],
+                                                 dt, events),
+    }
 
 
 def _balance_point(run: SmoothedRun, mode: np.ndarray, context: EstimatorContext) -> dict:

@@ -253,3 +253,35 @@ def balance_point_fit(x: np.ndarray, dt_s: float, nominal: RobotParameters, hold
                         Fitted(float(fit.x[2]), float(sd[2])),
                         Fitted(ref, float(math.sqrt(grad @ cov @ grad))), len(starts),
                         float(math.sqrt(s2)))
+
+
+def gyro_scale_fit(rate_rad_s: np.ndarray, bias_rad_s: np.ndarray, angle_rad: np.ndarray,
+                   dt_s: float, events: np.ndarray, *, max_interval_s: float = 2.0) -> Fitted | None:
+    """A gyro's scale error from the angle it turns between absolute measurements.
+
+    Between consecutive event ticks i, j (double stances) the gyro, less its bias, integrates
+    ``(1 + g)`` times the change of the angle it sees: ``y = int (rate - bias) dt`` (trapezoid)
+    against ``x = angle[j] - angle[i]`` (the double-stance angle). Least squares through the
+    origin: ``1 + g = sum(x y) / sum(x^2)``, ``sigma = s / sqrt(sum(x^2))`` with ``s^2`` the
+    residual variance (the gyro's integrated noise and the bias error over the interval). The
+    regressor's own error (the double-stance angle's, about 1 mrad against swings of 0.3 rad)
+    attenuates the slope by its variance ratio, about 1e-5: negligible. Unlike the EKF's bilinear
+    row ``(1 + g) theta_dot``, whose rate state comes from the same noisy gyro, this does not
+    correlate the noise with the regressor. Intervals longer than ``max_interval_s`` (a stop,
+    a gap) are left out; None with fewer than 10 intervals.
+    """
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * ((rate_rad_s - bias_rad_s)[1:]
+                                                       + (rate_rad_s - bias_rad_s)[:-1]) * dt_s)])
+    i, j = events[:-1], events[1:]
+    keep = ((j - i) * dt_s <= max_interval_s) & np.isfinite(angle_rad[i]) & np.isfinite(angle_rad[j])
+    keep &= np.isfinite(integral[j]) & np.isfinite(integral[i])
+    i, j = i[keep], j[keep]
+    if len(i) < 10:
+        return None
+    x = angle_rad[j] - angle_rad[i]
+    y = integral[j] - integral[i]
+    sxx = float(x @ x)
+    slope = float(x @ y) / sxx
+    residual = y - slope * x
+    s2 = float(residual @ residual) / (len(x) - 1)
+    return Fitted(slope - 1.0, math.sqrt(s2 / sxx))
