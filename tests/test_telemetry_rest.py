@@ -17,7 +17,9 @@ from ranger_est.datasets.replay import estimator_context
 from ranger_est.errors import ParameterError
 from ranger_est.fusion import frontend as fe
 from ranger_est.fusion import rest
+from ranger_est.fusion.legacy_input import FILL_LIMIT_S, FirmwareInput, firmware_input
 from ranger_est.fusion.registry import create
+from ranger_est.records import ALL_FRESH, FRESH_BITS, empty_frames
 from ranger_est.reports.log_report import bench_log
 from ranger_est.sensors.gyro import gyro_codes_to_rate_rad_s
 
@@ -168,3 +170,68 @@ def test_rest_options_are_checked():
     with pytest.raises(ParameterError, match="enabled must be a bool"):
         rest.rest_options({"rest": 1}, True)
 
+
+@pytest.mark.parametrize("name, options", [("legacy", {}), ("legacy", {"rest": True}), ("complementary", {}),
+                                           ("ekf", {})])
+def test_streaming_equals_batch_on_the_sparse_unsorted_log(rest_log, name, options):
+    """``step`` frame by frame equals ``run`` bit for bit on the sparse DAQ log (lines not in time
+    order in the file, sorted on import; a frame every ~16 ms, each channel every ~185 ms).
+    Before, the legacy estimator's loop grid, computed filtered gyro and option ``rest`` were
+    ``run``'s alone: its streamed theta differed by up to 0.24 rad (0.023 with ``rest``)."""
+    _, data = rest_log
+    batch = _run(data, name, **options)
+    model = create(name, estimator_context(data.metadata, options))
+    streamed = np.array([model.step(frame).record for frame in data.frames])
+    for field in streamed.dtype.names:
+        assert np.array_equal(streamed[field], batch[field], equal_nan=True), field
+
+
+def _odd_frames():
+    """Frames with what the loop grid must handle: two frames in one loop tick, a time that steps
+    back, a gap over the fill limit, a reading flagged new but NaN, readings held (bit clear), a
+    filtered gyro logged after the raw one (computed from the raw one all the same), a second
+    gyro whose filtered code comes first (used as logged)."""
+    frames = empty_frames(9)
+    frames["t_ms"] = [1000, 1001, 1010, 1010, 1009, 1030, 3500, 3520, 3600]
+    rng = np.random.default_rng(5)
+    frames["gyro_outer_adc"] = 2048 + rng.normal(0, 3, 9)
+    frames["gyro_outer_filtered"][4:] = 2050.0
+    frames["gyro_inner_filtered"] = 2040 + rng.normal(0, 3, 9)
+    frames["gyro_inner_adc"] = 2041.0
+    frames["hip_counts"] = np.arange(9) * 10.0
+    frames["hip_counts"][7] = np.nan  # bit set, NaN: absent
+    frames["contact_outer"] = [1, np.nan, np.nan, 0, np.nan, 1, np.nan, np.nan, 0]
+    frames["fresh"][[1, 2, 4, 6, 7]] = ALL_FRESH & ~FRESH_BITS["contact_outer"]
+    return frames
+
+
+def test_the_loop_grid_streamed_equals_the_loop_grid_built_at_once():
+    """FirmwareInput.rows frame by frame gives the rows firmware_input builds for the whole log
+    (every field, bit for bit), on frames with the grid's corner cases; and the rules hold:
+    a frame a tick of its own, the gap shortened to the fill limit, an absent reading NaN at
+    its tick and held after it, the outer filtered gyro computed (scipy's lfilter on the held
+    raw code at the loop rate, an independent evaluation), the inner one as logged."""
+    nominal = estimator_context(None).sensors.nominal
+    frames = _odd_frames()
+    for rest_settings in (None, rest.RestDetection()):
+        grid, index = firmware_input(frames, nominal, rest_settings)
+        feed = FirmwareInput(nominal, rest_settings)
+        streamed = np.concatenate([feed.rows(f).copy() for f in frames])
+        assert streamed.tobytes() == grid.tobytes()
+    tick_ms = 1000.0 / nominal.loop_rate_hz
+    ticks = np.round((frames["t_ms"] - 1000) / tick_ms).astype(int)
+    limit = int(round(FILL_LIMIT_S * 1000.0 / tick_ms))
+    # Own ticks: the second frame at 1010 ms one tick late, the one back at 1009 ms one more;
+    # the 2.47 s gap shortened to the fill limit.
+    assert index.tolist() == [*ticks[:3], ticks[2] + 1, ticks[2] + 2, ticks[5], ticks[5] + limit,
+                              ticks[7] - ticks[6] + ticks[5] + limit, ticks[8] - ticks[6] + ticks[5] + limit]
+    assert len(grid) == index[-1] + 1 and grid["t_ms"][index].tolist() == frames["t_ms"].tolist()
+    assert np.isnan(grid["hip_counts"][index[7]]) and grid["hip_counts"][index[7] + 1] == frames["hip_counts"][6]
+    assert grid["contact_outer"][index[2]] == 1.0 and grid["contact_outer"][index[3]] == 0.0  # held, then read
+    held = np.array([frames["gyro_outer_adc"][np.searchsorted(index, i, side="right") - 1] for i in range(len(grid))])
+    b, a = scipy.signal.butter(nominal.filters.order, nominal.filters.gyro_cutoff_hz, fs=nominal.loop_rate_hz)
+    expected = scipy.signal.lfilter(b, a, held, zi=scipy.signal.lfilter_zi(b, a) * held[0])[0]
+    np.testing.assert_allclose(grid["gyro_outer_filtered"], expected, rtol=0, atol=1e-9)
+    logged = np.array([frames["gyro_inner_filtered"][np.searchsorted(index, i, side="right") - 1]
+                       for i in range(len(grid))])
+    assert np.array_equal(grid["gyro_inner_filtered"], logged)

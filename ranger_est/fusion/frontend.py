@@ -308,6 +308,11 @@ class FrontEnd:
         _convert_batch(frames, self.constants, self.unwrap_state, out)
         return out
 
+    def convert_more(self, frames: np.ndarray, out: np.ndarray) -> None:
+        """Convert a frame array continuing the unwrapping (no reset) into ``out``, shape
+        (n, N_MEASUREMENTS): chunk by chunk, the rows :meth:`convert` gives the whole array."""
+        _convert_batch(_as_frames(frames), self.constants, self.unwrap_state, out)
+
     def step(self, frame: np.void) -> np.ndarray:
         """Convert one frame (continuing the unwrapping): a fresh vector (N_MEASUREMENTS,)."""
         frames = frame.reshape(1) if isinstance(frame, np.ndarray) else np.asarray(frame).reshape(1)

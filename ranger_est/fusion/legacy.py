@@ -23,7 +23,9 @@ context's mode: ``walking`` -> walk, ``balance`` -> balance):
   ``standby``: integration and the Table 2 mapping.
 
 The per-tick logic is one numba kernel (:mod:`.legacy_kernel`) behind both :meth:`step` and
-:meth:`run`, so both give identical numbers. ``docs/legacy.md`` lists what the paper leaves
+:meth:`run`, on the rows of the loop grid the firmware saw (:mod:`.legacy_input`: for a log with
+a frame every tick, its frames), made frame by frame for ``step`` and for the whole log at once
+for ``run``, so both give identical numbers (tested, on a dense and on a sparse DAQ log). ``docs/legacy.md`` lists what the paper leaves
 unspecified and what was chosen.
 """
 
@@ -44,7 +46,7 @@ from . import legacy_kernel as lk
 from . import legacy_variables as lv
 from .base import ESTIMATE_DTYPE, CompiledStep, Estimate, Estimates, Estimator, EstimatorContext
 from .encoder_calibration import EncoderCalibrationSchedule, initial_counts
-from .legacy_input import at_input_ticks, firmware_input, needs_firmware_input, rest_zeroed
+from .legacy_input import FirmwareInput, at_input_ticks, firmware_input
 from .legacy_variables import LEGACY_DTYPE, LEGACY_FIELDS, LEGACY_NAMES, legacy_to_model
 from .registry import register
 from .rest import RestDetection
@@ -107,7 +109,7 @@ class LegacyParameters:
         The C-3.1 routine's timing and commands.
     rest : bool
         Remove the gyro offsets found at rest without a calibration mode (:mod:`.rest`, with
-        its default settings) from the input (:func:`.legacy_input.rest_zeroed`). Default
+        its default settings) from the input (:meth:`.legacy_input.FirmwareInput.zero_rest`). Default
         False: the paper's estimator zeroes its gyros only in ``cal_gyros`` (C-4).
     """
 
@@ -281,8 +283,8 @@ class LegacyEstimator(Estimator):
         self.mode = mode
         self._P = pack_parameters(self.nominal, self.params, _CONTEXT_MODES[mode])
         self._initial = initial_counts(self.nominal)
-        self._frame = np.zeros(1, dtype=FRAME_DTYPE)
         self._trace = np.zeros((1, lv.N_VARS))
+        self._input = FirmwareInput(self.nominal, RestDetection() if self.params.rest else None)
         self._block = np.empty(0, dtype=ESTIMATE_DTYPE)
         self._slot = 0
         self.reset()
@@ -303,6 +305,7 @@ class LegacyEstimator(Estimator):
         """Power-on state: nominal offsets and gains, uncalibrated encoders, nothing integrated."""
         self._V, self._W, self._I = lk.initial_state(self._P, self._initial)
         self._trace[0] = self._V
+        self._input.reset()
 
     @property
     def variables(self) -> np.void:
@@ -310,14 +313,15 @@ class LegacyEstimator(Estimator):
         return self._trace.view(LEGACY_DTYPE)[0, 0].copy()
 
     def step(self, frame: np.void) -> Estimate:
-        """One tick: a raw frame (record of FRAME_DTYPE) in, the model-convention estimate out.
+        """One frame (record of FRAME_DTYPE) in, the model-convention estimate at its tick out.
 
-        The frame is taken as the firmware reads it, one per loop tick: the batch input
-        preparation of :meth:`run` (the loop grid of a sparse log, the option ``rest``) is not
-        applied."""
-        self._frame[0] = frame
+        The frame's loop ticks (:meth:`.legacy_input.FirmwareInput.rows`: the ticks since the
+        previous frame, held, then its own; one for a log with a frame every tick) run through
+        the kernel; the estimate is its own tick's, stamped with its time. Equals :meth:`run`."""
+        rows = self._input.rows(frame)
         block, slot = self._output_slot()
-        lk.tick_compiled(self._frame, 0, block, slot, self._trace, 0, 1, self._P, self._V, self._W, self._I)
+        for k in range(len(rows)):  # the last row is the frame's, with its time
+            lk.tick_compiled(rows, k, block, slot, self._trace, 0, 1, self._P, self._V, self._W, self._I)
         return Estimate(block[slot])
 
     def _output_slot(self) -> tuple[np.ndarray, int]:
@@ -334,7 +338,8 @@ class LegacyEstimator(Estimator):
         return self._block, slot
 
     def run(self, frames: np.ndarray) -> Estimates:
-        """Reset, then every frame through the compiled kernel; equals the :meth:`step` loop.
+        """Reset, then the loop grid of the frames through the compiled kernel; equals the
+        :meth:`step` loop.
 
         A log sparser than the loop, or without filtered gyros, runs on the loop grid the
         firmware saw (:mod:`.legacy_input`) and reports at its own frames."""
@@ -343,32 +348,27 @@ class LegacyEstimator(Estimator):
     def run_variables(self, frames: np.ndarray, *, keep: bool = True) -> LegacyRun:
         """As :meth:`run`, keeping every tick's legacy variables (``keep``; else none)."""
         frames = _as_frames(frames)
-        index = None
-        if needs_firmware_input(frames, self.nominal):
-            t_ms = frames["t_ms"].copy()
-            frames, index = firmware_input(frames, self.nominal)
-        if self.params.rest:
-            frames = rest_zeroed(frames, self.nominal, RestDetection())
         self.reset()
-        est = np.empty(len(frames), dtype=ESTIMATE_DTYPE)
-        trace = np.empty((len(frames) if keep else 1, lv.N_VARS))
-        lk.run_kernel(frames, est, trace, 1 if keep else 0, self._P, self._V, self._W, self._I)
+        rows, index = firmware_input(frames, self.nominal, self._input.rest)
+        est = np.empty(len(rows), dtype=ESTIMATE_DTYPE)
+        trace = np.empty((len(rows) if keep else 1, lv.N_VARS))
+        lk.run_kernel(rows, est, trace, 1 if keep else 0, self._P, self._V, self._W, self._I)
         self._trace[0] = self._V
-        variables = trace.view(LEGACY_DTYPE).reshape(len(trace)) if keep else None
-        if index is not None:
-            est = at_input_ticks(est, index, t_ms)
-            variables = variables[index] if keep else None
-        return LegacyRun(Estimates(est), variables)
+        variables = trace.view(LEGACY_DTYPE).reshape(len(trace))[index] if keep else None
+        return LegacyRun(Estimates(at_input_ticks(est, index, frames["t_ms"])), variables)
 
     def kernel(self) -> CompiledStep:
-        """The per-tick kernel with this object's state (:func:`.legacy_kernel.loop_step`)."""
+        """The per-tick kernel with this object's state (:func:`.legacy_kernel.loop_step`), on
+        the frames as the closed loop makes them: one per loop tick, every reading new (their
+        loop-grid rows are the frames themselves)."""
         return CompiledStep(lk.loop_step, (self._trace, self._P, self._V, self._W, self._I))
 
     def step_interpreted(self, frame: np.void) -> Estimate:
         """:meth:`step` through the same kernel run as plain Python (the reference; slow)."""
-        self._frame[0] = frame
+        rows = self._input.rows(frame)
         block, slot = self._output_slot()
-        lk.tick(self._frame, 0, block, slot, self._trace, 0, 1, self._P, self._V, self._W, self._I)
+        for k in range(len(rows)):
+            lk.tick(rows, k, block, slot, self._trace, 0, 1, self._P, self._V, self._W, self._I)
         return Estimate(block[slot])
 
 
