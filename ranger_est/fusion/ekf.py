@@ -328,7 +328,7 @@ class ExtendedKalmanEstimator(Estimator):
                                                                    float(self.repeat_ticks))
             ds_z, ds_slope = self._double_stance_at(frames, 0, z) if event else (math.nan, math.nan)
             self._filterpy_tick(z, float(frames["t_ms"][0]), ds_z, ds_slope, self._out, covs[i])
-            records[i] = tuple(self._out[:mem.N_RECORD].tolist())
+            records[i] = (*self._out[:mem.N_RECORD].tolist(), 0)  # no_ground_reference: not told
         if self._recorder is not None:
             self._recorder.advance()
         innovations = self._innovations
