@@ -104,13 +104,13 @@ def test_bench_log_records_the_calibration(walking, tmp_path, capsys):
 def test_balance_trials_take_the_robots_part_of_a_calibration(walking, tmp_path, capsys):
     from ranger_est.cli.balance import _config
     from ranger_est.cli.main import build_parser as parser
-    from ranger_est.loop.engines import _nominal_context
+    from ranger_est.loop.engines import nominal_context
 
     _, _, cal = walking
     path = tmp_path / "cal.json"
     write_calibration(path, CalibrationFile(cal, "walk.mcap", "0" * 64))
     args = parser().parse_args(["balance", "--estimator", "ekf", "--calibration", str(path)])
-    context = _nominal_context(_config(args, 5.0), "ekf")
+    context = nominal_context(_config(args, 5.0), "ekf")
     # Another power-on: the offsets stay out, the scales and the backlash come in.
     assert not context.calibration.values["gyro_offset_outer_rad_s"].identified
     assert context.calibration.values["gyro_scale_error_outer"] == cal.values["gyro_scale_error_outer"]
