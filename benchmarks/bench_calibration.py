@@ -8,14 +8,20 @@ per-parameter normalized errors, their mean and standard deviation over the seed
 1 when sigma is honest), the two RMS figures per seed, and the calibrate times.
 
     python benchmarks/bench_calibration.py --seeds 10 --seconds 600      # docs/fusion.md figures
+
+Through ``benchmarks/run.py`` (``BENCHMARKS``): the speed of ``calibrate`` on one walking log, in
+log seconds per wall second, against the filtered EKF replay of the same frames measured in the
+same run (calibration smooths the EKF over the log and fits the rest, so it costs a few replays).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
+from timing import best_of, load_average
 
 from ranger_est import strict_json
 from ranger_est.datasets.calibration_truth import true_calibration
@@ -40,8 +46,6 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--seconds", type=float, default=600.0)
     args = parser.parse_args()
-    from dataclasses import replace
-
     z: dict[str, list[float]] = {}
     runs = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
@@ -64,6 +68,26 @@ def main() -> None:
                    "max_abs": float(np.max(np.abs(v))), "n": len(v)} for n, v in z.items()}
     print(strict_json.dumps({"scenario": args.scenario, "seconds": args.seconds, "seeds": args.seeds,
                              "normalized_errors": summary, "runs": runs}))
+
+
+def bench_calibrate_speed(quick: bool) -> list[dict]:
+    seconds = 30.0 if quick else 120.0
+    dataset = generate("walking", 1, seconds)
+    context = estimator_context(dataset.metadata)
+    ExtendedKalmanEstimator(context).run(dataset.frames[:100])  # compile before timing
+    replay_s, _ = best_of(lambda: ExtendedKalmanEstimator(context).run(dataset.frames), 1 if quick else 2)
+    calibrate_s, _ = best_of(lambda: calibrate(dataset.frames, context), 1)
+    return [{
+        "name": f"calibrate, walking log of {seconds:g} s",
+        "unit": "log-s/s",
+        "ours": seconds / calibrate_s,
+        "peer": seconds / replay_s,
+        "peer_name": "filtered EKF replay (ExtendedKalmanEstimator.run), same frames",
+        "notes": f"calibrate {calibrate_s:.1f} s, replay {replay_s:.2f} s wall, load {load_average():.1f}",
+    }]
+
+
+BENCHMARKS = [bench_calibrate_speed]
 
 
 if __name__ == "__main__":
