@@ -36,6 +36,7 @@ from ..jit import kernel
 from ..model.parameters import RobotParameters
 from ..records import FRAME_DTYPE
 from . import ekf_hip_torque as hip
+from . import ekf_hold as hold
 from . import ekf_kernel as kern
 from . import ekf_memory as mem
 from . import ekf_models as models
@@ -75,7 +76,7 @@ def _innovation_block() -> np.ndarray:
 _update_stance = kernel(stance.update_stance)
 _tick_begin = kernel(kern.tick_begin)
 _restart_motion = kernel(kern.restart_motion)
-_at_rest = kernel(kern.at_rest)
+_at_rest = kernel(hold.at_rest)
 _initialize = kernel(kern.initialize)
 _measurements = kernel(kern.measurements)
 _gate = kernel(kern.gate)
@@ -86,8 +87,8 @@ _double_stance_event = kernel(stance.double_stance_event)
 _double_stance_input = kernel(kern.double_stance_input)
 _double_stance_row = kernel(upd.double_stance_row)
 _hold_rows = kernel(kern.hold_rows)
-_hold_measurements = kernel(kern.hold_measurements)
-_apply_gyro_calibration = kernel(kern.apply_gyro_calibration)
+_hold_measurements = kernel(hold.hold_measurements)
+_apply_gyro_calibration = kernel(hold.apply_gyro_calibration)
 _process_noise = kernel(models.process_noise)
 _hip_torque_variance = kernel(hip.hip_torque_variance)
 _restart_hip_adaptation = kernel(hip.restart_hip_adaptation)
@@ -253,7 +254,7 @@ class ExtendedKalmanEstimator(Estimator):
                             np.empty((models.N_STATE, models.N_STATE)), np.empty((models.N_STATE, models.N_STATE)))
             link, F = False, np.eye(nd)
         elif action == kern.HOLD:
-            # Held still (kern.hold_predict): the kinematic transition, the model-error density.
+            # Held still (hold.hold_predict): the kinematic transition, the model-error density.
             kf._kind = models.KINEMATIC
             _process_noise(dt, models.DYNAMIC, self.noise, kf.Q, self.noise[models.Q_HIP_VAR])
             kf.predict(u=(0.0, dt))

@@ -6,8 +6,9 @@ One tick (:func:`filter_tick`) is
    continue a hold (robot in cal_gyros), initialize (first tick), release (first tick after a
    hold), restart (after a gap) or run;
 2. :func:`initialize`, or :func:`ekf_models.transition` + :func:`ekf_models.process_noise` +
-   :func:`predict` (``P = F P F^T + Q``; held: :func:`hold_predict`); at a release the
-   calibration's measurement of the gyro offsets (:func:`apply_gyro_calibration`);
+   :func:`ekf_models.predict` (``P = F P F^T + Q``; held: :func:`.ekf_hold.hold_predict`); at a
+   release the calibration's measurement of the gyro offsets
+   (:func:`.ekf_hold.apply_gyro_calibration`);
 3. :func:`measurements`: the measurement vector, predicted values, Jacobian and noise of the rows
    present this tick (NaN readings skip their row and flag ``input_missing``);
 4. :func:`gate`: per-row Mahalanobis test ``nu_i^2 / S_ii > gate_threshold`` on the prior,
@@ -43,6 +44,13 @@ from .ekf_hip_torque import (
     hip_torque_variance,
     restart_hip_adaptation,
 )
+from .ekf_hold import (
+    apply_gyro_calibration,
+    at_rest,
+    calibrated_offsets,
+    hold_measurements,
+    hold_predict,
+)
 from .ekf_innovations import write_innovations
 from .ekf_memory import (
     CFG_BACKLASH0,
@@ -54,7 +62,6 @@ from .ekf_memory import (
     CFG_PRIOR_SD,
     CFG_Q_BIAS_INNER,
     CFG_Q_BIAS_OUTER,
-    CFG_REST,
     CFG_SD_ACCEL_OFFSET,
     CFG_SD_BACKLASH,
     CFG_SD_BIAS,
@@ -82,7 +89,6 @@ from .ekf_memory import (
     S_DS_Z,
     S_HOLD_DS,
     S_INITIALIZED,
-    S_REST,
     S_SIDE_AGE_S,
     S_STANCE,
     S_T_PREV,
@@ -94,8 +100,6 @@ from .ekf_memory import (
     write_record,
 )
 from .ekf_models import (
-    DYNAMIC,
-    KINEMATIC,
     N_DYNAMIC,
     N_STATE,
     Q_HIP_VAR,
@@ -114,12 +118,12 @@ from .ekf_models import (
     X_THETA_DOT,
     X_TORQUE,
     Y_DOUBLE_STANCE,
+    predict,
     process_noise,
     transition,
 )
 from .ekf_stance import tick_double_stance, update_stance
 from .ekf_update import gate, hold_rows, measurements, torque_sign, update
-from .rest import N_REST, N_REST_SETTINGS, RC_ZERO_RATE_STD, rest_update, zero_rate_update
 
 #: Actions of :func:`tick_begin`.
 HOLD, INITIALIZE, RUN, RESTART, HOLD_START, RELEASE = 0, 1, 2, 3, 4, 5
@@ -208,86 +212,6 @@ def tick_begin(z, G, S, cfg):
 
 
 @register_jitable
-def at_rest(z, S, cfg, x, P, column):
-    """The rest detector on this tick's readings and, at rest, the zero-rate updates of
-    theta_dot and phi_dot (:mod:`.rest`), in place; ``column`` (N_STATE,) is scratch."""
-    R = S[S_REST:S_REST + N_REST]
-    rc = cfg[CFG_REST:CFG_REST + N_REST_SETTINGS]
-    if rest_update(R, rc, z):
-        variance = rc[RC_ZERO_RATE_STD] ** 2
-        zero_rate_update(x, P, X_THETA_DOT, variance, column)
-        zero_rate_update(x, P, X_PHI_DOT, variance, column)
-
-
-@register_jitable
-def hold_predict(x, P, dt, Rb, N, F, Q, xn, T, A):
-    """Prediction over a tick held in cal_gyros, in place: the operator holds the robot still,
-    so the pendulum's dynamics do not apply. The kinematic transition (angles integrate the
-    rates; no gravity, no torque) with the model-error acceleration density on both angles
-    (``accel_model_density``: the hand is not perfectly still), whatever the process model;
-    :func:`hold_measurements` then holds the rates at zero. ``F``, ``Q``, ``T`` (N_STATE,
-    N_STATE), ``xn`` (N_STATE,) and ``A`` (4, N_DYNAMIC) are scratch; ``F`` is left holding the
-    transition (the smoother's record)."""
-    process_noise(dt, DYNAMIC, N, Q, N[Q_HIP_VAR])
-    transition(x, 0.0, dt, KINEMATIC, Rb, N, xn, F, A)
-    for i in range(N_STATE):
-        x[i] = xn[i]
-    predict(P, F, Q, T)
-
-
-@register_jitable
-def hold_measurements(x, P, cfg, column):
-    """Held still: theta_dot = 0 and phi_dot = 0 as measurements (the zero-rate
-    pseudo-measurements of :mod:`.rest`, ``rest_zero_rate_std_rad_s``), in place, after the
-    tick's joint update. ``column`` (N_STATE,) is scratch."""
-    variance = cfg[CFG_REST + RC_ZERO_RATE_STD] ** 2
-    zero_rate_update(x, P, X_THETA_DOT, variance, column)
-    zero_rate_update(x, P, X_PHI_DOT, variance, column)
-
-
-@register_jitable
-def calibrated_offsets(x, P, G, cfg):
-    """The gyro bias states at a calibration's offsets (``CFG_PRIOR_*``, absolute rad/s) minus
-    the at-rest mean, with the calibration's variance and no correlation; in place."""
-    for i in range(2):
-        mean = cfg[CFG_PRIOR_MEAN + i]
-        if not math.isnan(mean):
-            s = PRIOR_STATES[i]
-            x[s] = mean - G[fe.G_MEAN_OUTER + i]
-            for j in range(N_STATE):
-                P[s, j] = 0.0
-                P[j, s] = 0.0
-            P[s, s] = cfg[CFG_PRIOR_SD + i] ** 2
-
-
-@register_jitable
-def apply_gyro_calibration(x, P, G, cfg, column):
-    """The end of a hold: the calibration's mean gyro rates are a measurement of the offsets.
-
-    The residual bias states are taken relative to the calibration's offsets (the gyro rows
-    subtract them, :func:`.ekf_update.measurements`); the calibration measures each residual
-    as zero with the variance of :func:`initialize`'s bias prior (the standard error of the
-    mean plus the bias wander over the window). A scalar update per gyro, in place; none
-    without two calibration samples. ``column`` (N_STATE,) is scratch.
-
-    A calibration from a log (``CFG_PRIOR_*``) already holds what the hold says about the offsets
-    at the release (and what the rest of the log says): its offsets replace the bias states'
-    estimate instead, relative to the calibration's mean, uncorrelated with the rest.
-    """
-    if not math.isnan(cfg[CFG_PRIOR_MEAN]) or not math.isnan(cfg[CFG_PRIOR_MEAN + 1]):
-        calibrated_offsets(x, P, G, cfg)
-        return
-    n_cal = G[fe.G_COUNT]
-    if n_cal < 2.0:
-        return
-    window = n_cal * cfg[CFG_DT_S]
-    zero_rate_update(x, P, X_BIAS_OUTER, fe.calibration_standard_error(G, 0) ** 2
-                     + cfg[CFG_Q_BIAS_OUTER] * window / 3.0, column)
-    zero_rate_update(x, P, X_BIAS_INNER, fe.calibration_standard_error(G, 1) ** 2
-                     + cfg[CFG_Q_BIAS_INNER] * window / 3.0, column)
-
-
-@register_jitable
 def substeps(dt, cfg):
     """Prediction steps over a tick of ``dt`` s: 1 up to twice the nominal tick, else one per
     nominal tick (rounded up), so that a gap is predicted as the ticks it lost."""
@@ -366,39 +290,6 @@ def initialize(z, G, cfg, N, x, P):
             s = PRIOR_STATES[i]
             x[s] = mean
             P[s, s] = cfg[CFG_PRIOR_SD + i] ** 2
-
-
-@register_jitable
-def predict(P, F, Q, T):
-    """Covariance prediction ``P = F P F^T + Q`` in place, for the ``F`` of
-    :func:`ekf_models.transition`: identity outside the dynamic block, and in it the mechanical
-    rows (the first four) full while the torque states' rows are their decay alone, so the
-    products are taken over those entries only (the others are exact zeros). ``T`` (N_STATE,
-    N_STATE) is scratch."""
-    nd = N_DYNAMIC
-    for i in range(4):
-        for j in range(N_STATE):
-            acc = 0.0
-            for m in range(nd):
-                acc += F[i, m] * P[m, j]
-            T[i, j] = acc
-    for i in range(4, nd):
-        f = F[i, i]
-        for j in range(N_STATE):
-            T[i, j] = f * P[i, j]
-    for i in range(nd, N_STATE):
-        for j in range(N_STATE):
-            T[i, j] = P[i, j]
-    for i in range(N_STATE):
-        for j in range(4):
-            acc = 0.0
-            for m in range(nd):
-                acc += T[i, m] * F[j, m]
-            P[i, j] = acc + Q[i, j]
-        for j in range(4, nd):
-            P[i, j] = T[i, j] * F[j, j] + Q[i, j]
-        for j in range(nd, N_STATE):
-            P[i, j] = T[i, j] + Q[i, j]
 
 
 @register_jitable

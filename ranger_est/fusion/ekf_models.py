@@ -281,6 +281,39 @@ def process_noise(dt, kind, N, Q, hip_var):
 
 
 @register_jitable
+def predict(P, F, Q, T):
+    """Covariance prediction ``P = F P F^T + Q`` in place, for the ``F`` of
+    :func:`ekf_models.transition`: identity outside the dynamic block, and in it the mechanical
+    rows (the first four) full while the torque states' rows are their decay alone, so the
+    products are taken over those entries only (the others are exact zeros). ``T`` (N_STATE,
+    N_STATE) is scratch."""
+    nd = N_DYNAMIC
+    for i in range(4):
+        for j in range(N_STATE):
+            acc = 0.0
+            for m in range(nd):
+                acc += F[i, m] * P[m, j]
+            T[i, j] = acc
+    for i in range(4, nd):
+        f = F[i, i]
+        for j in range(N_STATE):
+            T[i, j] = f * P[i, j]
+    for i in range(nd, N_STATE):
+        for j in range(N_STATE):
+            T[i, j] = P[i, j]
+    for i in range(N_STATE):
+        for j in range(4):
+            acc = 0.0
+            for m in range(nd):
+                acc += T[i, m] * F[j, m]
+            P[i, j] = acc + Q[i, j]
+        for j in range(4, nd):
+            P[i, j] = T[i, j] * F[j, j] + Q[i, j]
+        for j in range(nd, N_STATE):
+            P[i, j] = T[i, j] + Q[i, j]
+
+
+@register_jitable
 def measure(x, torque, backlash_sign, ds_slope, kind, tangential, R, h, H, work_A):
     """Predicted measurements ``h`` (N_ROWS,) and Jacobian ``H`` (N_ROWS, N_STATE), in place.
 
