@@ -9,9 +9,10 @@ from synthetic_logs import make_dataset
 
 from ranger_est.cli.main import main
 from ranger_est.datasets.dataset import write_dataset
+from ranger_est.datasets.error_score import SCORE_NAMES
 from ranger_est.datasets.mcap_log import LogReader
 from ranger_est.datasets.metadata import LogMetadata
-from ranger_est.datasets.replay import SCORE_NAMES, estimator_context, replay
+from ranger_est.datasets.replay import estimator_context, replay
 from ranger_est.errors import LogError
 from ranger_est.fusion import registry
 from ranger_est.fusion.base import Estimate, Estimator, empty_estimates

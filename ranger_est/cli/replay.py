@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from ..datasets.error_score import SCORE_NAMES
 from ..datasets.quality import InputPolicy
-from ..datasets.replay import SCORE_NAMES, replay
+from ..datasets.replay import replay
 from ..fusion.registry import available, parse_names
 from .common import (
     add_calibration_option,

@@ -99,7 +99,7 @@ class SmoothedTopic:
 
     def finish(self, writer, estimate_channel: int, error_channel: int | None, score, consistency) -> int:
         """Smooth, write the smoothed topic (and its errors) and add them to ``score``
-        (:class:`~ranger_est.datasets.replay.ErrorScore`) and ``consistency``
+        (:class:`~ranger_est.datasets.error_score.ErrorScore`) and ``consistency``
         (:class:`~ranger_est.datasets.consistency.ConsistencyScore`: NEES only, a smoothed
         estimate has no innovations). Returns the ticks written."""
         self.model.record_transitions(None)
