@@ -64,12 +64,18 @@ def test_the_calibrated_filter_is_at_least_as_accurate(walking):
     assert calibrated <= nominal, (calibrated, nominal)
 
 
-def test_replay_records_the_calibration_and_refuses_a_bad_one(walking, tmp_path, capsys):
+def _log_and_calibration(walking, tmp_path):
+    """The walking log written to ``walk.mcap`` and its calibration to ``cal.json``."""
     dataset, _, cal = walking
     log = tmp_path / "walk.mcap"
     write_dataset(log, dataset)
     path = tmp_path / "cal.json"
     write_calibration(path, CalibrationFile(cal, "walk.mcap", "0" * 64))
+    return log, path, cal
+
+
+def test_replay_records_the_calibration_and_refuses_a_bad_one(walking, tmp_path, capsys):
+    log, path, cal = _log_and_calibration(walking, tmp_path)
     out = tmp_path / "out.mcap"
     assert main(["replay", str(log), "--estimators", "ekf", "--out", str(out), "--json", "--quiet",
                  "--calibration", str(path)]) == 0
@@ -88,11 +94,7 @@ def test_replay_records_the_calibration_and_refuses_a_bad_one(walking, tmp_path,
 
 
 def test_bench_log_records_the_calibration(walking, tmp_path, capsys):
-    dataset, _, cal = walking
-    log = tmp_path / "walk.mcap"
-    write_dataset(log, dataset)
-    path = tmp_path / "cal.json"
-    write_calibration(path, CalibrationFile(cal, "walk.mcap", "0" * 64))
+    log, path, _ = _log_and_calibration(walking, tmp_path)
     assert main(["bench", "--log", str(log), "--estimators", "ekf", "--out", str(tmp_path / "rep"),
                  "--json", "--quiet", "--calibration", str(path)]) == 0
     doc = json.loads(capsys.readouterr().out)
