@@ -361,14 +361,18 @@ def calibration_update(G, robot_mode, gyro_outer_rad_s, gyro_inner_rad_s):
     if math.isnan(gyro_outer_rad_s) or math.isnan(gyro_inner_rad_s):
         return True
     G[G_COUNT] += 1.0
-    n = G[G_COUNT]
-    d_o = gyro_outer_rad_s - G[G_MEAN_OUTER]
-    G[G_MEAN_OUTER] += d_o / n
-    G[G_M2_OUTER] += d_o * (gyro_outer_rad_s - G[G_MEAN_OUTER])
-    d_i = gyro_inner_rad_s - G[G_MEAN_INNER]
-    G[G_MEAN_INNER] += d_i / n
-    G[G_M2_INNER] += d_i * (gyro_inner_rad_s - G[G_MEAN_INNER])
+    running_mean_add(G, G_MEAN_OUTER, G_M2_OUTER, G[G_COUNT], gyro_outer_rad_s)
+    running_mean_add(G, G_MEAN_INNER, G_M2_INNER, G[G_COUNT], gyro_inner_rad_s)
     return True
+
+
+@register_jitable
+def running_mean_add(A, mean, m2, n, x):
+    """Welford's update, in place: ``x`` is the ``n``-th sample of the running mean ``A[mean]``
+    and of the sum of squared deviations from it ``A[m2]`` (the variance is ``A[m2] / (n - 1)``)."""
+    d = x - A[mean]
+    A[mean] += d / n
+    A[m2] += d * (x - A[mean])
 
 
 @register_jitable

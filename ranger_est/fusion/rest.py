@@ -182,10 +182,9 @@ def _moved(value, ref, limit):
 
 @register_jitable
 def _welford(R, n, mean, m2, x):
+    """One more reading ``x`` in the block's count ``R[n]``, mean and squared deviations."""
     R[n] += 1.0
-    d = x - R[mean]
-    R[mean] += d / R[n]
-    R[m2] += d * (x - R[mean])
+    fe.running_mean_add(R, mean, m2, R[n], x)
 
 
 @register_jitable
